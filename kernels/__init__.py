@@ -1,0 +1,1 @@
+"""Taichi kernels of tinav: one module per concern, each with a plain-numpy reference in the tests."""

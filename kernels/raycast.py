@@ -1,0 +1,288 @@
+"""2.5D column raycaster: RGB, z-depth and instance ids for a batch of pinhole cameras.
+
+The camera never pitches, so each image column is a vertical plane and its rays share one 2D
+direction. A thread owns one column of one image: it walks the scene's uniform 2D grid front to
+back once (Amanatides-Woo DDA, parameterised by the forward distance ``f``, which *is* the
+z-depth), tests the boxes listed in each cell, and fills rows from the box's faces:
+
+- the side face the column enters at ``f_in`` covers the rows whose height at ``f_in`` lies in
+  ``[y0, y1]``; its z-depth is ``f_in`` for every row;
+- the top face (camera above it) covers the rows whose ray meets ``y = y1`` for ``f`` in
+  ``[f_in, f_out]``; likewise the bottom face when the camera is below.
+
+The image is a z-buffer seeded with the floor (``y = 0``) and ceiling planes. A box is handled
+in the cell where the column enters it, so each face is drawn once; the walk stops after the
+cell where a full-height wall was hit, since nothing behind it can show. Floors and ceilings
+are shaded last, from a room-index raster and each room's material.
+
+Packed scene arrays (built by ``tinav.render``; ``S`` scenes concatenated):
+
+- ``fmeta[s]``: grid origin x, z, cell size, ceiling height, room raster origin x, z, raster
+  resolution, unused;
+- ``imeta[s]``: prim offset, cell offset, item offset, raster offset, grid cols, grid rows,
+  raster cols, raster rows, material offset;
+- ``prims[p]``: cx, cz, hx, hz, cos(yaw), sin(yaw), y0, y1, r, g, b, full-height flag;
+- ``psem[p]``: instance id (0 for walls);
+- ``cell_start[c]``/``cell_items[k]``: CSR lists of prim indices (local to the scene) per cell;
+- ``raster[q]``: room index (local) per raster cell, -1 outside;
+- ``mats[m]``: floor r, g, b, floor_alt r, g, b, tile, ceiling r, g, b.
+"""
+
+import taichi as ti
+
+NEAR = 1e-3
+# Light: a fixed direction, with an ambient floor; shade = AMBIENT + DIFFUSE * max(0, n . L).
+LIGHT = (0.3, 0.8, 0.5)
+AMBIENT = 0.6
+DIFFUSE = 0.4
+# Distance attenuation of colour: max(FOG_MIN, 1 - FOG * depth).
+FOG = 0.035
+FOG_MIN = 0.5
+FLOOR_MARK = -1
+CEIL_MARK = -2
+INF = 1e30
+
+
+@ti.func
+def _shade(base_r: ti.f32, base_g: ti.f32, base_b: ti.f32, nx: ti.f32, ny: ti.f32, nz: ti.f32, depth: ti.f32):
+    inv = 1.0 / ti.sqrt(LIGHT[0] ** 2 + LIGHT[1] ** 2 + LIGHT[2] ** 2)
+    lam = ti.max(0.0, (nx * LIGHT[0] + ny * LIGHT[1] + nz * LIGHT[2]) * inv)
+    k = (AMBIENT + DIFFUSE * lam) * ti.max(FOG_MIN, 1.0 - FOG * depth)
+    return ti.Vector([ti.min(base_r * k, 255.0), ti.min(base_g * k, 255.0), ti.min(base_b * k, 255.0)])
+
+
+@ti.func
+def _row_of(yc: ti.f32, tan_v: ti.f32, H: ti.i32) -> ti.f32:
+    # Inverse of yc(i) = (1 - (2 i + 1) / H) * tan_v, as a real row coordinate.
+    return (H * (1.0 - yc / tan_v) - 1.0) * 0.5
+
+
+@ti.kernel
+def render_columns(
+    scene_idx: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    pose: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    fmeta: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    imeta: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    prims: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    psem: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    cell_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    cell_items: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    raster: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    mats: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    rgb: ti.types.ndarray(dtype=ti.u8, ndim=4),
+    depth: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    sem: ti.types.ndarray(dtype=ti.i32, ndim=3),
+    tan_h: ti.f32,
+    tan_v: ti.f32,
+    max_depth: ti.f32,
+    with_rgb: ti.template(),
+):
+    N = depth.shape[0]
+    H = depth.shape[1]
+    W = depth.shape[2]
+    for n, j in ti.ndrange(N, W):
+        s = scene_idx[n]
+        px = pose[n, 0]
+        pz = pose[n, 1]
+        cy = pose[n, 2]
+        ch = ti.cos(pose[n, 3])
+        sh = ti.sin(pose[n, 3])
+        xc = ((j + 0.5) / W * 2.0 - 1.0) * tan_h
+        # Horizontal ray per unit of forward distance: right * xc + forward.
+        dx = xc * ch - sh
+        dz = -xc * sh - ch
+        ceil_h = fmeta[s, 3]
+
+        # --- seed the z-buffer with the floor and ceiling planes --------------------------
+        for i in range(H):
+            yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
+            d = INF
+            mark = FLOOR_MARK
+            if yc < 0.0:
+                d = cy / -yc
+            elif yc > 0.0:
+                d = (ceil_h - cy) / yc
+                mark = CEIL_MARK
+            depth[n, i, j] = d
+            sem[n, i, j] = mark
+
+        # --- walk the grid front to back --------------------------------------------------
+        gx0 = fmeta[s, 0]
+        gz0 = fmeta[s, 1]
+        cell = fmeta[s, 2]
+        poff = imeta[s, 0]
+        coff = imeta[s, 1]
+        ioff = imeta[s, 2]
+        ncx = imeta[s, 4]
+        ncz = imeta[s, 5]
+        ix = ti.cast(ti.floor((px - gx0) / cell), ti.i32)
+        iz = ti.cast(ti.floor((pz - gz0) / cell), ti.i32)
+        step_x = 1 if dx > 0 else -1
+        step_z = 1 if dz > 0 else -1
+        t_dx = INF
+        t_mx = INF
+        if ti.abs(dx) > 1e-12:
+            t_dx = cell / ti.abs(dx)
+            t_mx = ((ix + (1 if dx > 0 else 0)) * cell + gx0 - px) / dx
+        t_dz = INF
+        t_mz = INF
+        if ti.abs(dz) > 1e-12:
+            t_dz = cell / ti.abs(dz)
+            t_mz = ((iz + (1 if dz > 0 else 0)) * cell + gz0 - pz) / dz
+        f_enter = 0.0
+        done = False
+        steps = 0
+        while not done and ix >= 0 and ix < ncx and iz >= 0 and iz < ncz and steps < ncx + ncz + 4:
+            steps += 1
+            f_exit = ti.min(t_mx, t_mz)
+            c = coff + iz * ncx + ix
+            hit_full = False
+            for k in range(cell_start[c], cell_start[c + 1]):
+                p = poff + cell_items[ioff + k]
+                co = prims[p, 4]
+                si = prims[p, 5]
+                ox = px - prims[p, 0]
+                oz = pz - prims[p, 1]
+                # Into the box frame (inverse yaw rotation).
+                lox = co * ox - si * oz
+                loz = si * ox + co * oz
+                ldx = co * dx - si * dz
+                ldz = si * dx + co * dz
+                hx = prims[p, 2]
+                hz = prims[p, 3]
+                tx0 = -INF
+                tx1 = INF
+                tz0 = -INF
+                tz1 = INF
+                miss = False
+                if ti.abs(ldx) < 1e-12:
+                    if ti.abs(lox) > hx:
+                        miss = True
+                else:
+                    a = (-hx - lox) / ldx
+                    b = (hx - lox) / ldx
+                    tx0 = ti.min(a, b)
+                    tx1 = ti.max(a, b)
+                if ti.abs(ldz) < 1e-12:
+                    if ti.abs(loz) > hz:
+                        miss = True
+                else:
+                    a = (-hz - loz) / ldz
+                    b = (hz - loz) / ldz
+                    tz0 = ti.min(a, b)
+                    tz1 = ti.max(a, b)
+                f_in = ti.max(tx0, tz0)
+                f_out = ti.min(tx1, tz1)
+                if miss or f_in >= f_out or f_out <= NEAR:
+                    continue
+                f_first = ti.max(f_in, NEAR)
+                # Handle the box only in the cell where the column enters it.
+                if f_first < f_enter - 1e-4 or f_first >= f_exit + 1e-4:
+                    continue
+                y0 = ti.max(prims[p, 6], 0.0)
+                y1 = ti.min(prims[p, 7], ceil_h)
+                sid = psem[p]
+                br = prims[p, 8]
+                bg = prims[p, 9]
+                bb = prims[p, 10]
+                # Side face.
+                if f_in > NEAR:
+                    lnx = 0.0
+                    lnz = 0.0
+                    if tx0 > tz0:
+                        lnx = -1.0 if ldx > 0 else 1.0
+                    else:
+                        lnz = -1.0 if ldz > 0 else 1.0
+                    wnx = co * lnx + si * lnz
+                    wnz = -si * lnx + co * lnz
+                    col = _shade(br, bg, bb, wnx, 0.0, wnz, f_in)
+                    lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_in, tan_v, H)), ti.i32), 0)
+                    hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_in, tan_v, H)), ti.i32), H - 1)
+                    for i in range(lo, hi + 1):
+                        if f_in < depth[n, i, j]:
+                            depth[n, i, j] = f_in
+                            sem[n, i, j] = sid
+                            if ti.static(with_rgb):
+                                rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
+                                rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
+                                rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+                    if prims[p, 11] > 0.5:
+                        hit_full = True
+                # Top face, seen from above.
+                if y1 < cy:
+                    lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_out, tan_v, H)), ti.i32), 0)
+                    hi = ti.min(ti.cast(ti.floor(_row_of((y1 - cy) / f_first, tan_v, H)), ti.i32), H - 1)
+                    for i in range(lo, hi + 1):
+                        yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
+                        f = (y1 - cy) / yc
+                        if f < depth[n, i, j]:
+                            depth[n, i, j] = f
+                            sem[n, i, j] = sid
+                            if ti.static(with_rgb):
+                                col = _shade(br, bg, bb, 0.0, 1.0, 0.0, f)
+                                rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
+                                rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
+                                rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+                # Bottom face, seen from below.
+                if y0 > cy:
+                    lo = ti.max(ti.cast(ti.ceil(_row_of((y0 - cy) / f_first, tan_v, H)), ti.i32), 0)
+                    hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_out, tan_v, H)), ti.i32), H - 1)
+                    for i in range(lo, hi + 1):
+                        yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
+                        f = (y0 - cy) / yc
+                        if f < depth[n, i, j]:
+                            depth[n, i, j] = f
+                            sem[n, i, j] = sid
+                            if ti.static(with_rgb):
+                                col = _shade(br, bg, bb, 0.0, -1.0, 0.0, f)
+                                rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
+                                rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
+                                rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+            if hit_full:
+                done = True
+            else:
+                f_enter = f_exit
+                if t_mx < t_mz:
+                    t_mx += t_dx
+                    ix += step_x
+                else:
+                    t_mz += t_dz
+                    iz += step_z
+
+        # --- floor and ceiling colours, depth clipping ------------------------------------
+        roff = imeta[s, 3]
+        rcols = imeta[s, 6]
+        rrows = imeta[s, 7]
+        moff = imeta[s, 8]
+        rx0 = fmeta[s, 4]
+        rz0 = fmeta[s, 5]
+        rres = fmeta[s, 6]
+        for i in range(H):
+            d = depth[n, i, j]
+            m = sem[n, i, j]
+            if m < 0:
+                sem[n, i, j] = 0
+                if ti.static(with_rgb):
+                    hx_ = px + d * dx
+                    hz_ = pz + d * dz
+                    qi = ti.cast(ti.floor((hz_ - rz0) / rres), ti.i32)
+                    qj = ti.cast(ti.floor((hx_ - rx0) / rres), ti.i32)
+                    room = -1
+                    if qi >= 0 and qi < rrows and qj >= 0 and qj < rcols:
+                        room = raster[roff + qi * rcols + qj]
+                    col = ti.Vector([0.0, 0.0, 0.0])
+                    if room >= 0:
+                        q = moff + room
+                        if m == FLOOR_MARK:
+                            tile = mats[q, 6]
+                            parity = (ti.cast(ti.floor(hx_ / tile), ti.i32) + ti.cast(ti.floor(hz_ / tile), ti.i32)) & 1
+                            if parity == 0:
+                                col = _shade(mats[q, 0], mats[q, 1], mats[q, 2], 0.0, 1.0, 0.0, d)
+                            else:
+                                col = _shade(mats[q, 3], mats[q, 4], mats[q, 5], 0.0, 1.0, 0.0, d)
+                        else:
+                            col = _shade(mats[q, 7], mats[q, 8], mats[q, 9], 0.0, -1.0, 0.0, d)
+                    rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
+                    rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
+                    rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+            depth[n, i, j] = ti.min(d, max_depth)

@@ -1,0 +1,276 @@
+"""The renderer front-end: pack scenes for the raycast kernel and render batches of views.
+
+Semantic ids: ``0`` is structure (walls, floor, ceiling); ``k >= 1`` is the instance id of
+``scene.objects[k - 1]``. Depth is z-depth (distance along the optical axis) in metres,
+clipped to ``[0, max_depth]``. Pixel ``(i, j)`` samples the ray through its centre.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from tinav.runtime import init_taichi
+from tinav.scene import Scene
+
+GRID_CELL = 0.5  # metres per cell of the kernel's 2D acceleration grid
+RASTER_RES = 0.1  # metres per cell of the room-index raster used for floor and ceiling colours
+
+
+@dataclass
+class PackedScene:
+    """One scene flattened into the arrays the kernel reads (see ``tinav.kernels.raycast``)."""
+
+    fmeta: np.ndarray
+    imeta: np.ndarray
+    prims: np.ndarray
+    psem: np.ndarray
+    cell_start: np.ndarray
+    cell_items: np.ndarray
+    raster: np.ndarray
+    mats: np.ndarray
+
+
+def pack_scene(scene: Scene) -> PackedScene:
+    """Flatten a scene: primitives, a CSR grid of primitive lists, the room raster, materials."""
+    rows = []
+    sems = []
+    for box, r in zip(scene.walls, scene.wall_rooms, strict=True):
+        rows.append(_prim_row(box, scene.rooms[r].wall, box.y0 <= 0.0 and box.y1 >= scene.ceiling_height))
+        sems.append(0)
+    for obj in scene.objects:
+        for part in obj.parts:
+            rows.append(_prim_row(part, obj.color, False))
+            sems.append(obj.instance_id)
+    prims = np.asarray(rows, dtype=np.float32).reshape(-1, 12)
+    psem = np.asarray(sems, dtype=np.int32)
+
+    # Uniform grid over the house plus a margin; each primitive is listed in every cell its
+    # footprint's bounding box touches.
+    margin = 0.5
+    gx0, gz0 = -margin, -margin
+    ncx = int(math.ceil((scene.width + 2 * margin) / GRID_CELL))
+    ncz = int(math.ceil((scene.depth + 2 * margin) / GRID_CELL))
+    lists: list[list[int]] = [[] for _ in range(ncx * ncz)]
+    all_boxes = list(scene.walls) + [p for o in scene.objects for p in o.parts]
+    for k, box in enumerate(all_boxes):
+        x0, z0, x1, z1 = box.aabb()
+        j0, j1 = int(math.floor((x0 - gx0) / GRID_CELL)), int(math.floor((x1 - gx0) / GRID_CELL))
+        i0, i1 = int(math.floor((z0 - gz0) / GRID_CELL)), int(math.floor((z1 - gz0) / GRID_CELL))
+        for i in range(max(i0, 0), min(i1, ncz - 1) + 1):
+            for j in range(max(j0, 0), min(j1, ncx - 1) + 1):
+                lists[i * ncx + j].append(k)
+    counts = np.array([len(v) for v in lists], dtype=np.int32)
+    cell_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    cell_items = np.array([k for v in lists for k in v], dtype=np.int32)
+
+    # Room raster.
+    rcols = int(math.ceil((scene.width + 2 * margin) / RASTER_RES))
+    rrows = int(math.ceil((scene.depth + 2 * margin) / RASTER_RES))
+    xs = gx0 + (np.arange(rcols) + 0.5) * RASTER_RES
+    zs = gz0 + (np.arange(rrows) + 0.5) * RASTER_RES
+    raster = np.full((rrows, rcols), -1, dtype=np.int32)
+    for room in scene.rooms:
+        x0, z0, x1, z1 = room.rect
+        raster[np.ix_((zs >= z0) & (zs < z1), (xs >= x0) & (xs < x1))] = room.index
+    # Cells at the outer margin take the nearest room, so that floor points a hair outside
+    # the house rectangle (under the exterior walls) still have a colour.
+    from scipy import ndimage
+
+    _, (ii, jj) = ndimage.distance_transform_edt(raster < 0, return_indices=True)
+    raster = raster[ii, jj]
+    mats = np.array([[*r.floor, *r.floor_alt, r.tile, *r.ceiling] for r in scene.rooms], dtype=np.float32)
+
+    fmeta = np.array([gx0, gz0, GRID_CELL, scene.ceiling_height, gx0, gz0, RASTER_RES, 0.0], dtype=np.float32)
+    imeta = np.array([0, 0, 0, 0, ncx, ncz, rcols, rrows, 0], dtype=np.int32)
+    return PackedScene(fmeta, imeta, prims, psem, cell_start, cell_items.reshape(-1), raster.reshape(-1), mats)
+
+
+def _prim_row(box, color, full: bool) -> list[float]:
+    return [box.cx, box.cz, box.hx, box.hz, math.cos(box.yaw), math.sin(box.yaw), box.y0, box.y1, *color, 1.0 if full else 0.0]
+
+
+class Renderer:
+    """Batched RGB, depth and semantic rendering of tinav scenes on the CPU.
+
+    Args:
+        width: image width in pixels.
+        height: image height in pixels.
+        hfov: horizontal field of view in degrees.
+        sensor_height: camera height above the agent's floor position, metres.
+        max_depth: depth is clipped to this, metres.
+        threads: Taichi worker threads (``None``: ``TINAV_THREADS`` or every core).
+
+    Example:
+        >>> r = Renderer(128, 128)
+        >>> out = r.render(scene, [[2.0, 0.0, 3.0]], [0.0])
+        >>> out["rgb"].shape, out["depth"].shape, out["semantic"].shape
+        ((1, 128, 128, 3), (1, 128, 128), (1, 128, 128))
+    """
+
+    def __init__(
+        self,
+        width: int = 256,
+        height: int = 256,
+        hfov: float = 90.0,
+        sensor_height: float = 1.25,
+        max_depth: float = 10.0,
+        threads: int | None = None,
+    ):
+        if width < 1 or height < 1:
+            raise ValueError(f"Renderer: width and height must be >= 1, got {width}x{height}")
+        if not 0.0 < hfov < 180.0:
+            raise ValueError(f"Renderer: hfov must be in (0, 180) degrees, got {hfov}")
+        if max_depth <= 0:
+            raise ValueError(f"Renderer: max_depth must be > 0, got {max_depth}")
+        self.width, self.height = int(width), int(height)
+        self.hfov = float(hfov)
+        self.sensor_height = float(sensor_height)
+        self.max_depth = float(max_depth)
+        self.tan_h = math.tan(math.radians(hfov) / 2)
+        self.tan_v = self.tan_h * self.height / self.width
+        init_taichi(threads)
+        from tinav.kernels import raycast
+
+        self._kernel = raycast.render_columns
+        self._slots: dict[int, int] = {}  # id(scene) -> slot in the packed arrays
+        self._scenes: list[Scene] = []  # keeps registered scenes alive, so ids stay unique
+        self._packed: list[PackedScene] = []
+        self._arrays: tuple[np.ndarray, ...] | None = None
+        self._dummy_rgb = np.zeros((1, 1, 1, 3), dtype=np.uint8)
+
+    # -----------------------------------------------------------------------------------------
+    def _slot(self, scene: Scene) -> int:
+        slot = self._slots.get(id(scene))
+        if slot is None:
+            slot = len(self._scenes)
+            self._slots[id(scene)] = slot
+            self._scenes.append(scene)
+            self._packed.append(pack_scene(scene))
+            self._arrays = None
+        return slot
+
+    def _concatenated(self) -> tuple[np.ndarray, ...]:
+        if self._arrays is None:
+            fmeta, imeta = [], []
+            offs = np.zeros(5, dtype=np.int64)  # prims, cells, items, raster, mats
+            for p in self._packed:
+                im = p.imeta.copy()
+                im[0], im[1], im[2], im[3], im[8] = offs[0], offs[1], offs[2], offs[3], offs[4]
+                fmeta.append(p.fmeta)
+                imeta.append(im)
+                # CSR starts are local to each scene; the kernel adds the cell offset to index
+                # cell_start, so each scene keeps ncells + 1 entries.
+                offs += [len(p.prims), len(p.cell_start), len(p.cell_items), len(p.raster), len(p.mats)]
+            self._arrays = (
+                np.ascontiguousarray(np.stack(fmeta)),
+                np.ascontiguousarray(np.stack(imeta)),
+                np.ascontiguousarray(np.concatenate([p.prims for p in self._packed])),
+                np.ascontiguousarray(np.concatenate([p.psem for p in self._packed])),
+                np.ascontiguousarray(np.concatenate([p.cell_start for p in self._packed])),
+                np.ascontiguousarray(np.concatenate([p.cell_items for p in self._packed]).astype(np.int32)),
+                np.ascontiguousarray(np.concatenate([p.raster for p in self._packed])),
+                np.ascontiguousarray(np.concatenate([p.mats for p in self._packed])),
+            )
+        return self._arrays
+
+    def _prepare(self, scenes, positions, headings) -> tuple[np.ndarray, np.ndarray]:
+        """Validate a batch and return scene slots ``(N,)`` and kernel poses ``(N, 4)``."""
+        pos = np.asarray(positions, dtype=np.float64)
+        if pos.ndim == 1 and pos.shape == (3,):
+            pos = pos[None]
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValueError(f"render: positions must have shape (N, 3), got {pos.shape}")
+        n = len(pos)
+        head = np.asarray(headings, dtype=np.float64)
+        if head.shape not in ((), (n,), (1,)):
+            raise ValueError(f"render: headings must have shape ({n},), got {head.shape}")
+        head = np.broadcast_to(head.reshape(-1) if head.ndim else head, (n,))
+        if isinstance(scenes, Scene):
+            idx = np.full(n, self._slot(scenes), dtype=np.int32)
+        else:
+            if len(scenes) != n:
+                raise ValueError(f"render: got {len(scenes)} scenes for {n} positions")
+            idx = np.array([self._slot(s) for s in scenes], dtype=np.int32)
+        if not np.all(np.isfinite(pos)) or not np.all(np.isfinite(head)):
+            raise ValueError("render: positions and headings must be finite")
+        pose = np.empty((n, 4), dtype=np.float32)
+        pose[:, 0] = pos[:, 0]
+        pose[:, 1] = pos[:, 2]
+        pose[:, 2] = pos[:, 1] + self.sensor_height
+        pose[:, 3] = head
+        return idx, pose
+
+    def render_naive(self, scenes: Scene | Sequence[Scene], positions, headings) -> dict[str, np.ndarray]:
+        """Render with the naive per-pixel kernel (every pixel tests every box): the baseline.
+
+        Same arguments and outputs as :meth:`render`; used by the benchmark.
+        """
+        from tinav.kernels import naive
+
+        idx, pose = self._prepare(scenes, positions, headings)
+        n, h, w = len(pose), self.height, self.width
+        out = {
+            "rgb": np.empty((n, h, w, 3), np.uint8),
+            "depth": np.empty((n, h, w), np.float32),
+            "semantic": np.empty((n, h, w), np.int32),
+        }
+        fmeta, imeta, prims, psem, _, _, raster, mats = self._concatenated()
+        counts = np.array([len(p.prims) for p in self._packed], dtype=np.int32)
+        naive.render_pixels(
+            idx, pose, fmeta, imeta, prims, psem, counts, raster, mats, out["rgb"], out["depth"], out["semantic"],
+            self.tan_h, self.tan_v, self.max_depth,
+        )  # fmt: skip
+        return out
+
+    # -----------------------------------------------------------------------------------------
+    def render(
+        self,
+        scenes: Scene | Sequence[Scene],
+        positions: np.ndarray | Sequence,
+        headings: np.ndarray | Sequence | float,
+        rgb: bool = True,
+        out: dict[str, np.ndarray] | None = None,
+    ) -> dict[str, np.ndarray]:
+        """Render N views in one kernel launch; row ``n`` may be a different house.
+
+        Args:
+            scenes: one scene for every row, or a sequence of N scenes.
+            positions: ``(N, 3)`` agent floor positions ``[x, y, z]``; the camera is
+                ``sensor_height`` above.
+            headings: ``(N,)`` radians; 0 looks along -z, positive turns left.
+            rgb: also shade colours (depth and semantic are always produced).
+            out: optional preallocated ``rgb``/``depth``/``semantic`` arrays to fill.
+
+        Returns:
+            ``rgb`` ``(N, H, W, 3)`` uint8 (absent if ``rgb=False``), ``depth`` ``(N, H, W)``
+            float32 metres, ``semantic`` ``(N, H, W)`` int32 instance ids.
+        """
+        idx, pose = self._prepare(scenes, positions, headings)
+        n = len(pose)
+        h, w = self.height, self.width
+        out = {} if out is None else out
+        depth = out.get("depth")
+        if depth is None or depth.shape != (n, h, w):
+            depth = np.empty((n, h, w), dtype=np.float32)
+        sem = out.get("semantic")
+        if sem is None or sem.shape != (n, h, w):
+            sem = np.empty((n, h, w), dtype=np.int32)
+        color = self._dummy_rgb
+        if rgb:
+            color = out.get("rgb")
+            if color is None or color.shape != (n, h, w, 3):
+                color = np.empty((n, h, w, 3), dtype=np.uint8)
+        if n == 0:
+            result = {"depth": depth, "semantic": sem}
+            if rgb:
+                result["rgb"] = color
+            return result
+        self._kernel(idx, pose, *self._concatenated(), color, depth, sem, self.tan_h, self.tan_v, self.max_depth, bool(rgb))
+        result = {"depth": depth, "semantic": sem}
+        if rgb:
+            result["rgb"] = color
+        return result

@@ -1,0 +1,24 @@
+"""Procedural houses: :func:`generate_scene` and the :class:`Scene` it returns."""
+
+from tinav.scene.categories import CATEGORY_NAMES, NUM_CATEGORIES, ROOM_TYPES
+from tinav.scene.generate import SceneInvariantError, SceneOptions, check_invariants, generate_scene
+from tinav.scene.scene import AGENT_HEIGHT, AGENT_RADIUS, Box, Doorway, NavGrid, Room, Scene, SceneFormatError, SceneObject
+
+__all__ = [
+    "AGENT_HEIGHT",
+    "AGENT_RADIUS",
+    "CATEGORY_NAMES",
+    "NUM_CATEGORIES",
+    "ROOM_TYPES",
+    "Box",
+    "Doorway",
+    "NavGrid",
+    "Room",
+    "Scene",
+    "SceneFormatError",
+    "SceneInvariantError",
+    "SceneObject",
+    "SceneOptions",
+    "check_invariants",
+    "generate_scene",
+]

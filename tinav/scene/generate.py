@@ -1,0 +1,645 @@
+"""Procedural house generation: layout, room types, doorways, walls, furniture, then invariants.
+
+:func:`generate_scene` reads as a template method (as Minigrid's ``_gen_grid``): each step
+below draws only from one seeded generator, and the result is checked by
+:func:`check_invariants` before it is returned, so a bad house never leaves this module.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy import ndimage
+
+from tinav.scene.categories import CATEGORIES, COLORS, DOOR_CATEGORY, MATERIALS, Category
+from tinav.scene.scene import AGENT_RADIUS, Box, Doorway, Room, Scene, SceneObject
+
+WALL_HALF = 0.05  # each room owns a 5 cm half of every wall it touches
+JAMB = 0.06  # door-frame jamb width, each side of the opening
+DOOR_CLEARANCE = 1.0  # furniture keeps this far from a doorway, on both sides
+
+
+class SceneInvariantError(AssertionError):
+    """A generated scene broke an invariant (a bug in the generator, never bad user input)."""
+
+
+@dataclass(frozen=True)
+class SceneOptions:
+    """Options of :func:`generate_scene`.
+
+    Attributes:
+        min_rooms: fewest rooms (at least 3).
+        max_rooms: most rooms (at most 9).
+        room_area: range of the mean room area in square metres.
+        ceiling: range of the ceiling height in metres.
+        door_width: range of the clear doorway width in metres.
+        door_height: clear doorway height in metres.
+        furniture: scales the expected furniture count of every category.
+        hallway_prob: chance of a central hallway when there are 5 rooms or more.
+    """
+
+    min_rooms: int = 3
+    max_rooms: int = 9
+    room_area: tuple[float, float] = (10.0, 18.0)
+    ceiling: tuple[float, float] = (2.6, 3.0)
+    door_width: tuple[float, float] = (0.9, 1.2)
+    door_height: float = 2.1
+    furniture: float = 1.0
+    hallway_prob: float = 0.8
+
+    def __post_init__(self) -> None:
+        """Validate the ranges."""
+        if not 3 <= self.min_rooms <= self.max_rooms <= 9:
+            raise ValueError(f"rooms: need 3 <= min_rooms <= max_rooms <= 9, got {self.min_rooms}..{self.max_rooms}")
+        if self.furniture < 0:
+            raise ValueError(f"furniture: must be >= 0, got {self.furniture}")
+
+
+def generate_scene(seed: int, **options) -> Scene:
+    """Generate the house of ``seed``; the same seed and options give the same house.
+
+    Args:
+        seed: any non-negative integer.
+        **options: fields of :class:`SceneOptions`.
+
+    Returns:
+        The scene, after its invariants were checked.
+    """
+    known = {f.name for f in fields(SceneOptions)}
+    unknown = set(options) - known
+    if unknown:
+        raise TypeError(f"generate_scene: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
+    scene = _HouseBuilder(int(seed), SceneOptions(**options)).build()
+    check_invariants(scene)
+    return scene
+
+
+# =============================================================================================
+# The builder
+# =============================================================================================
+class _HouseBuilder:
+    def __init__(self, seed: int, opts: SceneOptions):
+        self.seed = seed
+        self.opts = opts
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, 0x7A1]))
+
+    def build(self) -> Scene:
+        # A layout with too few rooms, or whose rooms cannot all be joined, is drawn again.
+        for _ in range(50):
+            rects, hallway = self._layout()
+            if len(rects) < self.opts.min_rooms:
+                continue
+            types = self._room_types(rects, hallway)
+            rooms = [self._room(i, t, r) for i, (t, r) in enumerate(zip(types, rects, strict=True))]
+            doorways = self._doorways(rooms)
+            if _connected(len(rooms), doorways):
+                break
+        walls, wall_rooms = self._walls(rooms, doorways)
+        self.ceiling = float(self.rng.uniform(*self.opts.ceiling))
+        walls = [Box(b.cx, b.cz, b.hx, b.hz, 0.0, b.y0, self.ceiling if b.y1 < 0 else b.y1) for b in walls]
+        objects = self._doors(doorways)
+        objects = self._furnish(rooms, doorways, walls, objects)
+        objects = [SceneObject(i + 1, o.category, o.room, o.box, o.parts, o.color, o.color_name) for i, o in enumerate(objects)]
+        return Scene(self.seed, self.width, self.depth, self.ceiling, rooms, doorways, walls, wall_rooms, objects)
+
+    # -----------------------------------------------------------------------------------------
+    # 1. Layout: rooms tile the house rectangle.
+    # -----------------------------------------------------------------------------------------
+    def _layout(self) -> tuple[list[tuple[float, float, float, float]], int]:
+        rng, o = self.rng, self.opts
+        n = int(rng.integers(o.min_rooms, o.max_rooms + 1))
+        area = n * rng.uniform(*o.room_area)
+        aspect = rng.uniform(1.1, 1.7)
+        w, d = round(math.sqrt(area * aspect), 3), round(math.sqrt(area / aspect), 3)
+        hallway = -1
+        if n >= 5 and rng.random() < o.hallway_prob:
+            d = max(d, 6.8)
+            hw = rng.uniform(1.3, 1.7)
+            zh = rng.uniform(2.6, d - hw - 2.6)
+            south = (0.0, 0.0, w, zh)
+            north = (0.0, zh + hw, w, d)
+            n_south = int(round((n - 1) * zh / (d - hw)))
+            n_south = min(max(n_south, 1), n - 2)
+            rects = self._strip(south, n_south) + self._strip(north, n - 1 - n_south)
+            rects.append((0.0, zh, w, zh + hw))
+            hallway = len(rects) - 1
+        else:
+            rects = self._bsp([(0.0, 0.0, w, d)], n)
+        self.width, self.depth = w, d
+        return [tuple(round(v, 4) for v in r) for r in rects], hallway
+
+    def _strip(self, rect, k: int) -> list:
+        """Cut a strip next to the hallway into ``k`` rooms, each touching the hallway."""
+        x0, z0, x1, z1 = rect
+        k = min(k, max(int((x1 - x0) / 2.4), 1))
+        if k <= 1:
+            return [rect]
+        cuts = np.sort(self.rng.dirichlet(np.full(k, 4.0)).cumsum()[:-1])
+        xs = [x0, *(x0 + c * (x1 - x0) for c in cuts), x1]
+        # Keep every room at least 2.2 m wide.
+        for i in range(1, len(xs) - 1):
+            xs[i] = min(max(xs[i], xs[i - 1] + 2.2), x1 - 2.2 * (len(xs) - 1 - i))
+        return [(xs[i], z0, xs[i + 1], z1) for i in range(k)]
+
+    def _bsp(self, rects: list, n: int) -> list:
+        rng = self.rng
+        while len(rects) < n:
+            areas = np.array([(r[2] - r[0]) * (r[3] - r[1]) for r in rects])
+            order = np.argsort(-areas)
+            for idx in order:
+                x0, z0, x1, z1 = rects[idx]
+                along_x = (x1 - x0) >= (z1 - z0)
+                length = (x1 - x0) if along_x else (z1 - z0)
+                if length < 4.6:
+                    continue
+                t = rng.uniform(max(0.35, 2.3 / length), min(0.65, 1 - 2.3 / length))
+                rects.pop(idx)
+                if along_x:
+                    xm = x0 + t * (x1 - x0)
+                    rects += [(x0, z0, xm, z1), (xm, z0, x1, z1)]
+                else:
+                    zm = z0 + t * (z1 - z0)
+                    rects += [(x0, z0, x1, zm), (x0, zm, x1, z1)]
+                break
+            else:
+                break  # nothing can be split further
+        return rects
+
+    # -----------------------------------------------------------------------------------------
+    # 2. Room types: big rooms get public types, small rooms private ones.
+    # -----------------------------------------------------------------------------------------
+    _SIZE_RANK = {
+        "living room": 6.0,
+        "family room": 5.0,
+        "dining room": 4.5,
+        "kitchen": 4.0,
+        "bedroom": 3.5,
+        "office": 3.0,
+        "laundry room": 2.0,
+        "bathroom": 1.8,
+        "closet": 1.0,
+    }
+    _EXTRA = {"bedroom": 3.0, "bathroom": 1.2, "dining room": 1.5, "office": 1.5, "laundry room": 1.0, "closet": 1.0, "family room": 0.8}
+
+    def _room_types(self, rects, hallway: int) -> list[str]:
+        rng = self.rng
+        idx = [i for i in range(len(rects)) if i != hallway]
+        types = ["living room", "kitchen", "bedroom", "bathroom"][: len(idx)]
+        names, weights = zip(*self._EXTRA.items(), strict=True)
+        p = np.array(weights) / sum(weights)
+        while len(types) < len(idx):
+            types.append(names[rng.choice(len(names), p=p)])
+        ranked = sorted(types, key=lambda t: -(self._SIZE_RANK[t] + rng.normal(0, 0.6)))
+        by_area = sorted(idx, key=lambda i: -((rects[i][2] - rects[i][0]) * (rects[i][3] - rects[i][1])))
+        out = ["hallway"] * len(rects)
+        for i, t in zip(by_area, ranked, strict=True):
+            out[i] = t
+        return out
+
+    def _room(self, index: int, rtype: str, rect) -> Room:
+        m = MATERIALS[rtype]
+
+        def jitter(c):
+            return tuple(int(v) for v in np.clip(np.array(c) + self.rng.integers(-12, 13, 3), 0, 255))
+
+        return Room(index, rtype, rect, jitter(m.floor), jitter(m.floor_alt), m.tile, jitter(m.wall), jitter(m.ceiling))
+
+    # -----------------------------------------------------------------------------------------
+    # 3. Doorways: a random spanning tree of the adjacency graph, plus a few loops.
+    # -----------------------------------------------------------------------------------------
+    def _doorways(self, rooms: list[Room]) -> list[Doorway]:
+        rng, o = self.rng, self.opts
+        edges = []
+        for a in rooms:
+            for b in rooms:
+                if b.index <= a.index:
+                    continue
+                shared = _shared_edge(a.rect, b.rect)
+                if shared is not None and shared[3] - shared[2] >= o.door_width[0] + 2 * JAMB + 0.6:
+                    edges.append((a.index, b.index, shared))
+        private = {"bathroom", "closet", "laundry room"}
+
+        def priority(e):
+            ta, tb = rooms[e[0]].type, rooms[e[1]].type
+            score = rng.random()
+            score -= 1.0 if "hallway" in (ta, tb) else 0.0
+            score += 1.0 if ta in private and tb in private else 0.0
+            return score
+
+        edges.sort(key=priority)
+        parent = list(range(len(rooms)))
+
+        def find(i):
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        chosen = []
+        for e in edges:
+            ra, rb = find(e[0]), find(e[1])
+            if ra != rb:
+                parent[ra] = rb
+                chosen.append(e)
+            elif rooms[e[0]].type not in private and rooms[e[1]].type not in private and rng.random() < 0.2:
+                chosen.append(e)
+        doorways = []
+        for a, b, (axis, line, s0, s1) in chosen:
+            width = float(min(rng.uniform(*o.door_width), s1 - s0 - 2 * JAMB - 0.6))
+            half_gap = width / 2 + JAMB
+            c = float(rng.uniform(s0 + 0.3 + half_gap, s1 - 0.3 - half_gap))
+            center = (c, line) if axis == "x" else (line, c)
+            doorways.append(Doorway((a, b), (round(center[0], 4), round(center[1], 4)), axis, round(width, 4), o.door_height))
+        return doorways
+
+    # -----------------------------------------------------------------------------------------
+    # 4. Walls: every room owns the inner half of each of its four walls, cut at doorways.
+    # -----------------------------------------------------------------------------------------
+    def _walls(self, rooms: list[Room], doorways: list[Doorway]) -> tuple[list[Box], list[int]]:
+        walls, owners = [], []
+        for room in rooms:
+            x0, z0, x1, z1 = room.rect
+            # (axis, wall line, start, end, inward sign)
+            edges = [("x", z0, x0, x1, 1), ("x", z1, x0, x1, -1), ("z", x0, z0, z1, 1), ("z", x1, z0, z1, -1)]
+            for axis, line, s0, s1, sign in edges:
+                gaps = sorted(
+                    (d.center[0] if axis == "x" else d.center[1], d.width / 2 + JAMB, d.height)
+                    for d in doorways
+                    if room.index in d.rooms and d.axis == axis and abs((d.center[1] if axis == "x" else d.center[0]) - line) < 1e-6
+                )
+                start = s0
+                pieces = []
+                for c, hg, height in gaps:
+                    pieces.append((start, c - hg, 0.0, -1.0))  # -1: full height, set with the ceiling
+                    pieces.append((c - hg, c + hg, height, -1.0))  # lintel above the opening
+                    start = c + hg
+                pieces.append((start, s1, 0.0, -1.0))
+                mid = line + sign * WALL_HALF / 2
+                for a, b, y0, y1 in pieces:
+                    if b - a <= 1e-6:
+                        continue
+                    if axis == "x":
+                        walls.append(Box((a + b) / 2, mid, (b - a) / 2, WALL_HALF / 2, 0.0, y0, y1))
+                    else:
+                        walls.append(Box(mid, (a + b) / 2, WALL_HALF / 2, (b - a) / 2, 0.0, y0, y1))
+                    owners.append(room.index)
+        return walls, owners
+
+    # -----------------------------------------------------------------------------------------
+    # 5. Door frames: an object of category "door" in every doorway, so instructions and the
+    #    ERG can name doors.
+    # -----------------------------------------------------------------------------------------
+    def _doors(self, doorways: list[Doorway]) -> list[SceneObject]:
+        cat = CATEGORIES[[c.name for c in CATEGORIES].index(DOOR_CATEGORY)]
+        out = []
+        for d in doorways:
+            color_name = str(self.rng.choice(cat.colors))
+            hw, depth = d.width / 2 + JAMB, 2 * WALL_HALF + 0.04
+            local = [
+                (-(hw - JAMB / 2), 0.0, JAMB / 2, depth / 2, 0.0, d.height),
+                (hw - JAMB / 2, 0.0, JAMB / 2, depth / 2, 0.0, d.height),
+                (0.0, 0.0, hw, depth / 2, d.height, d.height + 0.08),
+            ]
+            yaw = 0.0 if d.axis == "x" else math.pi / 2
+            parts = tuple(_place_local(d.center[0], d.center[1], yaw, lb) for lb in local)
+            box = _place_local(d.center[0], d.center[1], yaw, (0.0, 0.0, hw, depth / 2, 0.0, d.height + 0.08))
+            out.append(SceneObject(0, DOOR_CATEGORY, d.rooms[0], box, parts, self._color(color_name), color_name))
+        return out
+
+    # -----------------------------------------------------------------------------------------
+    # 6. Furniture by room-type rules, rejecting overlaps, blocked doorways and broken paths.
+    # -----------------------------------------------------------------------------------------
+    def _furnish(self, rooms, doorways, walls, objects) -> list[SceneObject]:
+        rng = self.rng
+        for room in rooms:
+            wanted: list[Category] = []
+            for cat in CATEGORIES:
+                lam = cat.rooms.get(room.type, 0.0) * self.opts.furniture
+                count = int(lam) + int(rng.random() < lam - int(lam))
+                wanted += [cat] * count
+            # Big things first, so that a bed finds its wall before the nightstands do.
+            wanted.sort(key=lambda c: -(c.size[0][1] * c.size[1][1]))
+            room_doors = [d for d in doorways if room.index in d.rooms]
+            checker = _PathChecker(self, room, room_doors, walls, objects)
+            for cat in wanted:
+                for _ in range(12):
+                    obj = self._propose(cat, room, room_doors, objects)
+                    if obj is None:
+                        continue
+                    if not _is_obstacle_object(obj) or checker.still_connected(obj):
+                        objects.append(obj)
+                        if _is_obstacle_object(obj):
+                            checker.add(obj)
+                        break
+        return objects
+
+    def _color(self, name: str) -> tuple[int, int, int]:
+        base = np.array(COLORS[name])
+        return tuple(int(v) for v in np.clip(base + self.rng.integers(-10, 11, 3), 0, 255))
+
+    def _propose(self, cat: Category, room: Room, doors: list[Doorway], objects: list[SceneObject]) -> SceneObject | None:
+        rng = self.rng
+        x0, z0, x1, z1 = room.rect
+        ix0, iz0, ix1, iz1 = x0 + WALL_HALF, z0 + WALL_HALF, x1 - WALL_HALF, z1 - WALL_HALF
+        (wl, wh), (dl, dh), (hl, hh) = cat.size
+        w, d, h = rng.uniform(wl, wh), rng.uniform(dl, dh), rng.uniform(hl, hh)
+        y0 = 0.0
+        if cat.placement in ("wall", "mounted"):
+            # A wall, chosen by length: (yaw that puts the back to it, centre of that wall line).
+            sides = [
+                (0.0, "x", iz1, ix0, ix1),  # back to +z
+                (math.pi, "x", iz0, ix0, ix1),  # back to -z
+                (math.pi / 2, "z", ix1, iz0, iz1),  # back to +x
+                (-math.pi / 2, "z", ix0, iz0, iz1),  # back to -x
+            ]
+            lengths = np.array([s[4] - s[3] for s in sides])
+            yaw, axis, line, s0, s1 = sides[rng.choice(4, p=lengths / lengths.sum())]
+            if s1 - s0 < w + 0.02:
+                return None
+            u = rng.uniform(s0 + w / 2 + 0.01, s1 - w / 2 - 0.01)
+            back = 1.0 if yaw in (0.0, math.pi / 2) else -1.0
+            off = line - back * (d / 2 + 0.005)
+            cx, cz = (u, off) if axis == "x" else (off, u)
+            if cat.placement == "mounted":
+                y0 = rng.uniform(*cat.elevation)
+                if y0 + h > self.ceiling - 0.05:
+                    return None
+        elif cat.placement == "ceiling":
+            cx, cz = rng.uniform(ix0 + w / 2, ix1 - w / 2), rng.uniform(iz0 + d / 2, iz1 - d / 2)
+            cx = 0.5 * cx + 0.5 * (ix0 + ix1) / 2
+            cz = 0.5 * cz + 0.5 * (iz0 + iz1) / 2
+            yaw = 0.0
+            y0 = self.ceiling - h
+        else:
+            margin = 0.3 if cat.placement == "free" else 0.1
+            if ix1 - ix0 < w + 2 * margin or iz1 - iz0 < w + 2 * margin:
+                return None
+            cx, cz = rng.uniform(ix0 + margin + w / 2, ix1 - margin - w / 2), rng.uniform(iz0 + margin + w / 2, iz1 - margin - w / 2)
+            if cat.placement in ("center", "flat"):
+                cx = 0.4 * cx + 0.6 * (ix0 + ix1) / 2
+                cz = 0.4 * cz + 0.6 * (iz0 + iz1) / 2
+                long_x = (ix1 - ix0) >= (iz1 - iz0)
+                yaw = (0.0 if long_x else math.pi / 2) + rng.normal(0, 0.05)
+            elif rng.random() < 0.5:
+                yaw = rng.integers(4) * math.pi / 2 + rng.normal(0, 0.2)
+            else:
+                yaw = rng.uniform(-math.pi, math.pi)
+        yaw = float(yaw)
+        parts = tuple(_place_local(cx, cz, yaw, lb) for lb in _shape_parts(cat.shape, w, d, h, y0))
+        box = Box(float(cx), float(cz), w / 2, d / 2, yaw, y0, y0 + h)
+        # Inside the room's inner rectangle.
+        corners = box.corners()
+        if corners[:, 0].min() < ix0 - 1e-6 or corners[:, 0].max() > ix1 + 1e-6:
+            return None
+        if corners[:, 1].min() < iz0 - 1e-6 or corners[:, 1].max() > iz1 + 1e-6:
+            return None
+        flat = cat.placement == "flat"
+        if box.is_obstacle() and not flat:
+            # Clear of every doorway, and of every doorway opening's wall stretch when mounted.
+            for door in doors:
+                if _boxes_overlap(box, door.clearance(DOOR_CLEARANCE), gap=0.0):
+                    return None
+        for other in objects:
+            if flat != (_category_placement(other.category) == "flat"):
+                continue  # rugs lie under furniture
+            if _boxes_overlap(box, other.box, gap=0.03):
+                return None
+        color_name = str(rng.choice(cat.colors))
+        return SceneObject(0, cat.name, room.index, box, parts, self._color(color_name), color_name)
+
+
+def _category_placement(name: str) -> str:
+    return CATEGORIES[[c.name for c in CATEGORIES].index(name)].placement if name != DOOR_CATEGORY else "wall"
+
+
+def _is_obstacle_object(obj: SceneObject) -> bool:
+    return any(p.is_obstacle() for p in obj.parts)
+
+
+def _connected(n_rooms: int, doorways: list[Doorway]) -> bool:
+    adj = {i: set() for i in range(n_rooms)}
+    for d in doorways:
+        adj[d.rooms[0]].add(d.rooms[1])
+        adj[d.rooms[1]].add(d.rooms[0])
+    seen, stack = {0}, [0]
+    while stack:
+        for nb in adj[stack.pop()] - seen:
+            seen.add(nb)
+            stack.append(nb)
+    return len(seen) == n_rooms
+
+
+# =============================================================================================
+# Geometry helpers
+# =============================================================================================
+def _shared_edge(a, b):
+    """Return ``(axis, line, start, end)`` of the wall two rectangles share, or None."""
+    ax0, az0, ax1, az1 = a
+    bx0, bz0, bx1, bz1 = b
+    for line_a, line_b, axis in ((az1, bz0, "x"), (az0, bz1, "x")):
+        if abs(line_a - line_b) < 1e-6:
+            s0, s1 = max(ax0, bx0), min(ax1, bx1)
+            if s1 > s0:
+                return axis, line_a, s0, s1
+    for line_a, line_b, axis in ((ax1, bx0, "z"), (ax0, bx1, "z")):
+        if abs(line_a - line_b) < 1e-6:
+            s0, s1 = max(az0, bz0), min(az1, bz1)
+            if s1 > s0:
+                return axis, line_a, s0, s1
+    return None
+
+
+def _place_local(cx: float, cz: float, yaw: float, lb) -> Box:
+    """Turn a local part ``(lx, lz, hx, hz, y0, y1)`` into a world box of an object at ``(cx, cz, yaw)``."""
+    lx, lz, hx, hz, y0, y1 = lb
+    c, s = math.cos(yaw), math.sin(yaw)
+    return Box(float(cx + c * lx + s * lz), float(cz - s * lx + c * lz), float(hx), float(hz), float(yaw), float(y0), float(y1))
+
+
+def _shape_parts(shape: str, w: float, d: float, h: float, y0: float) -> list[tuple]:
+    """Local parts ``(lx, lz, hx, hz, y0, y1)`` of an object, width along x, back at +z."""
+    hw, hd = w / 2, d / 2
+    if shape == "table":
+        t = 0.04
+        leg = 0.025
+        parts = [(0.0, 0.0, hw, hd, y0 + h - t, y0 + h)]
+        for sx in (-1, 1):
+            for sz in (-1, 1):
+                parts.append((sx * (hw - 0.06), sz * (hd - 0.06), leg, leg, y0, y0 + h - t))
+        return parts
+    if shape == "bed":
+        return [(0.0, -0.04, hw, hd - 0.04, y0, y0 + h), (0.0, hd - 0.04, hw, 0.04, y0, y0 + h + 0.5)]
+    if shape == "chair":
+        seat = min(0.46, h * 0.5)
+        leg = 0.02
+        parts = [(0.0, 0.0, hw, hd, seat - 0.05, seat), (0.0, hd - 0.03, hw, 0.03, seat, y0 + h)]
+        for sx in (-1, 1):
+            for sz in (-1, 1):
+                parts.append((sx * (hw - 0.03), sz * (hd - 0.03), leg, leg, y0, seat - 0.05))
+        return parts
+    if shape == "shelf":
+        side = 0.02
+        parts = [(-(hw - side), 0.0, side, hd, y0, y0 + h), (hw - side, 0.0, side, hd, y0, y0 + h), (0.0, hd - 0.01, hw, 0.01, y0, y0 + h)]
+        for k in range(4):
+            yb = y0 + 0.02 + k * (h - 0.04) / 3
+            parts.append((0.0, 0.0, hw - 2 * side, hd - 0.01, yb, yb + 0.03))
+        return parts
+    if shape == "sofa":
+        seat = 0.45
+        arm = 0.12
+        return [
+            (0.0, -0.1, hw - arm, hd - 0.1, y0, y0 + seat),
+            (0.0, hd - 0.1, hw, 0.1, y0, y0 + h),
+            (-(hw - arm / 2), -0.1, arm / 2, hd - 0.1, y0, y0 + seat + 0.18),
+            (hw - arm / 2, -0.1, arm / 2, hd - 0.1, y0, y0 + seat + 0.18),
+        ]
+    return [(0.0, 0.0, hw, hd, y0, y0 + h)]
+
+
+def _boxes_overlap(a: Box, b: Box, gap: float = 0.0) -> bool:
+    """Return whether two boxes intersect in 3D, footprints grown by ``gap`` (separating axes)."""
+    if a.y1 <= b.y0 or b.y1 <= a.y0:
+        return False
+    pa, pb = a.corners(), b.corners()
+    for poly in (pa, pb):
+        for k in range(2):
+            edge = poly[k + 1] - poly[k]
+            axis = np.array([-edge[1], edge[0]]) / (np.hypot(*edge) + 1e-12)
+            ra, rb = pa @ axis, pb @ axis
+            if ra.max() + gap <= rb.min() or rb.max() + gap <= ra.min():
+                return False
+    return True
+
+
+class _PathChecker:
+    """Keeps a room's doorways connected to each other while furniture is added."""
+
+    RES = 0.05
+
+    def __init__(self, builder: _HouseBuilder, room: Room, doors: list[Doorway], walls: list[Box], objects: list[SceneObject]):
+        x0, z0, x1, z1 = room.rect
+        self.origin = (x0 - 0.6, z0 - 0.6)
+        self.cols = int(math.ceil((x1 - x0 + 1.2) / self.RES))
+        self.rows = int(math.ceil((z1 - z0 + 1.2) / self.RES))
+        self.xs = self.origin[0] + (np.arange(self.cols) + 0.5) * self.RES
+        self.zs = self.origin[1] + (np.arange(self.rows) + 0.5) * self.RES
+        self.occ = np.zeros((self.rows, self.cols), dtype=bool)
+        # Outside the room, only the doorway passages are open.
+        inside = np.zeros_like(self.occ)
+        inside[np.ix_((self.zs > z0) & (self.zs < z1), (self.xs > x0) & (self.xs < x1))] = True
+        self.occ |= ~inside
+        for d in doors:
+            self._rasterise(d.clearance(0.6), value=False)
+        for w in walls:
+            if w.is_obstacle():
+                self._rasterise(w)
+        for o in objects:
+            for p in o.parts:
+                if p.is_obstacle():
+                    self._rasterise(p)
+        self.targets = []
+        for d in doors:
+            for sign in (-1, 1):
+                off = (0.0, sign * 0.45) if d.axis == "x" else (sign * 0.45, 0.0)
+                px, pz = d.center[0] + off[0], d.center[1] + off[1]
+                if x0 < px < x1 and z0 < pz < z1:
+                    self.targets.append((int((pz - self.origin[1]) / self.RES), int((px - self.origin[0]) / self.RES)))
+        self.center = room.center
+
+    def _rasterise(self, box: Box, value: bool = True, occ: np.ndarray | None = None) -> None:
+        occ = self.occ if occ is None else occ
+        bx0, bz0, bx1, bz1 = box.aabb()
+        j0, j1 = max(int((bx0 - self.origin[0]) / self.RES) - 1, 0), min(int((bx1 - self.origin[0]) / self.RES) + 2, self.cols)
+        i0, i1 = max(int((bz0 - self.origin[1]) / self.RES) - 1, 0), min(int((bz1 - self.origin[1]) / self.RES) + 2, self.rows)
+        if j0 >= j1 or i0 >= i1:
+            return
+        gx, gz = np.meshgrid(self.xs[j0:j1], self.zs[i0:i1])
+        mask = box.contains(gx, gz)
+        if value:
+            occ[i0:i1, j0:j1] |= mask
+        else:
+            occ[i0:i1, j0:j1] &= ~mask
+
+    def add(self, obj: SceneObject) -> None:
+        for p in obj.parts:
+            if p.is_obstacle():
+                self._rasterise(p)
+
+    def still_connected(self, obj: SceneObject) -> bool:
+        occ = self.occ.copy()
+        for p in obj.parts:
+            if p.is_obstacle():
+                self._rasterise(p, occ=occ)
+        # Erode by the agent radius with a margin, so that a real agent passes easily.
+        free = ndimage.distance_transform_edt(~occ) * self.RES > AGENT_RADIUS + 0.1
+        labels, _ = ndimage.label(free)
+        ids = {labels[i, j] for i, j in self.targets}
+        if 0 in ids or len(ids) > 1:
+            return False
+        # The room keeps at least half of its free floor reachable from its doorways.
+        main = labels == next(iter(ids)) if ids else labels == np.bincount(labels.ravel())[1:].argmax() + 1
+        return main.sum() >= 0.5 * free.sum() and main.any()
+
+
+# =============================================================================================
+# Invariants
+# =============================================================================================
+def check_invariants(scene: Scene) -> None:
+    """Assert what every generated house guarantees.
+
+    - 3 to 9 rooms tile the house rectangle without overlap;
+    - the doorways connect every room;
+    - no furniture obstacle stands in a doorway's clearance;
+    - every doorway and every room is reachable on the navigability grid from every other;
+    - instance ids run 1..K and every object lies in its room.
+
+    Raises:
+        SceneInvariantError: naming the broken invariant.
+    """
+
+    def require(ok: bool, what: str) -> None:
+        if not ok:
+            raise SceneInvariantError(f"scene {scene.scene_id}: {what}")
+
+    require(3 <= len(scene.rooms) <= 9, f"{len(scene.rooms)} rooms, expected 3..9")
+    total = sum(r.area for r in scene.rooms)
+    require(abs(total - scene.width * scene.depth) < 1e-3, "rooms do not tile the house")
+    for a in scene.rooms:
+        for b in scene.rooms:
+            if a.index < b.index:
+                ox = min(a.rect[2], b.rect[2]) - max(a.rect[0], b.rect[0])
+                oz = min(a.rect[3], b.rect[3]) - max(a.rect[1], b.rect[1])
+                require(ox <= 1e-6 or oz <= 1e-6, f"rooms {a.index} and {b.index} overlap")
+    require(_connected(len(scene.rooms), scene.doorways), "the doorways do not connect every room")
+    # Doorways are clear of furniture.
+    for k, d in enumerate(scene.doorways):
+        clear = d.clearance(DOOR_CLEARANCE)
+        for obj in scene.objects:
+            if obj.category == DOOR_CATEGORY or _category_placement(obj.category) == "flat":
+                continue
+            for p in obj.parts:
+                require(not (p.is_obstacle() and _boxes_overlap(p, clear)), f"{obj.category} #{obj.instance_id} blocks doorway {k}")
+    # Everything is reachable for the agent.
+    grid = scene.navigability()
+    labels, _ = ndimage.label(grid.free)
+    comp = set()
+    for k, d in enumerate(scene.doorways):
+        for sign in (-1, 1):
+            off = (0.0, sign * 0.45) if d.axis == "x" else (sign * 0.45, 0.0)
+            i, j = grid.cell_of(d.center[0] + off[0], d.center[1] + off[1])
+            require(bool(grid.free[i, j]), f"doorway {k} is not navigable")
+            comp.add(int(labels[i, j]))
+    require(len(comp) == 1, "doorways are not all connected for the agent")
+    main = labels == next(iter(comp))
+    for r in scene.rooms:
+        x0, z0, x1, z1 = r.rect
+        i0, j0 = grid.cell_of(x0, z0)
+        i1, j1 = grid.cell_of(x1, z1)
+        require(bool(main[i0 : i1 + 1, j0 : j1 + 1].any()), f"room {r.index} ({r.type}) is not reachable")
+    for k, obj in enumerate(scene.objects):
+        require(obj.instance_id == k + 1, f"object {k} has instance id {obj.instance_id}")
+        x0, z0, x1, z1 = scene.rooms[obj.room].rect
+        cx, cz = obj.box.cx, obj.box.cz
+        require(x0 - 0.2 <= cx <= x1 + 0.2 and z0 - 0.2 <= cz <= z1 + 0.2, f"object {k} lies outside its room")

@@ -1,0 +1,72 @@
+"""Top-down maps of a house: floors, walls, furniture, room names, and optional paths."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from tinav.scene import Scene
+
+
+def topdown_map(
+    scene: Scene,
+    pixels_per_meter: float = 40.0,
+    paths: list[tuple[np.ndarray, tuple[int, int, int]]] | None = None,
+    points: list[tuple[np.ndarray, tuple[int, int, int], float]] | None = None,
+    agent: tuple[np.ndarray, float] | None = None,
+    labels: bool = True,
+) -> np.ndarray:
+    """Draw the house seen from above, ``-z`` up and ``+x`` right.
+
+    Args:
+        scene: the house.
+        pixels_per_meter: scale.
+        paths: polylines ``((n, 3) positions, rgb colour)``, drawn in order.
+        points: discs ``(position (3,), rgb colour, radius in metres)``, e.g. the goal radius.
+        agent: ``(position (3,), heading)``, drawn as an arrow.
+        labels: write the room names.
+
+    Returns:
+        ``(H, W, 3)`` uint8 RGB image.
+    """
+    s = pixels_per_meter
+    pad = 0.3
+    w, h = int((scene.width + 2 * pad) * s), int((scene.depth + 2 * pad) * s)
+    img = np.full((h, w, 3), 40, np.uint8)
+
+    def px(x: float, z: float) -> tuple[int, int]:
+        return int(round((x + pad) * s)), int(round((z + pad) * s))
+
+    def poly(box) -> np.ndarray:
+        return np.array([px(x, z) for x, z in box.corners()], np.int32)
+
+    for room in scene.rooms:
+        x0, z0, x1, z1 = room.rect
+        cv2.rectangle(img, px(x0, z0), px(x1, z1), room.floor, -1)
+    for obj in sorted(scene.objects, key=lambda o: o.box.y1):
+        for part in obj.parts:
+            cv2.fillPoly(img, [poly(part)], obj.color)
+            cv2.polylines(img, [poly(part)], True, (20, 20, 20), 1)
+    for wall in scene.walls:
+        if wall.y0 <= 0.0:
+            cv2.fillPoly(img, [poly(wall)], (15, 15, 15))
+    if labels:
+        for room in scene.rooms:
+            cx, cz = room.center
+            (tw, th), _ = cv2.getTextSize(room.type, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
+            x, y = px(cx, cz)
+            cv2.putText(img, room.type, (x - tw // 2, y + th // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 2, cv2.LINE_AA)
+            cv2.putText(img, room.type, (x - tw // 2, y + th // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    for pos, color, radius in points or []:
+        cv2.circle(img, px(pos[0], pos[2]), max(int(radius * s), 2), color, 2, cv2.LINE_AA)
+    for path, color in paths or []:
+        path = np.asarray(path)
+        if len(path) >= 2:
+            pts = np.array([px(p[0], p[2]) for p in path], np.int32)
+            cv2.polylines(img, [pts], False, color, 2, cv2.LINE_AA)
+    if agent is not None:
+        pos, heading = agent
+        tip = (pos[0] - 0.35 * np.sin(heading), pos[2] - 0.35 * np.cos(heading))
+        cv2.circle(img, px(pos[0], pos[2]), max(int(0.12 * s), 3), (255, 60, 60), -1, cv2.LINE_AA)
+        cv2.arrowedLine(img, px(pos[0], pos[2]), px(*tip), (255, 60, 60), 2, cv2.LINE_AA, tipLength=0.4)
+    return img

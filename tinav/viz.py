@@ -1,0 +1,23 @@
+"""Colour maps for sensor images: depth and semantic ids as RGB."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def depth_to_rgb(depth: np.ndarray, max_depth: float = 10.0) -> np.ndarray:
+    """Colour-map a ``(H, W)`` depth image in metres (near is bright) to ``(H, W, 3)`` uint8."""
+    d = np.clip(depth / max_depth, 0.0, 1.0)
+    gray = (255 * (1.0 - d)).astype(np.uint8)
+    return cv2.applyColorMap(gray, cv2.COLORMAP_INFERNO)[:, :, ::-1].copy()
+
+
+def semantic_to_rgb(semantic: np.ndarray) -> np.ndarray:
+    """Give each instance id a stable pseudo-random colour; id 0 (structure) is dark grey."""
+    ids = semantic.astype(np.int64)
+    h = (ids * 2654435761) & 0xFFFFFF
+    rgb = np.stack([(h >> 16) & 255, (h >> 8) & 255, h & 255], axis=-1).astype(np.uint8)
+    rgb = (rgb // 2 + 96).astype(np.uint8)
+    rgb[ids == 0] = (48, 48, 48)
+    return rgb
