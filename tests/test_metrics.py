@@ -161,9 +161,7 @@ def test_ndtw_hand_value():
     # exp(-1 / (2 * 3)).
     assert ndtw(xs(0, 1, 2), xs(0, 2)) == pytest.approx(math.exp(-1.0 / 6.0))
     # The threshold is a parameter: exp(-1 / (2 * 1)).
-    assert ndtw(xs(0, 1, 2), xs(0, 2), success_distance=1.0) == pytest.approx(
-        math.exp(-0.5)
-    )
+    assert ndtw(xs(0, 1, 2), xs(0, 2), success_distance=1.0) == pytest.approx(math.exp(-0.5))
 
 
 def test_ndtw_dedups_consecutive_repeats():

@@ -1,1 +1,3 @@
-"""tinav."""
+"""tinav: a GPU-free simulator for Vision-and-Language Navigation in Continuous Environments."""
+
+__version__ = "0.1.0"

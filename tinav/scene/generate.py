@@ -115,8 +115,8 @@ class _HouseBuilder:
         w, d = round(math.sqrt(area * aspect), 3), round(math.sqrt(area / aspect), 3)
         hallway = -1
         if n >= 5 and rng.random() < o.hallway_prob:
-            d = max(d, 6.8)
             hw = rng.uniform(1.3, 1.7)
+            d = max(d, round(hw + 5.4, 3))
             zh = rng.uniform(2.6, d - hw - 2.6)
             south = (0.0, 0.0, w, zh)
             north = (0.0, zh + hw, w, d)

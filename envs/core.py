@@ -1,0 +1,253 @@
+"""The batched simulation core shared by the single and the vector environments.
+
+A :class:`BatchCore` holds N agent rows, each in its own episode and house, and advances them
+together: one collision launch for every row that moves and one render launch for every row
+that needs an observation. ``tinav/VLNCE-v0`` is a core with one row; its native vector env
+is a core with N rows, so both run the very same arithmetic, row by row.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tinav.data import Episode, SceneStore, load_split
+from tinav.metrics import EpisodeMetrics
+from tinav.scene import AGENT_RADIUS
+
+STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
+ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
+
+
+@dataclass
+class VLNCEConfig:
+    """Configuration of the tinav VLN-CE environments.
+
+    Attributes:
+        data: dataset folder (the R2R-CE layout: ``{data}/{split}/{split}.json.gz`` and
+            ``{data}/scenes``); ignored when ``episodes`` is given.
+        split: which split of ``data`` to load.
+        width: sensor width in pixels.
+        height: sensor height in pixels.
+        hfov: horizontal field of view, degrees.
+        sensor_height: camera height above the floor, metres.
+        max_depth: depth clip, metres.
+        normalize_depth: depth in [0, 1] (as habitat) instead of metres.
+        rgb: include the RGB sensor.
+        depth: include the depth sensor.
+        semantic: include the semantic (instance id) sensor.
+        heading: include the agent's absolute heading.
+        compass: include the heading relative to the episode start.
+        instruction_length: instruction tokens are 0-padded to this length.
+        max_steps: low-level step limit of an episode.
+        forward_step: MOVE_FORWARD distance, metres.
+        turn_angle: TURN_LEFT/RIGHT angle, degrees.
+        agent_radius: footprint radius, metres.
+        allow_sliding: slide along obstacles.
+        success_distance: success radius for SR/SPL/OSR, metres.
+        success_reward: added to the reward on a successful STOP.
+        threads: Taichi threads (None: ``TINAV_THREADS`` or all cores).
+    """
+
+    data: Path | None = None
+    split: str = "train"
+    width: int = 128
+    height: int = 128
+    hfov: float = 90.0
+    sensor_height: float = 1.25
+    max_depth: float = 10.0
+    normalize_depth: bool = True
+    rgb: bool = True
+    depth: bool = True
+    semantic: bool = False
+    heading: bool = False
+    compass: bool = False
+    instruction_length: int = 200
+    max_steps: int = 500
+    forward_step: float = 0.25
+    turn_angle: float = 15.0
+    agent_radius: float = AGENT_RADIUS
+    allow_sliding: bool = True
+    success_distance: float = 3.0
+    success_reward: float = 2.5
+    threads: int | None = None
+
+
+class EpisodeSource:
+    """Episodes and their houses: from a dataset split, or from a list built in memory."""
+
+    def __init__(self, config: VLNCEConfig, episodes: list[Episode] | None = None, scenes: SceneStore | None = None):
+        if episodes is None:
+            if config.data is None:
+                raise ValueError("VLNCE env: give either episodes=[...] or config.data (a dataset folder)")
+            path = Path(config.data) / config.split / f"{config.split}.json.gz"
+            episodes, self.vocab = load_split(path)
+            scenes = scenes or SceneStore(Path(config.data) / "scenes")
+        else:
+            self.vocab = None
+        if not episodes:
+            raise ValueError("VLNCE env: the episode list is empty")
+        self.episodes = list(episodes)
+        self.by_id = {e.episode_id: i for i, e in enumerate(self.episodes)}
+        self.scenes = scenes or SceneStore()
+        self.vocab_size = (
+            len(self.vocab) if self.vocab is not None else max(1 + max(max(e.instruction_tokens, default=0) for e in self.episodes), 2)
+        )
+
+    def pick(self, rng: np.random.Generator, options: dict | None) -> Episode:
+        """The episode named in ``options`` (``episode_id`` or ``episode_index``), else a random one."""
+        options = options or {}
+        if "episode_id" in options:
+            k = self.by_id.get(options["episode_id"])
+            if k is None:
+                raise ValueError(f"reset: options['episode_id']={options['episode_id']!r} is not in this split")
+            return self.episodes[k]
+        if "episode_index" in options:
+            k = int(options["episode_index"])
+            if not 0 <= k < len(self.episodes):
+                raise ValueError(f"reset: options['episode_index']={k} is out of range [0, {len(self.episodes)})")
+            return self.episodes[k]
+        return self.episodes[int(rng.integers(len(self.episodes)))]
+
+
+class BatchCore:
+    """N agent rows stepped together. See the module docstring."""
+
+    def __init__(self, config: VLNCEConfig, source: EpisodeSource, num_rows: int):
+        from tinav.render import Renderer
+        from tinav.sim import Mover
+
+        self.cfg = config
+        self.source = source
+        self.n = num_rows
+        self.renderer = Renderer(config.width, config.height, config.hfov, config.sensor_height, config.max_depth, config.threads)
+        self.mover = Mover(config.agent_radius, config.forward_step, math.radians(config.turn_angle), config.allow_sliding, config.threads)
+        self.episode: list[Episode | None] = [None] * num_rows
+        self.scene = [None] * num_rows
+        self.position = np.zeros((num_rows, 3))
+        self.heading = np.zeros(num_rows)
+        self.start_heading = np.zeros(num_rows)
+        self.steps = np.zeros(num_rows, dtype=np.int64)
+        self.collided = np.zeros(num_rows, dtype=bool)
+        self.metrics = [None] * num_rows
+        self.fields = [None] * num_rows
+        self.distance = np.zeros(num_rows)
+        self.path: list[list[np.ndarray]] = [[] for _ in range(num_rows)]
+
+    # -----------------------------------------------------------------------------------------
+    def begin(self, row: int, episode: Episode) -> None:
+        """Put ``row`` at the start of ``episode``, checking the episode against its house."""
+        from tinav.nav import distance_field
+
+        scene = self.source.scenes.get(episode.scene_id)
+        start = np.asarray(episode.start_position, dtype=np.float64)
+        where = f"episode {episode.episode_id} ({episode.scene_id})"
+        if not (0.0 <= start[0] <= scene.width and 0.0 <= start[2] <= scene.depth):
+            raise ValueError(f"{where}: field 'start_position' {start.tolist()} is outside the house")
+        slot = self.mover.collider.slot(scene)
+        if not self.mover.collider.is_free(np.array([slot]), start[None, [0, 2]])[0]:
+            raise ValueError(f"{where}: field 'start_position' {start.tolist()} is inside geometry")
+        self.episode[row] = episode
+        self.scene[row] = scene
+        self.position[row] = start
+        self.heading[row] = self.start_heading[row] = episode.start_heading
+        self.steps[row] = 0
+        self.collided[row] = False
+        self.path[row] = [start.copy()]
+        if episode.goal_position is not None:
+            goal = np.asarray(episode.goal_position, dtype=np.float64)
+            if not (0.0 <= goal[0] <= scene.width and 0.0 <= goal[2] <= scene.depth):
+                raise ValueError(f"{where}: field 'goals[0].position' {goal.tolist()} is outside the house")
+            field = distance_field(scene, goal, self.cfg.agent_radius)
+            self.fields[row] = field
+            m = EpisodeMetrics(lambda a, b, f=field: float(f.distance(a)), self.cfg.success_distance)
+            m.reset(start, goal, episode.gt_locations)
+            self.metrics[row] = m
+            self.distance[row] = float(field.distance(start))
+        else:
+            self.fields[row] = None
+            self.metrics[row] = None
+            self.distance[row] = np.nan
+
+    def act(self, rows: np.ndarray, actions: np.ndarray) -> None:
+        """Apply low-level actions (no STOP handling) to ``rows``; one collision launch."""
+        fwd = rows[actions == MOVE_FORWARD]
+        self.collided[rows] = False
+        if len(fwd):
+            new, hit = self.mover.forward([self.scene[r] for r in fwd], self.position[fwd], self.heading[fwd], rows=fwd)
+            self.position[fwd] = new
+            self.collided[fwd] = hit
+        turn = np.where(actions == TURN_LEFT, 1.0, np.where(actions == TURN_RIGHT, -1.0, 0.0))
+        turning = turn != 0
+        if turning.any():
+            self.heading[rows[turning]] = self.mover.turn(self.heading[rows[turning]], turn[turning])
+        self.steps[rows] += 1
+        for r in rows:
+            self.record(r)
+
+    def record(self, row: int) -> None:
+        """Log the row's position in its path and metrics, and refresh its distance to goal."""
+        self.path[row].append(self.position[row].copy())
+        if self.metrics[row] is not None:
+            self.metrics[row].update(self.position[row])
+            self.distance[row] = float(self.fields[row].distance(self.position[row]))
+
+    def finish(self, row: int, called_stop: bool) -> dict[str, float]:
+        """The episode metrics of ``row``: empty without a goal (the test split), no nDTW without ground truth."""
+        if self.metrics[row] is None:
+            return {}
+        return {k: v for k, v in self.metrics[row].compute(called_stop).items() if not np.isnan(v)}
+
+    # -----------------------------------------------------------------------------------------
+    def sensors(self, rows: np.ndarray, heading_offsets: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Render ``rows`` (each repeated for every offset in ``heading_offsets``) in one launch."""
+        if heading_offsets is None:
+            pos, head, scenes = self.position[rows], self.heading[rows], [self.scene[r] for r in rows]
+        else:
+            k = len(heading_offsets)
+            pos = np.repeat(self.position[rows], k, axis=0)
+            head = (self.heading[rows][:, None] + heading_offsets[None, :]).reshape(-1)
+            scenes = [self.scene[r] for r in rows for _ in range(k)]
+        cfg = self.cfg
+        out = self.renderer.render(scenes, pos, head, rgb=cfg.rgb)
+        obs = {}
+        if cfg.rgb:
+            obs["rgb"] = out["rgb"]
+        if cfg.depth:
+            d = out["depth"][..., None]
+            obs["depth"] = d / cfg.max_depth if cfg.normalize_depth else d
+        if cfg.semantic:
+            obs["semantic"] = out["semantic"]
+        return obs
+
+    def instruction(self, row: int) -> np.ndarray:
+        toks = np.zeros(self.cfg.instruction_length, dtype=np.int64)
+        t = self.episode[row].instruction_tokens[: self.cfg.instruction_length]
+        toks[: len(t)] = t
+        return toks
+
+    def info(self, row: int) -> dict:
+        e = self.episode[row]
+        return {
+            "episode_id": e.episode_id,
+            "scene_id": e.scene_id,
+            "position": self.position[row].copy(),
+            "heading": float(self.heading[row]),
+            "collided": bool(self.collided[row]),
+            "distance_to_goal": float(self.distance[row]),
+        }
+
+    def topdown(self, row: int, pixels_per_meter: float = 40.0) -> np.ndarray:
+        """Top-down map of ``row``'s house with its reference path, goal radius and trajectory."""
+        from tinav.topdown import topdown_map
+
+        e = self.episode[row]
+        paths = []
+        if e.reference_path is not None:
+            paths.append((e.reference_path, (60, 200, 60)))
+        paths.append((np.stack(self.path[row]), (230, 60, 60)))
+        points = [] if e.goal_position is None else [(e.goal_position, (60, 200, 60), self.cfg.success_distance)]
+        return topdown_map(self.scene[row], pixels_per_meter, paths=paths, points=points, agent=(self.position[row], self.heading[row]))

@@ -1,0 +1,233 @@
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import SyncVectorEnv
+
+import tinav.envs
+from tinav.data import Episode
+from tinav.envs.waypoint import NUM_VIEWS
+from tinav.scene import AGENT_RADIUS, generate_scene
+from tinav.sim import Mover
+
+# Warnings check_env may raise that are expected for this env: none so far.
+ALLOWED_WARNINGS: tuple[str, ...] = ()
+
+
+@pytest.mark.parametrize("env_id", tinav.envs.ENV_IDS)
+def test_check_env_passes_without_warnings(env_id, episodes, store):
+    env = gym.make(env_id, episodes=episodes, scenes=store, width=32, height=32)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    unexpected = [str(w.message) for w in caught if not any(a in str(w.message) for a in ALLOWED_WARNINGS)]
+    assert unexpected == []
+
+
+def _rollout(env, seed, steps):
+    obs, info = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    trace = [(obs, 0.0, info)]
+    for _ in range(steps):
+        obs, r, te, tr, info = env.step(env.action_space.sample())
+        trace.append((obs, r, info))
+        if te or tr:
+            obs, info = env.reset()
+            trace.append((obs, 0.0, info))
+    return trace
+
+
+def test_same_seed_same_rollout_for_100_steps(episodes, store):
+    a = _rollout(gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=48, height=48, semantic=True), 7, 100)
+    b = _rollout(gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=48, height=48, semantic=True), 7, 100)
+    assert len(a) == len(b) >= 101
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b):
+        assert ra == rb
+        for k in oa:
+            np.testing.assert_array_equal(oa[k], ob[k])
+        assert ia.keys() == ib.keys()
+        for k in ia:
+            np.testing.assert_array_equal(ia[k], ib[k])
+    moved = {tuple(np.round(i["position"], 3)) for _, _, i in a}
+    assert len(moved) > 5  # the rollout really moved
+
+
+@pytest.mark.parametrize("env_id", tinav.envs.ENV_IDS)
+def test_native_vector_env_matches_sync_vector_env(env_id, episodes, store):
+    n = 3
+    kw = dict(episodes=episodes, scenes=store, width=40, height=40)
+    native = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+    sync = SyncVectorEnv([lambda: gym.make(env_id, **kw) for _ in range(n)])
+    assert native.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"]
+    on, inn = native.reset(seed=3)
+    os_, ins = sync.reset(seed=3)
+    sync.action_space.seed(5)
+    steps = 60 if env_id == "tinav/VLNCE-v0" else 25
+    ends = 0
+    for _ in range(steps):
+        for k in on:
+            np.testing.assert_array_equal(on[k], os_[k])
+        for k in ins:
+            np.testing.assert_array_equal(inn[k], ins[k])
+        act = sync.action_space.sample()
+        if env_id == "tinav/VLNCE-v0":
+            act = np.where(np.random.default_rng(len(str(act))).random(n) < 0.04, 0, act)  # a few STOPs
+        on, rn, tn, trn, inn = native.step(act)
+        os_, rs, ts, trs, ins = sync.step(act)
+        np.testing.assert_array_equal(rn, rs)
+        np.testing.assert_array_equal(tn, ts)
+        np.testing.assert_array_equal(trn, trs)
+        assert inn.keys() == ins.keys()
+        ends += int(tn.sum() + trn.sum())
+    assert ends > 0  # autoreset was exercised
+
+
+# --- movement ------------------------------------------------------------------------------------
+def _min_clearance(obstacles, p):
+    return min(float(b.distance(p[0], p[2])) for b in obstacles)
+
+
+def _random_walk(n_houses, n_actions, seed):
+    scenes = [generate_scene(1000 + s) for s in range(n_houses)]
+    obstacles = [s.obstacles() for s in scenes]
+    rng = np.random.default_rng(seed)
+    mover = Mover()
+    pos = np.stack([s.sample_navigable(rng) for s in scenes])
+    head = rng.uniform(-np.pi, np.pi, n_houses)
+    worst = np.inf
+    steps = n_actions // n_houses
+    for t in range(steps):
+        a = rng.integers(1, 4, n_houses)
+        new, _ = mover.forward(scenes, pos, head, np.where(a == 1, 0.25, 0.0))
+        assert np.all(np.hypot(*(new - pos)[:, [0, 2]].T) <= 0.25 + 1e-6)
+        pos = new
+        head = mover.turn(head, np.where(a == 2, 1.0, np.where(a == 3, -1.0, 0.0)))
+        if t % 50 == 0:  # occasionally restart somewhere else, to see more of each house
+            k = int(rng.integers(n_houses))
+            pos[k] = scenes[k].sample_navigable(rng)
+        for i in range(n_houses):
+            worst = min(worst, _min_clearance(obstacles[i], pos[i]))
+            assert 0 <= pos[i, 0] <= scenes[i].width and 0 <= pos[i, 2] <= scenes[i].depth
+    return worst
+
+
+def test_random_actions_never_end_inside_an_obstacle():
+    worst = _random_walk(n_houses=4, n_actions=6000, seed=0)
+    assert worst >= AGENT_RADIUS - 1e-3, worst
+
+
+@pytest.mark.slow
+def test_100k_random_actions_over_20_houses_never_inside():
+    worst = _random_walk(n_houses=20, n_actions=100_000, seed=1)
+    assert worst >= AGENT_RADIUS - 1e-3, worst
+
+
+def test_sliding_keeps_the_motion_along_a_wall():
+    scene = generate_scene(0)
+    room = max(scene.rooms, key=lambda r: r.area)
+    x0, z0, x1, z1 = room.rect
+    mover = Mover()
+    # 0.2 m from the inner face of the room's -z wall, in the middle of it, heading 45° into it.
+    z = z0 + 0.05 + 0.2
+    xs = np.linspace(x0 + 1.0, x1 - 1.0, 25)
+    obstacles = scene.obstacles()
+    for x in xs:
+        p = np.array([[x, 0.0, z]])
+        lane = [np.array([x - s, 0.0, z0 + 0.05 + 0.102]) for s in np.linspace(0.0, 0.7, 15)]
+        if _min_clearance(obstacles, p[0]) < 0.199 or min(_min_clearance(obstacles, q) for q in lane) < 0.1015:
+            continue  # furniture or a wall-mounted item here: try another stretch
+        heading = np.array([math.radians(45.0)])  # forward = (-sin, -cos): toward -x and -z
+        pos = p
+        for _ in range(3):
+            pos, hit = mover.forward([scene], pos, heading)
+        moved = pos[0] - p[0]
+        assert hit[0], "the third step should touch the wall"
+        assert moved[0] < -0.35, f"should slide along -x, moved {moved}"
+        assert _min_clearance(obstacles, pos[0]) >= AGENT_RADIUS - 1e-3
+        return
+    pytest.fail("found no clear wall stretch to test")
+
+
+# --- waypoint env ------------------------------------------------------------------------------------
+def test_waypoint_step_is_turn_then_forward_steps(episodes, store):
+    env = gym.make("tinav/VLNCE-Waypoint-v0", episodes=episodes, scenes=store, width=32, height=32).unwrapped
+    obs, info = env.reset(seed=0)
+    assert obs["rgb"].shape == (NUM_VIEWS, 32, 32, 3) and obs["depth"].shape == (NUM_VIEWS, 32, 32, 1)
+    h0 = info["heading"]
+    before = len(env.core.path[0])
+    _, _, te, tr, info = env.step({"stop": 0, "heading": np.float32(0.5), "distance": np.float32(1.1)})
+    assert len(env.core.path[0]) - before == 4  # int(1.1 / 0.25) forward steps, each recorded
+    assert math.isclose(math.remainder(info["heading"] - h0 - 0.5, 2 * math.pi), 0.0, abs_tol=1e-6)
+    for _ in range(25):
+        if te or tr:
+            break
+        _, _, te, tr, info = env.step({"stop": 0, "heading": np.float32(0.0), "distance": np.float32(0.0)})
+    assert tr and not te and env.core.steps[0] == 20  # at most 20 decisions
+    assert "spl" in info
+
+
+def test_panorama_view_k_equals_single_view_turned(episodes, store):
+    env = gym.make("tinav/VLNCE-Waypoint-v0", episodes=episodes, scenes=store, width=32, height=32).unwrapped
+    obs, info = env.reset(seed=1)
+    r = env.core.renderer
+    k = 3
+    single = r.render(env.core.scene[0], info["position"][None], [info["heading"] + k * math.pi / 6])
+    np.testing.assert_array_equal(obs["rgb"][k], single["rgb"][0])
+
+
+# --- bad input ---------------------------------------------------------------------------------------
+def test_out_of_range_actions_give_one_line_errors(episodes, store):
+    env = gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=16, height=16).unwrapped
+    env.reset(seed=0)
+    for bad in (4, -1, 1.5, "left"):
+        with pytest.raises(ValueError) as e:
+            env.step(bad)
+        assert "\n" not in str(e.value) and "Discrete(4)" in str(e.value)
+    wenv = gym.make("tinav/VLNCE-Waypoint-v0", episodes=episodes, scenes=store, width=16, height=16).unwrapped
+    wenv.reset(seed=0)
+    with pytest.raises(ValueError, match="distance"):
+        wenv.step({"stop": 0, "heading": 0.0, "distance": 7.0})
+    with pytest.raises(ValueError, match="keys"):
+        wenv.step(2)
+
+
+def _with_start(ep: Episode, start) -> Episode:
+    return Episode(**{**ep.__dict__, "start_position": np.asarray(start, float), "episode_id": 999})
+
+
+def test_episode_starting_inside_geometry_is_refused(episodes, store, houses):
+    ep = episodes[0]
+    scene = store.get(ep.scene_id)
+    obj = next(o for o in scene.objects if o.box.is_obstacle() and o.category != "door")
+    bad = _with_start(ep, [obj.box.cx, 0.0, obj.box.cz])
+    env = gym.make("tinav/VLNCE-v0", episodes=[bad], scenes=store, width=16, height=16)
+    with pytest.raises(ValueError, match=r"episode 999 .*start_position.*inside geometry"):
+        env.reset(seed=0)
+
+
+def test_episode_starting_outside_the_house_is_refused(episodes, store):
+    bad = _with_start(episodes[0], [-5.0, 0.0, 1.0])
+    env = gym.make("tinav/VLNCE-v0", episodes=[bad], scenes=store, width=16, height=16)
+    with pytest.raises(ValueError, match="outside the house"):
+        env.reset(seed=0)
+
+
+def test_topdown_and_render(episodes, store):
+    env = gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=24, height=24, render_mode="rgb_array").unwrapped
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(env.render(), obs["rgb"])
+    top = env.topdown()
+    assert top.ndim == 3 and top.shape[2] == 3 and top.std() > 10
+
+
+def test_episode_end_info_has_all_metrics(episodes, store):
+    env = gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=16, height=16).unwrapped
+    env.reset(seed=0)
+    _, _, te, _, info = env.step(0)
+    assert te
+    for key in ("trajectory_length", "navigation_error", "oracle_success", "success", "spl", "distance_to_goal", "collided", "heading"):
+        assert key in info
+    assert info["trajectory_length"] == 0.0

@@ -1,0 +1,25 @@
+"""R2R-CE episodes: the file format, its loader and vocabulary, shared by envs and training."""
+
+from tinav.data.episodes import (
+    DatasetFormatError,
+    Episode,
+    SceneStore,
+    Vocabulary,
+    heading_to_quaternion,
+    load_split,
+    quaternion_to_heading,
+    save_split,
+    tokenize,
+)
+
+__all__ = [
+    "DatasetFormatError",
+    "Episode",
+    "SceneStore",
+    "Vocabulary",
+    "heading_to_quaternion",
+    "load_split",
+    "quaternion_to_heading",
+    "save_split",
+    "tokenize",
+]

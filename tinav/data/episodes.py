@@ -1,0 +1,344 @@
+"""Episodes in the R2R-CE (R2R_VLNCE_v1-3) format, with strict validation.
+
+``{split}/{split}.json.gz`` holds ``{"episodes": [...], "instruction_vocab": {...}}``; an episode is
+``{episode_id, trajectory_id, scene_id, start_position, start_rotation, info: {geodesic_distance},
+goals: [{position, radius}], instruction: {instruction_text, instruction_tokens}, reference_path}``.
+``{split}/{split}_gt.json.gz`` maps ``str(episode_id)`` to ``{locations, actions, forward_steps}``.
+The test split has no ``goals``, ``reference_path`` or ``info``.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+import os
+import re
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PAD, UNK = "<pad>", "<unk>"
+INSTRUCTION_LENGTH = 200
+_SPLIT_RE = re.compile(r"([^\w-]+)")
+
+
+class DatasetFormatError(ValueError):
+    """A dataset file is malformed; the message names the file, the episode and the field."""
+
+
+def tokenize(text: str) -> list[str]:
+    """Split as habitat's ``VocabDict.tokenize``: lowercase, detach "'s", drop "," and "?", split on ``([^\\w-]+)``."""
+    text = text.lower().replace("'s", " 's")
+    for token in (",", "?"):
+        text = text.replace(token, "")
+    return [t.strip() for t in _SPLIT_RE.split(text) if t.strip()]
+
+
+def heading_to_quaternion(heading: float) -> list[float]:
+    """Rotation about +y by ``heading`` as ``[x, y, z, w]``."""
+    return [0.0, math.sin(heading / 2), 0.0, math.cos(heading / 2)]
+
+
+def quaternion_to_heading(q) -> float:
+    """Heading (radians, in ``(-pi, pi]``) of a rotation about +y given as ``[x, y, z, w]``."""
+    x, y, z, w = (float(v) for v in q)
+    return math.atan2(2.0 * (w * y + x * z), 1.0 - 2.0 * (y * y + x * x))
+
+
+@dataclass
+class Vocabulary:
+    """Word list with ``<pad>`` = 0 and ``<unk>`` = 1, serialised as VLN-CE's ``instruction_vocab``."""
+
+    words: list[str]
+
+    def __post_init__(self) -> None:
+        if self.words[:2] != [PAD, UNK]:
+            raise ValueError("Vocabulary: the first two words must be <pad> and <unk>")
+        self.index = {w: i for i, w in enumerate(self.words)}
+
+    @classmethod
+    def build(cls, texts: list[str]) -> Vocabulary:
+        """Sorted vocabulary of every token in ``texts``."""
+        words = sorted({w for t in texts for w in tokenize(t)})
+        return cls([PAD, UNK, *words])
+
+    def __len__(self) -> int:
+        return len(self.words)
+
+    def encode(self, text: str, length: int = INSTRUCTION_LENGTH) -> list[int]:
+        """Token ids of ``text``, truncated or 0-padded to ``length``."""
+        ids = [self.index.get(w, 1) for w in tokenize(text)][:length]
+        return ids + [0] * (length - len(ids))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "word_list": self.words,
+            "word2idx_dict": self.index,
+            "stoi": self.index,
+            "itos": self.words,
+            "num_vocab": len(self.words),
+            "UNK_INDEX": 1,
+            "PAD_INDEX": 0,
+        }
+
+
+@dataclass
+class Episode:
+    """One navigation episode.
+
+    Attributes:
+        episode_id: unique id within the split.
+        trajectory_id: the path it shares with its sibling instructions.
+        scene_id: which house (a file ``{scene_id}.scene.json.gz`` under the scenes folder).
+        start_position: ``(3,)`` floor position.
+        start_rotation: ``[x, y, z, w]`` quaternion about +y.
+        instruction_text: the instruction.
+        instruction_tokens: ids, 0-padded to 200.
+        goal_position: ``(3,)``, or None on the test split.
+        goal_radius: success radius stored with the goal.
+        geodesic_distance: start-to-goal geodesic distance, or None.
+        reference_path: ``(K, 3)`` path nodes, or None.
+        gt_locations: the expert's per-step positions ``(T, 3)``, or None.
+        gt_actions: the expert's actions, or None.
+    """
+
+    episode_id: int
+    trajectory_id: int
+    scene_id: str
+    start_position: np.ndarray
+    start_rotation: list[float]
+    instruction_text: str
+    instruction_tokens: list[int]
+    goal_position: np.ndarray | None = None
+    goal_radius: float = 3.0
+    geodesic_distance: float | None = None
+    reference_path: np.ndarray | None = None
+    gt_locations: np.ndarray | None = None
+    gt_actions: list[int] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def start_heading(self) -> float:
+        """The start heading in radians."""
+        return quaternion_to_heading(self.start_rotation)
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "episode_id": self.episode_id,
+            "trajectory_id": self.trajectory_id,
+            "scene_id": self.scene_id,
+            "start_position": [float(v) for v in self.start_position],
+            "start_rotation": [float(v) for v in self.start_rotation],
+            "instruction": {"instruction_text": self.instruction_text, "instruction_tokens": list(self.instruction_tokens)},
+        }
+        if self.goal_position is not None:
+            d["goals"] = [{"position": [float(v) for v in self.goal_position], "radius": self.goal_radius}]
+        if self.geodesic_distance is not None:
+            d["info"] = {"geodesic_distance": float(self.geodesic_distance)}
+        if self.reference_path is not None:
+            d["reference_path"] = [[float(v) for v in p] for p in self.reference_path]
+        d.update(self.extra)
+        return d
+
+
+# =============================================================================================
+# Loading and saving
+# =============================================================================================
+class _Check:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def fail(self, episode: Any, field_name: str, why: str) -> None:
+        where = f"episode {episode}: " if episode is not None else ""
+        raise DatasetFormatError(f"{self.path}: {where}field '{field_name}': {why}")
+
+    def vec(self, ep: Any, d: dict, key: str, n: int, name: str | None = None) -> list[float]:
+        x = d.get(key)
+        name = name or key
+        if not (isinstance(x, list) and len(x) == n and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x)):
+            self.fail(ep, name, f"expected {n} numbers, got {x!r}"[:200])
+        if not all(math.isfinite(v) for v in x):
+            self.fail(ep, name, "numbers must be finite")
+        return [float(v) for v in x]
+
+
+def _read_json_gz(path: Path) -> Any:
+    try:
+        with gzip.open(path, "rt", encoding="utf-8") as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise DatasetFormatError(f"{path}: no such file") from None
+    except (OSError, EOFError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetFormatError(f"{path}: not a gzipped JSON file ({e})") from None
+
+
+def _write_json_gz(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
+            f.write(json.dumps(data, separators=(",", ":")).encode())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_split(path: str | os.PathLike, gt_path: str | os.PathLike | None = None) -> tuple[list[Episode], Vocabulary]:
+    """Load ``{split}.json.gz`` (and its ``_gt`` file when it exists), validating every field.
+
+    Args:
+        path: the episodes file.
+        gt_path: the ground-truth file; default: ``{split}_gt.json.gz`` beside ``path`` if present.
+
+    Raises:
+        DatasetFormatError: naming the file, the episode id and the field.
+    """
+    path = Path(path)
+    data = _read_json_gz(path)
+    c = _Check(path)
+    if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
+        c.fail(None, "episodes", "expected a JSON object with a list 'episodes'")
+    vocab_d = data.get("instruction_vocab")
+    if not isinstance(vocab_d, dict) or not isinstance(vocab_d.get("word_list"), list):
+        c.fail(None, "instruction_vocab.word_list", "missing or not a list")
+    try:
+        vocab = Vocabulary(list(vocab_d["word_list"]))
+    except ValueError as e:
+        c.fail(None, "instruction_vocab.word_list", str(e))
+    episodes = []
+    seen = set()
+    for k, e in enumerate(data["episodes"]):
+        if not isinstance(e, dict):
+            c.fail(f"#{k}", "", "expected an object")
+        ep = e.get("episode_id", f"#{k}")
+        if not isinstance(ep, int) or isinstance(ep, bool):
+            c.fail(ep, "episode_id", f"expected an integer, got {ep!r}")
+        if ep in seen:
+            c.fail(ep, "episode_id", "duplicate id")
+        seen.add(ep)
+        traj = e.get("trajectory_id")
+        if not isinstance(traj, int) or isinstance(traj, bool):
+            c.fail(ep, "trajectory_id", f"expected an integer, got {traj!r}")
+        scene_id = e.get("scene_id")
+        if not isinstance(scene_id, str) or not scene_id:
+            c.fail(ep, "scene_id", f"expected a non-empty string, got {scene_id!r}")
+        start = c.vec(ep, e, "start_position", 3)
+        rot = c.vec(ep, e, "start_rotation", 4)
+        if abs(math.sqrt(sum(v * v for v in rot)) - 1.0) > 1e-3:
+            c.fail(ep, "start_rotation", "quaternion is not unit length")
+        ins = e.get("instruction")
+        if not isinstance(ins, dict) or not isinstance(ins.get("instruction_text"), str):
+            c.fail(ep, "instruction.instruction_text", "missing or not a string")
+        toks = ins.get("instruction_tokens")
+        if not (isinstance(toks, list) and all(isinstance(t, int) and 0 <= t < len(vocab) for t in toks)):
+            c.fail(ep, "instruction.instruction_tokens", f"expected token ids in [0, {len(vocab)})")
+        goal, radius = None, 3.0
+        if "goals" in e:
+            goals = e["goals"]
+            if not (isinstance(goals, list) and goals and isinstance(goals[0], dict)):
+                c.fail(ep, "goals", "expected a non-empty list of objects")
+            goal = np.array(c.vec(ep, goals[0], "position", 3, "goals[0].position"))
+            radius = goals[0].get("radius", 3.0)
+            if not isinstance(radius, (int, float)) or radius <= 0:
+                c.fail(ep, "goals[0].radius", f"expected a positive number, got {radius!r}")
+        geo = None
+        if "info" in e:
+            info = e["info"]
+            geo = info.get("geodesic_distance") if isinstance(info, dict) else None
+            if not isinstance(geo, (int, float)) or not math.isfinite(geo) or geo < 0:
+                c.fail(ep, "info.geodesic_distance", f"expected a non-negative number, got {geo!r}")
+        ref = None
+        if "reference_path" in e:
+            rp = e["reference_path"]
+            if not (isinstance(rp, list) and len(rp) >= 2):
+                c.fail(ep, "reference_path", "expected a list of at least 2 points")
+            ref = np.array([c.vec(ep, {"p": p}, "p", 3, f"reference_path[{i}]") for i, p in enumerate(rp)])
+        extra = {k2: v for k2, v in e.items() if k2 not in _KNOWN}
+        episodes.append(
+            Episode(ep, traj, scene_id, np.array(start), rot, ins["instruction_text"], toks, goal, float(radius), geo, ref, extra=extra)
+        )
+    if gt_path is None:
+        candidate = path.with_name(path.name.replace(".json.gz", "_gt.json.gz"))
+        gt_path = candidate if candidate.exists() else None
+    if gt_path is not None:
+        _attach_gt(Path(gt_path), episodes)
+    return episodes, vocab
+
+
+_KNOWN = {"episode_id", "trajectory_id", "scene_id", "start_position", "start_rotation", "instruction", "goals", "info", "reference_path"}
+
+
+def _attach_gt(path: Path, episodes: list[Episode]) -> None:
+    gt = _read_json_gz(path)
+    c = _Check(path)
+    if not isinstance(gt, dict):
+        c.fail(None, "", "expected an object mapping episode ids to ground truth")
+    for e in episodes:
+        g = gt.get(str(e.episode_id))
+        if g is None:
+            continue
+        if not isinstance(g, dict):
+            c.fail(e.episode_id, "", "expected an object")
+        locs = g.get("locations")
+        if not (isinstance(locs, list) and locs):
+            c.fail(e.episode_id, "locations", "expected a non-empty list of points")
+        e.gt_locations = np.array([c.vec(e.episode_id, {"p": p}, "p", 3, f"locations[{i}]") for i, p in enumerate(locs)])
+        acts = g.get("actions")
+        if not (isinstance(acts, list) and all(isinstance(a, int) and 0 <= a <= 3 for a in acts)):
+            c.fail(e.episode_id, "actions", "expected a list of action ids in 0..3")
+        e.gt_actions = acts
+
+
+def save_split(path: str | os.PathLike, episodes: list[Episode], vocab: Vocabulary, with_gt: bool = True) -> None:
+    """Write ``{split}.json.gz`` (and ``{split}_gt.json.gz`` if ``with_gt``), atomically."""
+    path = Path(path)
+    _write_json_gz(path, {"episodes": [e.to_dict() for e in episodes], "instruction_vocab": vocab.to_dict()})
+    if with_gt:
+        gt = {}
+        for e in episodes:
+            if e.gt_locations is None:
+                continue
+            acts = list(e.gt_actions or [])
+            gt[str(e.episode_id)] = {
+                "locations": [[float(v) for v in p] for p in e.gt_locations],
+                "actions": acts,
+                "forward_steps": sum(1 for a in acts if a == 1),
+            }
+        _write_json_gz(path.with_name(path.name.replace(".json.gz", "_gt.json.gz")), gt)
+
+
+class SceneStore:
+    """Scenes by ``scene_id``: loaded from ``{scenes_dir}/{scene_id}.scene.json.gz``, or generated.
+
+    Without a scenes folder, an id ``house_<seed>`` is generated from its seed (houses are
+    deterministic per seed). Loaded scenes are kept for the life of the store.
+    """
+
+    def __init__(self, scenes_dir: str | os.PathLike | None = None):
+        self.scenes_dir = Path(scenes_dir) if scenes_dir is not None else None
+        self._scenes: dict[str, Any] = {}
+
+    def get(self, scene_id: str):
+        """Return the scene called ``scene_id``."""
+        scene = self._scenes.get(scene_id)
+        if scene is None:
+            from tinav.scene import Scene, generate_scene
+
+            if self.scenes_dir is not None:
+                scene = Scene.load(self.scenes_dir / f"{scene_id}.scene.json.gz")
+            else:
+                m = re.fullmatch(r"house_(\d+)", scene_id)
+                if m is None:
+                    raise DatasetFormatError(f"scene_id {scene_id!r}: no scenes folder given and not a generated id 'house_<seed>'")
+                scene = generate_scene(int(m.group(1)))
+            self._scenes[scene_id] = scene
+        return scene
+
+    def add(self, scene) -> None:
+        """Register an in-memory scene under its ``scene_id``."""
+        self._scenes[scene.scene_id] = scene

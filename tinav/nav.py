@@ -1,0 +1,572 @@
+"""Geodesic distances on a scene's :class:`~tinav.scene.NavGrid` and a shortest-path follower.
+
+* :class:`DistanceField`: the geodesic distance from one goal point to every free cell, by
+  Dijkstra (``scipy.sparse.csgraph``) on a 32-connected grid graph, with the shortest-path tree
+  toward the goal kept for :meth:`DistanceField.next_point` and :meth:`DistanceField.path`.
+* :func:`distance_field`: a per-process LRU cache of fields, keyed on scene, goal and radius.
+* :func:`geodesic_distance`: metres from ``a`` to ``b``, ``inf`` when unreachable.
+* :class:`ShortestPathFollower`: the oracle that picks VLN-CE actions toward a goal, or along a
+  reference path, like habitat's ``ShortestPathFollower``.
+
+Everything is 2-D on the floor: only ``x`` and ``z`` of a point are read; ``y`` is ignored.
+
+Metric: a move between the centres of two free cells ``(di, dj)`` apart costs
+``resolution * hypot(di, dj)`` and is allowed only if every cell the straight segment between
+the centres touches (corners included) is free. The moves are the 32 offsets with
+``|di|, |dj| <= 3`` and ``gcd = 1``; the worst angle between two neighbouring move directions is
+18.4 deg, so a straight corridor is over-estimated by at most ``1 / cos(9.2 deg) - 1 = 1.3 %``
+(16-connected would be 2.8 %, 8-connected 8.2 %). Lattice paths are never shorter than the
+straight line, so a distance is never below the Euclidean distance.
+
+Snapping: a point whose cell is not free (inside the inflated obstacles, or outside the house)
+is moved to the nearest free cell centre if that is within ``snap_distance`` (0.3 m), else it
+is unreachable. The same rule places the goal, so :func:`geodesic_distance` is symmetric up to
+the lattice error. The nearest free cell is the Euclidean nearest one, which next to a thin wall
+can be on the wall's other side; the goal's field then covers that side's connected component.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy import ndimage, sparse
+from scipy.sparse import csgraph
+
+from tinav.scene.scene import AGENT_RADIUS, NavGrid, Scene
+
+__all__ = [
+    "MOVE_FORWARD",
+    "SNAP_DISTANCE",
+    "STOP",
+    "TURN_LEFT",
+    "TURN_RIGHT",
+    "DistanceField",
+    "ShortestPathFollower",
+    "clear_cache",
+    "distance_field",
+    "geodesic_distance",
+]
+
+# VLN-CE action ids.
+STOP = 0
+MOVE_FORWARD = 1
+TURN_LEFT = 2
+TURN_RIGHT = 3
+
+SNAP_DISTANCE = 0.3
+"""How far (metres) a point off the free cells may be snapped onto the nearest free cell."""
+
+_CACHE_SIZE = 256
+
+# The move offsets (di, dj) of one half-plane; the graph holds each in both directions.
+_OFFSETS: tuple[tuple[int, int], ...] = tuple(
+    (di, dj) for di in range(0, 4) for dj in range(-3, 4) if (di > 0 or dj > 0) and math.gcd(di, abs(dj)) == 1 and abs(dj) <= 3
+)
+_PAD = 3  # the longest move, so that shifted views of a padded grid never leave it
+
+
+def _touched_cells(di: int, dj: int) -> list[tuple[int, int]]:
+    """Return the cells a centre-to-centre segment ``(0,0) -> (di,dj)`` touches, ends excluded.
+
+    Cells are unit squares around integer centres; a cell touched only at a corner counts, so a
+    diagonal move needs both side cells free (no cutting of obstacle corners).
+    """
+    cells: set[tuple[int, int]] = set()
+    norm = math.hypot(di, dj)
+    perp = (-dj / norm, di / norm)
+    for t in np.linspace(0.0, 1.0, 401):
+        for eps in (-1e-7, 0.0, 1e-7):
+            i = t * di + eps * perp[0]
+            j = t * dj + eps * perp[1]
+            cells.add((int(math.floor(i + 0.5)), int(math.floor(j + 0.5))))
+    cells.discard((0, 0))
+    cells.discard((di, dj))
+    return sorted(cells)
+
+
+@dataclass
+class _GridGraph:
+    """What every goal's field on one grid shares: node numbering, graph and snapping tables."""
+
+    grid: NavGrid
+    node: np.ndarray  # (rows, cols) int32: node id of a free cell, -1 elsewhere
+    cells: np.ndarray  # (n, 2) int: row/column of each node
+    graph: sparse.csr_matrix  # (n, n) directed both ways, weights in metres
+    nearest: np.ndarray  # (2, rows, cols): the nearest free cell of every cell
+
+    @classmethod
+    def build(cls, grid: NavGrid) -> _GridGraph:
+        free = grid.free
+        rows, cols = free.shape
+        node = np.full(free.shape, -1, dtype=np.int32)
+        cells = np.argwhere(free)
+        node[cells[:, 0], cells[:, 1]] = np.arange(len(cells), dtype=np.int32)
+        padded = np.zeros((rows + 2 * _PAD, cols + 2 * _PAD), dtype=bool)
+        padded[_PAD:-_PAD, _PAD:-_PAD] = free
+
+        def shifted(a: np.ndarray, di: int, dj: int) -> np.ndarray:
+            return a[_PAD + di : _PAD + di + rows, _PAD + dj : _PAD + dj + cols]
+
+        src, dst, weight = [], [], []
+        for di, dj in _OFFSETS:
+            ok = free & shifted(padded, di, dj)
+            for ti, tj in _touched_cells(di, dj):
+                ok &= shifted(padded, ti, tj)
+            i, j = np.nonzero(ok)
+            a, b = node[i, j], node[i + di, j + dj]
+            w = np.full(len(a), grid.resolution * math.hypot(di, dj))
+            src += [a, b]
+            dst += [b, a]
+            weight += [w, w]
+        n = len(cells)
+        graph = sparse.csr_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(n, n))
+        if n:
+            _, nearest = ndimage.distance_transform_edt(~free, return_indices=True)
+        else:
+            nearest = np.zeros((2, rows, cols), dtype=int)
+        return cls(grid, node, cells, graph, nearest.astype(np.int32))
+
+
+# One _GridGraph per live NavGrid; a weak reference detects a recycled id().
+_graphs: dict[int, tuple[weakref.ref, _GridGraph]] = {}
+_graphs_lock = threading.Lock()
+
+
+def _grid_graph(grid: NavGrid) -> _GridGraph:
+    key = id(grid)
+    with _graphs_lock:
+        hit = _graphs.get(key)
+        if hit is not None and hit[0]() is grid:
+            return hit[1]
+    gg = _GridGraph.build(grid)
+    with _graphs_lock:
+        # Drop entries of grids that are gone before adding one.
+        for k in [k for k, (ref, _) in _graphs.items() if ref() is None]:
+            del _graphs[k]
+        _graphs[key] = (weakref.ref(grid), gg)
+    return gg
+
+
+class DistanceField:
+    """Geodesic distance from one goal point to every free cell of a :class:`NavGrid`.
+
+    Build with :func:`distance_field` to share fields between callers. See the module
+    docstring for the metric and the snapping rule.
+
+    Attributes:
+        grid: the navigability grid.
+        goal: the goal point ``[x, y, z]`` as given.
+        goal_cell: ``(i, j)`` of the free cell the goal was placed on, or None if the goal is
+            farther than ``snap_distance`` from every free cell (then all is unreachable).
+        snap_distance: how far a point off the free cells is snapped onto them.
+    """
+
+    def __init__(self, grid: NavGrid, goal: npt.ArrayLike, snap_distance: float = SNAP_DISTANCE):
+        """Run Dijkstra from the goal's cell.
+
+        Args:
+            grid: the grid, e.g. ``scene.navigability(radius)``.
+            goal: the goal point ``(3,)``; only ``x`` and ``z`` are used.
+            snap_distance: see the module docstring.
+        """
+        self.grid = grid
+        self.goal = np.asarray(goal, dtype=np.float64).reshape(3).copy()
+        self.snap_distance = float(snap_distance)
+        self._gg = _grid_graph(grid)
+        n = len(self._gg.cells)
+        self._dist = np.full(n, np.inf)
+        self._pred = np.full(n, -9999, dtype=np.int32)
+        self.goal_cell: tuple[int, int] | None = None
+        self._goal_node = -1
+        nodes, offset = self._snap(self.goal[None, [0, 2]])
+        if nodes[0] < 0:
+            return
+        self._goal_node = int(nodes[0])
+        self.goal_cell = tuple(int(v) for v in self._gg.cells[self._goal_node])
+        dist, pred = csgraph.dijkstra(self._gg.graph, directed=True, indices=self._goal_node, return_predecessors=True)
+        # Every cell pays the goal's own offset from its cell centre, so that the distance is
+        # never below the Euclidean distance to the goal point.
+        self._dist = dist + offset[0]
+        self._pred = pred.astype(np.int32)
+
+    # -----------------------------------------------------------------------------------------
+    # Queries
+    # -----------------------------------------------------------------------------------------
+    @property
+    def values(self) -> np.ndarray:
+        """The field as a ``(rows, cols)`` array in metres, ``inf`` off the reachable cells."""
+        out = np.full(self.grid.free.shape, np.inf)
+        cells = self._gg.cells
+        out[cells[:, 0], cells[:, 1]] = self._dist
+        return out
+
+    def distance(self, points: npt.ArrayLike) -> float | np.ndarray:
+        """Return the geodesic distance from points to the goal in metres.
+
+        A point in a free cell gets the smallest ``field(c) + |p - centre(c)|`` over its own
+        cell and the free cells sharing a side with it (the straight segment then stays in free
+        cells). A point in a non-free cell is snapped first (see the module docstring).
+
+        Args:
+            points: ``(3,)`` or ``(..., 3)`` points ``[x, y, z]``.
+
+        Returns:
+            A float for one point, else an array of shape ``points.shape[:-1]``; ``np.inf``
+            where the goal cannot be reached.
+        """
+        p = np.asarray(points, dtype=np.float64)
+        if p.shape[-1] != 3:
+            raise ValueError(f"points: expected shape (..., 3), got {p.shape}")
+        xz = p.reshape(-1, 3)[:, [0, 2]]
+        out = self._distance_xz(xz)
+        if p.ndim == 1:
+            return float(out[0])
+        return out.reshape(p.shape[:-1])
+
+    def next_point(self, position: npt.ArrayLike, lookahead: float = 0.5) -> np.ndarray:
+        """Return a point about ``lookahead`` metres ahead along the geodesic toward the goal.
+
+        Walks the shortest-path tree from the position's cell toward the goal and returns the
+        last of its points (the goal point itself at the end) that is at most ``lookahead``
+        away and in straight line of sight over free cells; the walk stops at the first point
+        farther than ``lookahead``. If none is in sight (the position hugs a wall off its cell
+        centre) it returns the tree's next cell centre.
+
+        Args:
+            position: ``[x, y, z]``.
+            lookahead: the largest distance of the returned point, in metres.
+
+        Returns:
+            ``[x, y, z]`` with the position's ``y``; a copy of the position itself when the
+            goal is unreachable from it or when the position is the goal.
+        """
+        pos = np.asarray(position, dtype=np.float64).reshape(3)
+        chain = self._chain(pos[None, [0, 2]], max_length=2.0 * lookahead + 2.0 * self.grid.resolution)
+        if chain is None:
+            return pos.copy()
+        if len(chain) == 1:
+            return np.array([chain[0, 0], pos[1], chain[0, 1]])
+        # chain[0] is the centre of the position's own cell: a poor target unless it is all.
+        d = np.hypot(chain[:, 0] - pos[0], chain[:, 1] - pos[2])
+        far = np.nonzero(d[1:] > lookahead)[0]
+        end = 1 + (int(far[0]) if len(far) else len(chain) - 1)
+        best = 1
+        if end > 1:
+            visible = np.nonzero(self._line_of_sight(pos[[0, 2]], chain[1:end]))[0]
+            if len(visible) == 0:
+                # Hugging a wall off the cell centre: aim at what the centre sees, as the tree
+                # edges out of it are free by construction.
+                visible = np.nonzero(self._line_of_sight(chain[0], chain[1:end]))[0]
+            if len(visible):
+                best = 1 + int(visible[-1])
+        return np.array([chain[best, 0], pos[1], chain[best, 1]])
+
+    def path(self, position: npt.ArrayLike) -> np.ndarray:
+        """Return the shortest grid path from ``position`` to the goal as ``(K, 3)`` points.
+
+        The points are the cell centres of the shortest-path tree (``y`` of the position) from
+        the position's own (or snapped) cell on, the goal point last. Empty when unreachable.
+        """
+        pos = np.asarray(position, dtype=np.float64).reshape(3)
+        chain = self._chain(pos[None, [0, 2]], max_length=np.inf)
+        if chain is None:
+            return np.zeros((0, 3))
+        return np.stack([chain[:, 0], np.full(len(chain), pos[1]), chain[:, 1]], axis=1)
+
+    # -----------------------------------------------------------------------------------------
+    # Internals
+    # -----------------------------------------------------------------------------------------
+    def _snap(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return each point's node (-1 if it cannot be snapped) and its distance to the centre."""
+        g = self.grid
+        rows, cols = g.free.shape
+        fj = (xz[:, 0] - g.origin[0]) / g.resolution
+        fi = (xz[:, 1] - g.origin[1]) / g.resolution
+        inside = (fi >= 0) & (fi < rows) & (fj >= 0) & (fj < cols) & np.isfinite(fi) & np.isfinite(fj)
+        i = np.clip(np.floor(np.where(inside, fi, 0)).astype(int), 0, rows - 1)
+        j = np.clip(np.floor(np.where(inside, fj, 0)).astype(int), 0, cols - 1)
+        ni, nj = self._gg.nearest[0, i, j], self._gg.nearest[1, i, j]
+        node = self._gg.node[ni, nj]
+        cx = g.origin[0] + (nj + 0.5) * g.resolution
+        cz = g.origin[1] + (ni + 0.5) * g.resolution
+        off = np.hypot(xz[:, 0] - cx, xz[:, 1] - cz)
+        snapped = g.free[i, j] | (off <= self.snap_distance)
+        node = np.where(inside & snapped & (node >= 0), node, -1)
+        return node, off
+
+    def _distance_xz(self, xz: np.ndarray) -> np.ndarray:
+        node, off = self._snap(xz)
+        ok = node >= 0
+        out = np.full(len(xz), np.inf)
+        if not ok.any():
+            return out
+        out[ok] = self._dist[node[ok]] + off[ok]
+        # Side neighbours of points that lie in a free cell: the segment stays in two free cells.
+        g = self.grid
+        cells = self._gg.cells[node[ok]]
+        own = g.free[cells[:, 0], cells[:, 1]]  # always true for nodes; kept for clarity
+        rows, cols = g.free.shape
+        best = out[ok]
+        for di, dj in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+            ii, jj = cells[:, 0] + di, cells[:, 1] + dj
+            valid = own & (ii >= 0) & (ii < rows) & (jj >= 0) & (jj < cols)
+            ii, jj = np.clip(ii, 0, rows - 1), np.clip(jj, 0, cols - 1)
+            nb = self._gg.node[ii, jj]
+            valid &= nb >= 0
+            # Only for points inside their own cell (a snapped point is outside it).
+            valid &= off[ok] <= math.sqrt(0.5) * g.resolution + 1e-9
+            cx = g.origin[0] + (jj + 0.5) * g.resolution
+            cz = g.origin[1] + (ii + 0.5) * g.resolution
+            cand = self._dist[np.where(valid, nb, 0)] + np.hypot(xz[ok, 0] - cx, xz[ok, 1] - cz)
+            best = np.where(valid, np.minimum(best, cand), best)
+        out[ok] = best
+        return out
+
+    def _chain(self, xz: np.ndarray, max_length: float) -> np.ndarray | None:
+        """Return ``(K, 2)`` xz points along the tree from the point's cell, goal point last."""
+        node, _ = self._snap(xz)
+        start = int(node[0])
+        if start < 0 or not np.isfinite(self._dist[start]):
+            return None
+        g = self.grid
+        pts = []
+        length = 0.0
+        prev = None
+        cur = start
+        while True:
+            i, j = self._gg.cells[cur]
+            c = (g.origin[0] + (j + 0.5) * g.resolution, g.origin[1] + (i + 0.5) * g.resolution)
+            if prev is not None:
+                length += math.hypot(c[0] - prev[0], c[1] - prev[1])
+            pts.append(c)
+            prev = c
+            if cur == self._goal_node or length > max_length:
+                break
+            cur = int(self._pred[cur])
+        if cur == self._goal_node:
+            gx, gz = self.goal[0], self.goal[2]
+            # The goal point itself ends the chain when it lies in its (free) cell.
+            if g.free[g.cell_of(gx, gz)] and tuple(int(v) for v in g.cell_of(gx, gz)) == self.goal_cell:
+                if math.hypot(gx - pts[-1][0], gz - pts[-1][1]) > 1e-9:
+                    pts.append((gx, gz))
+        return np.asarray(pts, dtype=np.float64)
+
+    def _line_of_sight(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Return, for each point of ``b`` ``(K, 2)``, whether the segment from ``a`` is free."""
+        return segments_free(self.grid, a, b)
+
+
+def segments_free(grid: NavGrid, a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
+    """Return whether each straight segment from ``a`` ``(2,)`` to ``b[k]`` ``(K, 2)`` is free.
+
+    Points are ``(x, z)``. The test is exact: the segment is cut where it crosses the grid
+    lines and the cell of every piece's midpoint must be free (and inside the grid). So the
+    answer for one segment never depends on the others in the batch.
+    """
+    b = np.atleast_2d(np.asarray(b, dtype=np.float64))
+    a = np.asarray(a, dtype=np.float64).reshape(1, 2)
+    if len(b) == 0:
+        return np.zeros(0, dtype=bool)
+    res = grid.resolution
+    # Grid coordinates: cell (i, j) covers [j, j+1) x [i, i+1).
+    fa = (a - np.asarray(grid.origin)) / res  # (1, 2) as (col, row)
+    fb = (b - np.asarray(grid.origin)) / res  # (K, 2)
+    ts = [np.zeros((len(b), 1)), np.ones((len(b), 1))]
+    for axis in (0, 1):
+        lo = np.minimum(fa[:, axis], fb[:, axis])
+        hi = np.maximum(fa[:, axis], fb[:, axis])
+        span = fb[:, axis] - fa[:, axis]
+        m = int(np.ceil(np.max(hi - lo))) + 1
+        lines = np.floor(lo)[:, None] + 1 + np.arange(m)[None, :]  # (K, m) integer grid lines
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (lines - fa[:, axis]) / span[:, None]
+        ts.append(np.where((lines < hi[:, None]) & (span[:, None] != 0), t, 1.0))
+    t = np.sort(np.concatenate(ts, axis=1), axis=1)
+    mid = 0.5 * (t[:, :-1] + t[:, 1:])  # (K, n): one sample inside every piece
+    col = fa[:, 0, None] + (fb[:, 0, None] - fa[:, 0, None]) * mid
+    row = fa[:, 1, None] + (fb[:, 1, None] - fa[:, 1, None]) * mid
+    rows, cols = grid.free.shape
+    inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+    i = np.clip(np.floor(row), 0, rows - 1).astype(int)
+    j = np.clip(np.floor(col), 0, cols - 1).astype(int)
+    return np.all(inside & grid.free[i, j], axis=1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Cache
+# ---------------------------------------------------------------------------------------------
+_fields: OrderedDict[tuple, tuple[weakref.ref, DistanceField]] = OrderedDict()
+_fields_lock = threading.Lock()
+
+
+def distance_field(scene: Scene, goal: npt.ArrayLike, radius: float = AGENT_RADIUS) -> DistanceField:
+    """Return the (cached) :class:`DistanceField` of ``goal`` on ``scene.navigability(radius)``.
+
+    The per-process LRU cache holds the 256 most recently used fields, keyed on the scene's
+    identity, the goal rounded to the millimetre and the radius. A weak reference to the scene
+    makes sure that a recycled ``id()`` of a dead scene never returns a stale field.
+
+    Args:
+        scene: the house.
+        goal: ``[x, y, z]``.
+        radius: the agent radius of the grid (resolution 0.05 m).
+    """
+    g = np.asarray(goal, dtype=np.float64).reshape(3)
+    key = (id(scene), round(float(g[0]), 3), round(float(g[1]), 3), round(float(g[2]), 3), round(float(radius), 4))
+    with _fields_lock:
+        hit = _fields.get(key)
+        if hit is not None and hit[0]() is scene:
+            _fields.move_to_end(key)
+            return hit[1]
+    field = DistanceField(scene.navigability(radius), g)
+    with _fields_lock:
+        _fields[key] = (weakref.ref(scene), field)
+        _fields.move_to_end(key)
+        while len(_fields) > _CACHE_SIZE:
+            _fields.popitem(last=False)
+    return field
+
+
+def clear_cache() -> None:
+    """Forget every cached field and grid graph (for tests and memory)."""
+    with _fields_lock:
+        _fields.clear()
+    with _graphs_lock:
+        _graphs.clear()
+
+
+def geodesic_distance(scene: Scene, a: npt.ArrayLike, b: npt.ArrayLike, radius: float = AGENT_RADIUS) -> float:
+    """Return the geodesic distance in metres from ``a`` to ``b``, ``inf`` if unreachable.
+
+    Uses the cached field of ``b``, so many starts toward one goal are cheap.
+    """
+    return float(distance_field(scene, b, radius).distance(np.asarray(a, dtype=np.float64).reshape(3)))
+
+
+# ---------------------------------------------------------------------------------------------
+# Follower
+# ---------------------------------------------------------------------------------------------
+def _wrap(angle: float | np.ndarray) -> float | np.ndarray:
+    """Wrap angles to ``(-pi, pi]``."""
+    return np.pi - np.mod(np.pi - angle, 2 * np.pi)
+
+
+class ShortestPathFollower:
+    """The oracle that returns VLN-CE actions toward a goal, like habitat's follower.
+
+    :meth:`get_next_action` returns STOP when the geodesic distance to the goal is below
+    ``goal_radius``. Otherwise it aims at :meth:`DistanceField.next_point`: of the headings it
+    can reach by turning (the current one plus multiples of ``turn_angle``) it wants the one
+    nearest the target direction, which is FORWARD when the target is within ``turn_angle / 2``
+    and a turn toward it (LEFT for a counter-clockwise target) otherwise. The one addition to
+    habitat's rule: a heading whose forward step would leave the free cells of the grid is not
+    wanted, so the next-nearest one is; this keeps the agent from pushing into a wall corner
+    forever. The choice depends only on the position and the heading lattice, so turning never
+    oscillates.
+
+    Args:
+        scene: the house.
+        goal_radius: STOP distance in metres (geodesic, strict ``<``).
+        turn_angle: the turn action's angle in radians.
+        forward_step: the forward action's step in metres (used for the blocked-step check).
+        radius: the agent radius of the grid.
+        lookahead: how far ahead along the geodesic to aim, metres.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        goal_radius: float = 0.5,
+        turn_angle: float = math.radians(15),
+        forward_step: float = 0.25,
+        radius: float = AGENT_RADIUS,
+        lookahead: float = 0.5,
+    ):
+        self.scene = scene
+        self.goal_radius = float(goal_radius)
+        self.turn_angle = float(turn_angle)
+        self.forward_step = float(forward_step)
+        self.radius = float(radius)
+        self.lookahead = float(lookahead)
+        self.grid = scene.navigability(radius)
+        m = int(math.ceil(math.pi / self.turn_angle - 1e-9))
+        # Turns of at most half a revolution each way reach every heading worth wanting.
+        self._turns = np.arange(-m, m + 1)
+
+    def get_next_action(self, position: npt.ArrayLike, heading: float, goal: npt.ArrayLike) -> int:
+        """Return the next action id (0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT).
+
+        Args:
+            position: the agent's ``[x, y, z]``.
+            heading: radians; 0 looks along ``-z``, positive turns left.
+            goal: ``[x, y, z]``.
+
+        Returns:
+            The action id. STOP also when the goal is unreachable from ``position``.
+        """
+        field = distance_field(self.scene, goal, self.radius)
+        pos = np.asarray(position, dtype=np.float64).reshape(3)
+        d = field.distance(pos)
+        if d < self.goal_radius or not np.isfinite(d):
+            return STOP
+        return self._steer(field, pos, float(heading), float(d))
+
+    def get_next_action_path(self, position: npt.ArrayLike, heading: float, nodes: npt.ArrayLike, node_index: int) -> tuple[int, int]:
+        """Return the next action along a reference path, and the node to head for after it.
+
+        The node ``nodes[node_index]`` is passed (the index advances) once its geodesic
+        distance is below ``goal_radius``; the last node is never passed, and STOP comes only
+        there (or when the current node is unreachable).
+
+        Args:
+            position: the agent's ``[x, y, z]``.
+            heading: radians, as in :meth:`get_next_action`.
+            nodes: ``(K, 3)`` reference path points, in order.
+            node_index: the node headed for so far (start with 0).
+
+        Returns:
+            ``(action, new_node_index)``.
+        """
+        nodes = np.asarray(nodes, dtype=np.float64).reshape(-1, 3)
+        if len(nodes) == 0:
+            return STOP, node_index
+        pos = np.asarray(position, dtype=np.float64).reshape(3)
+        k = min(max(int(node_index), 0), len(nodes) - 1)
+        while k < len(nodes) - 1 and distance_field(self.scene, nodes[k], self.radius).distance(pos) < self.goal_radius:
+            k += 1
+        return self.get_next_action(pos, heading, nodes[k]), k
+
+    def _steer(self, field: DistanceField, pos: np.ndarray, heading: float, d0: float) -> int:
+        target = field.next_point(pos, self.lookahead)
+        dx, dz = target[0] - pos[0], target[2] - pos[2]
+        # forward = (-sin t, -cos t), so the heading that looks at (dx, dz) is atan2(-dx, -dz).
+        rel = float(_wrap(math.atan2(-dx, -dz) - heading)) if math.hypot(dx, dz) > 1e-9 else 0.0
+        turns = self._turns
+        # Nearest heading to the target first; ties go to the smaller turn, then to the left.
+        gap = np.abs(_wrap(turns * self.turn_angle - rel))
+        order = turns[np.lexsort((-turns, np.abs(turns), np.round(gap, 9)))]
+        h = heading + order * self.turn_angle
+        ends = np.stack([pos[0] - self.forward_step * np.sin(h), pos[2] - self.forward_step * np.cos(h)], axis=1)
+        free = segments_free(self.grid, pos[[0, 2]], ends)
+        d_end = field.distance(np.stack([ends[:, 0], np.full(len(ends), pos[1]), ends[:, 1]], axis=1))
+        better = free & (d_end < d0 - 1e-6)
+        if better[0]:
+            k = int(order[0])
+        else:
+            # The wanted step is blocked or gains nothing: take the free step that gets nearest
+            # the goal, so that every step makes progress (no cycles); none, the nearest free.
+            if better.any():
+                k = int(order[np.argmin(np.where(better, d_end, np.inf))])
+            elif free.any():
+                k = int(order[np.argmax(free)])
+            else:
+                k = int(order[0])  # boxed in: keep habitat's rule
+        if k == 0:
+            return MOVE_FORWARD
+        return TURN_LEFT if k > 0 else TURN_RIGHT
