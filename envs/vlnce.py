@@ -17,9 +17,9 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from tinav.envs.core import STOP, BatchCore, EpisodeSource, VLNCEConfig
 
 from tinav.data import Episode, SceneStore
-from tinav.envs.core import STOP, BatchCore, EpisodeSource, VLNCEConfig
 
 
 def observation_space(cfg: VLNCEConfig, vocab_size: int, views: int | None = None) -> spaces.Dict:

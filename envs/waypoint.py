@@ -17,10 +17,10 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-
-from tinav.data import Episode, SceneStore
 from tinav.envs.core import BatchCore, EpisodeSource, VLNCEConfig
 from tinav.envs.vlnce import observation_space, row_observation
+
+from tinav.data import Episode, SceneStore
 from tinav.sim import wrap_angles
 
 NUM_VIEWS = 12

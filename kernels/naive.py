@@ -5,7 +5,7 @@ coherence and no early exit: the design a first attempt would take.
 """
 
 import taichi as ti
-from tinav.kernels.raycast import CEIL_MARK, FLOOR_MARK, INF, NEAR, _shade
+from tinav.kernels.raycast import CEIL_MARK, FLOOR_MARK, INF, NEAR, _plane_color, _shade
 
 
 @ti.kernel
@@ -17,7 +17,6 @@ def render_pixels(
     prims: ti.types.ndarray(dtype=ti.f32, ndim=2),
     psem: ti.types.ndarray(dtype=ti.i32, ndim=1),
     prim_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    raster: ti.types.ndarray(dtype=ti.i32, ndim=1),
     mats: ti.types.ndarray(dtype=ti.f32, ndim=2),
     rgb: ti.types.ndarray(dtype=ti.u8, ndim=4),
     depth: ti.types.ndarray(dtype=ti.f32, ndim=3),
@@ -86,24 +85,7 @@ def render_pixels(
                 ln[axis] = sign
                 col = _shade(prims[p, 8], prims[p, 9], prims[p, 10], co * ln[0] + si * ln[2], ln[1], -si * ln[0] + co * ln[2], t0)
         if bid < 0:
-            hx_ = px + best * dx
-            hz_ = pz + best * dz
-            qi = ti.cast(ti.floor((hz_ - fmeta[s, 5]) / fmeta[s, 6]), ti.i32)
-            qj = ti.cast(ti.floor((hx_ - fmeta[s, 4]) / fmeta[s, 6]), ti.i32)
-            room = -1
-            if qi >= 0 and qi < imeta[s, 7] and qj >= 0 and qj < imeta[s, 6]:
-                room = raster[imeta[s, 3] + qi * imeta[s, 6] + qj]
-            if room >= 0:
-                m = imeta[s, 8] + room
-                if bid == FLOOR_MARK:
-                    tile = mats[m, 6]
-                    parity = (ti.cast(ti.floor(hx_ / tile), ti.i32) + ti.cast(ti.floor(hz_ / tile), ti.i32)) & 1
-                    if parity == 0:
-                        col = _shade(mats[m, 0], mats[m, 1], mats[m, 2], 0.0, 1.0, 0.0, best)
-                    else:
-                        col = _shade(mats[m, 3], mats[m, 4], mats[m, 5], 0.0, 1.0, 0.0, best)
-                else:
-                    col = _shade(mats[m, 7], mats[m, 8], mats[m, 9], 0.0, -1.0, 0.0, best)
+            col = _plane_color(mats, imeta, fmeta, s, px + best * dx, pz + best * dz, bid, best)
             bid = 0
         depth[n, i, j] = ti.min(best, max_depth)
         sem[n, i, j] = bid

@@ -13,19 +13,18 @@ z-depth), tests the boxes listed in each cell, and fills rows from the box's fac
 The image is a z-buffer seeded with the floor (``y = 0``) and ceiling planes. A box is handled
 in the cell where the column enters it, so each face is drawn once; the walk stops after the
 cell where a full-height wall was hit, since nothing behind it can show. Floors and ceilings
-are shaded last, from a room-index raster and each room's material.
+are shaded last, from the material of the room whose rectangle holds the hit point.
 
 Packed scene arrays (built by ``tinav.render``; ``S`` scenes concatenated):
 
-- ``fmeta[s]``: grid origin x, z, cell size, ceiling height, room raster origin x, z, raster
-  resolution, unused;
-- ``imeta[s]``: prim offset, cell offset, item offset, raster offset, grid cols, grid rows,
-  raster cols, raster rows, material offset;
+- ``fmeta[s]``: grid origin x, z, cell size, ceiling height, house width, house depth, unused x2;
+- ``imeta[s]``: prim offset, cell offset, item offset, room count, grid cols, grid rows, unused x2,
+  room (material) offset;
 - ``prims[p]``: cx, cz, hx, hz, cos(yaw), sin(yaw), y0, y1, r, g, b, full-height flag;
 - ``psem[p]``: instance id (0 for walls);
 - ``cell_start[c]``/``cell_items[k]``: CSR lists of prim indices (local to the scene) per cell;
-- ``raster[q]``: room index (local) per raster cell, -1 outside;
-- ``mats[m]``: floor r, g, b, floor_alt r, g, b, tile, ceiling r, g, b.
+- ``mats[m]``: floor r, g, b, floor_alt r, g, b, tile, ceiling r, g, b, then the room rectangle
+  x0, z0, x1, z1.
 """
 
 import taichi as ti
@@ -52,6 +51,32 @@ def _shade(base_r: ti.f32, base_g: ti.f32, base_b: ti.f32, nx: ti.f32, ny: ti.f3
 
 
 @ti.func
+def _plane_color(mats: ti.template(), imeta: ti.template(), fmeta: ti.template(), s: ti.i32, x: ti.f32, z: ti.f32, mark: ti.i32, d: ti.f32):
+    # The room whose rectangle holds the hit point (clamped into the house: a floor point under
+    # an exterior wall belongs to the room inside it).
+    cx = ti.min(ti.max(x, 0.0), fmeta[s, 4])
+    cz = ti.min(ti.max(z, 0.0), fmeta[s, 5])
+    moff = imeta[s, 8]
+    q = moff
+    for r in range(imeta[s, 3]):
+        k = moff + r
+        if mats[k, 10] <= cx and cx <= mats[k, 12] and mats[k, 11] <= cz and cz <= mats[k, 13]:
+            q = k
+            break
+    col = ti.Vector([0.0, 0.0, 0.0])
+    if mark == FLOOR_MARK:
+        tile = mats[q, 6]
+        parity = (ti.cast(ti.floor(x / tile), ti.i32) + ti.cast(ti.floor(z / tile), ti.i32)) & 1
+        if parity == 0:
+            col = _shade(mats[q, 0], mats[q, 1], mats[q, 2], 0.0, 1.0, 0.0, d)
+        else:
+            col = _shade(mats[q, 3], mats[q, 4], mats[q, 5], 0.0, 1.0, 0.0, d)
+    else:
+        col = _shade(mats[q, 7], mats[q, 8], mats[q, 9], 0.0, -1.0, 0.0, d)
+    return col
+
+
+@ti.func
 def _row_of(yc: ti.f32, tan_v: ti.f32, H: ti.i32) -> ti.f32:
     # Inverse of yc(i) = (1 - (2 i + 1) / H) * tan_v, as a real row coordinate.
     return (H * (1.0 - yc / tan_v) - 1.0) * 0.5
@@ -67,7 +92,6 @@ def render_columns(
     psem: ti.types.ndarray(dtype=ti.i32, ndim=1),
     cell_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
     cell_items: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    raster: ti.types.ndarray(dtype=ti.i32, ndim=1),
     mats: ti.types.ndarray(dtype=ti.f32, ndim=2),
     rgb: ti.types.ndarray(dtype=ti.u8, ndim=4),
     depth: ti.types.ndarray(dtype=ti.f32, ndim=3),
@@ -250,38 +274,13 @@ def render_columns(
                     iz += step_z
 
         # --- floor and ceiling colours, depth clipping ------------------------------------
-        roff = imeta[s, 3]
-        rcols = imeta[s, 6]
-        rrows = imeta[s, 7]
-        moff = imeta[s, 8]
-        rx0 = fmeta[s, 4]
-        rz0 = fmeta[s, 5]
-        rres = fmeta[s, 6]
         for i in range(H):
             d = depth[n, i, j]
             m = sem[n, i, j]
             if m < 0:
                 sem[n, i, j] = 0
                 if ti.static(with_rgb):
-                    hx_ = px + d * dx
-                    hz_ = pz + d * dz
-                    qi = ti.cast(ti.floor((hz_ - rz0) / rres), ti.i32)
-                    qj = ti.cast(ti.floor((hx_ - rx0) / rres), ti.i32)
-                    room = -1
-                    if qi >= 0 and qi < rrows and qj >= 0 and qj < rcols:
-                        room = raster[roff + qi * rcols + qj]
-                    col = ti.Vector([0.0, 0.0, 0.0])
-                    if room >= 0:
-                        q = moff + room
-                        if m == FLOOR_MARK:
-                            tile = mats[q, 6]
-                            parity = (ti.cast(ti.floor(hx_ / tile), ti.i32) + ti.cast(ti.floor(hz_ / tile), ti.i32)) & 1
-                            if parity == 0:
-                                col = _shade(mats[q, 0], mats[q, 1], mats[q, 2], 0.0, 1.0, 0.0, d)
-                            else:
-                                col = _shade(mats[q, 3], mats[q, 4], mats[q, 5], 0.0, 1.0, 0.0, d)
-                        else:
-                            col = _shade(mats[q, 7], mats[q, 8], mats[q, 9], 0.0, -1.0, 0.0, d)
+                    col = _plane_color(mats, imeta, fmeta, s, px + d * dx, pz + d * dz, m, d)
                     rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
                     rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
                     rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)

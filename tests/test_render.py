@@ -3,12 +3,10 @@
 The reference casts one float64 ray per pixel against every box and the floor/ceiling planes;
 the kernel is a float32 2.5D column raycaster with a grid walk. They implement the same spec
 (see reference_render's docstring), so they must agree pixel for pixel up to float32 rounding,
-with two documented exceptions that the comparisons allow for:
-
-- coplanar faces of different ids (a door's head jamb under the wall lintel, both at the
-  doorway height) tie; the spec leaves the winner open, so either id is accepted there;
-- the kernel looks floor/ceiling colours up in a 0.1 m room raster, so within 0.05 m of a
-  room boundary it may show the neighbouring room's floor (see the xfail test at the end).
+with one documented exception that the comparisons allow for: coplanar faces of different ids
+(a door's head jamb under the wall lintel, both at the doorway height) tie; the spec leaves the
+winner open, so either id is accepted there. Floor colours follow the room rectangles exactly
+(the last test pins a boundary off any grid).
 """
 
 from __future__ import annotations
@@ -29,13 +27,13 @@ POSES_PER_HOUSE = 5
 
 # Agreement thresholds. Measured on the 25 poses below: depth 100 % (max error 1e-5 m), semantic
 # with ties 100 %, raw semantic >= 99.75 % (ties up to 0.84 % of a view), RGB MAD <= 0.09 per
-# channel (all from the room raster), RGB within 1 level on 100 % of the pixels checked.
+# channel, RGB within 1 level on 100 % of the pixels checked.
 MIN_DEPTH_OK = 0.99
 MIN_SEM_OK = 0.99
 MIN_SEM_RAW = 0.97  # without accepting the coplanar-tie id
 MAX_RGB_MAD = 1.0  # per channel, on agreeing pixels; a wrong normal or shading term gives >> 1
 MIN_RGB_EXACT = 0.99  # fraction of agreeing pixels within 1 level on every channel
-BOUNDARY_BAND = 0.1  # plane pixels this close to a room boundary are left out of MIN_RGB_EXACT
+BOUNDARY_BAND = 0.0  # floor colours follow room rectangles exactly: no pixel is left out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -383,13 +381,8 @@ def test_hand_scene_full_images(heading):
 
 
 # ---------------------------------------------------------------------------------------------
-# Known discrepancy: room colours near a room boundary
+# Room colours right at a room boundary
 # ---------------------------------------------------------------------------------------------
-@pytest.mark.xfail(
-    strict=True,
-    reason="tinav.render packs floor/ceiling materials into a 0.1 m room raster (cell centres at "
-    "-0.45 + 0.1 q), so a boundary off that grid (here x = 3.04) shifts by up to 5 cm",
-)
 def test_floor_colour_follows_room_rect_exactly():
     rooms = [
         Room(0, "bedroom", (0.0, 0.0, 3.04, 4.0), (200, 40, 40), (200, 40, 40), 10.0, (200, 200, 200), (230, 230, 230)),

@@ -27,6 +27,7 @@ can be on the wall's other side; the goal's field then covers that side's connec
 
 from __future__ import annotations
 
+import heapq
 import math
 import threading
 import weakref
@@ -464,19 +465,29 @@ class ShortestPathFollower:
     ``goal_radius``. Otherwise it aims at :meth:`DistanceField.next_point`: of the headings it
     can reach by turning (the current one plus multiples of ``turn_angle``) it wants the one
     nearest the target direction, which is FORWARD when the target is within ``turn_angle / 2``
-    and a turn toward it (LEFT for a counter-clockwise target) otherwise. The one addition to
-    habitat's rule: a heading whose forward step would leave the free cells of the grid is not
-    wanted, so the next-nearest one is; this keeps the agent from pushing into a wall corner
-    forever. The choice depends only on the position and the heading lattice, so turning never
-    oscillates.
+    and a turn toward it (LEFT for a counter-clockwise target) otherwise.
+
+    Additions to habitat's rule, all for robustness next to walls and in narrow passages:
+
+    * A forward step must stay on free cells of the grid and bring the field distance down.
+      If the wanted heading's step does not, the free step that gets nearest the goal is taken
+      instead. The choice depends only on the position and the heading lattice, so turning
+      never oscillates, and as every forward step makes progress, positions never cycle.
+    * Where no free step makes progress (the entry of a passage one or two cells wide that the
+      15 deg headings do not line up with), a small A* search over sequences of free forward
+      steps finds a way to a position at least ``2 * forward_step`` nearer the goal, and the
+      follower plays it back while the agent's pose is the one the plan expects.
+
+    The follower is therefore stateful (the plan); :meth:`reset` forgets it.
 
     Args:
         scene: the house.
         goal_radius: STOP distance in metres (geodesic, strict ``<``).
         turn_angle: the turn action's angle in radians.
-        forward_step: the forward action's step in metres (used for the blocked-step check).
+        forward_step: the forward action's step in metres.
         radius: the agent radius of the grid.
         lookahead: how far ahead along the geodesic to aim, metres.
+        max_expansions: the search budget of one plan (states expanded).
     """
 
     def __init__(
@@ -487,6 +498,7 @@ class ShortestPathFollower:
         forward_step: float = 0.25,
         radius: float = AGENT_RADIUS,
         lookahead: float = 0.5,
+        max_expansions: int = 4000,
     ):
         self.scene = scene
         self.goal_radius = float(goal_radius)
@@ -494,10 +506,19 @@ class ShortestPathFollower:
         self.forward_step = float(forward_step)
         self.radius = float(radius)
         self.lookahead = float(lookahead)
+        self.max_expansions = int(max_expansions)
         self.grid = scene.navigability(radius)
         m = int(math.ceil(math.pi / self.turn_angle - 1e-9))
         # Turns of at most half a revolution each way reach every heading worth wanting.
         self._turns = np.arange(-m, m + 1)
+        # Headings per revolution, when the turn angle divides it (then headings wrap around).
+        n = round(2 * math.pi / self.turn_angle)
+        self._per_rev = n if abs(n * self.turn_angle - 2 * math.pi) < 1e-6 else 0
+        self._plan: _Plan | None = None
+
+    def reset(self) -> None:
+        """Forget the plan in progress (call at the start of an episode)."""
+        self._plan = None
 
     def get_next_action(self, position: npt.ArrayLike, heading: float, goal: npt.ArrayLike) -> int:
         """Return the next action id (0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT).
@@ -512,17 +533,24 @@ class ShortestPathFollower:
         """
         field = distance_field(self.scene, goal, self.radius)
         pos = np.asarray(position, dtype=np.float64).reshape(3)
-        d = field.distance(pos)
+        heading = float(heading)
+        d = float(field.distance(pos))
         if d < self.goal_radius or not np.isfinite(d):
+            self._plan = None
             return STOP
-        return self._steer(field, pos, float(heading), float(d))
+        if self._plan is not None:
+            action = self._plan.next(field, pos, heading)
+            if action is not None:
+                return action
+            self._plan = None
+        return self._steer(field, pos, heading, d)
 
     def get_next_action_path(self, position: npt.ArrayLike, heading: float, nodes: npt.ArrayLike, node_index: int) -> tuple[int, int]:
         """Return the next action along a reference path, and the node to head for after it.
 
         The node ``nodes[node_index]`` is passed (the index advances) once its geodesic
-        distance is below ``goal_radius``; the last node is never passed, and STOP comes only
-        there (or when the current node is unreachable).
+        distance is below ``goal_radius``, or at once if it is unreachable; the last node is
+        never passed, and STOP comes only there.
 
         Args:
             position: the agent's ``[x, y, z]``.
@@ -538,9 +566,30 @@ class ShortestPathFollower:
             return STOP, node_index
         pos = np.asarray(position, dtype=np.float64).reshape(3)
         k = min(max(int(node_index), 0), len(nodes) - 1)
-        while k < len(nodes) - 1 and distance_field(self.scene, nodes[k], self.radius).distance(pos) < self.goal_radius:
-            k += 1
+        while k < len(nodes) - 1:
+            d = distance_field(self.scene, nodes[k], self.radius).distance(pos)
+            if d < self.goal_radius or not np.isfinite(d):
+                k += 1
+            else:
+                break
         return self.get_next_action(pos, heading, nodes[k]), k
+
+    # -----------------------------------------------------------------------------------------
+    # Internals
+    # -----------------------------------------------------------------------------------------
+    def _steps(self, field: DistanceField, xz: np.ndarray, headings: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return the ends ``(n, 2)`` of forward steps, whether they are free, and their distances."""
+        ends = np.stack([xz[0] - self.forward_step * np.sin(headings), xz[1] - self.forward_step * np.cos(headings)], axis=1)
+        free = segments_free(self.grid, xz, ends)
+        d_end = field._distance_xz(ends)
+        return ends, free, d_end
+
+    def _turn_count(self, k: int) -> int:
+        """Return the signed number of turns (positive: left) that changes the heading by ``k``."""
+        if self._per_rev:
+            n = self._per_rev
+            k = (k + n // 2) % n - n // 2
+        return k
 
     def _steer(self, field: DistanceField, pos: np.ndarray, heading: float, d0: float) -> int:
         target = field.next_point(pos, self.lookahead)
@@ -551,22 +600,104 @@ class ShortestPathFollower:
         # Nearest heading to the target first; ties go to the smaller turn, then to the left.
         gap = np.abs(_wrap(turns * self.turn_angle - rel))
         order = turns[np.lexsort((-turns, np.abs(turns), np.round(gap, 9)))]
-        h = heading + order * self.turn_angle
-        ends = np.stack([pos[0] - self.forward_step * np.sin(h), pos[2] - self.forward_step * np.cos(h)], axis=1)
-        free = segments_free(self.grid, pos[[0, 2]], ends)
-        d_end = field.distance(np.stack([ends[:, 0], np.full(len(ends), pos[1]), ends[:, 1]], axis=1))
+        _, free, d_end = self._steps(field, pos[[0, 2]], heading + order * self.turn_angle)
         better = free & (d_end < d0 - 1e-6)
         if better[0]:
             k = int(order[0])
-        else:
+        elif better.any():
             # The wanted step is blocked or gains nothing: take the free step that gets nearest
-            # the goal, so that every step makes progress (no cycles); none, the nearest free.
-            if better.any():
-                k = int(order[np.argmin(np.where(better, d_end, np.inf))])
-            elif free.any():
-                k = int(order[np.argmax(free)])
-            else:
-                k = int(order[0])  # boxed in: keep habitat's rule
+            # the goal, so that every step makes progress.
+            k = int(order[np.argmin(np.where(better, d_end, np.inf))])
+        else:
+            plan = self._search(field, pos, heading, d0 - 2 * self.forward_step)
+            if plan is not None:
+                self._plan = plan
+                action = plan.next(field, pos, heading)
+                if action is not None:
+                    return action
+            self._plan = None
+            # No way found: habitat's rule, with the nearest free heading.
+            k = int(order[np.argmax(free)]) if free.any() else int(order[0])
         if k == 0:
             return MOVE_FORWARD
         return TURN_LEFT if k > 0 else TURN_RIGHT
+
+    def _search(self, field: DistanceField, pos: np.ndarray, heading: float, d_target: float) -> _Plan | None:
+        """A* over free forward steps toward a position with field distance ``<= d_target``.
+
+        A state is a position (merged on a 1 cm lattice) and the heading it was reached with;
+        a move turns to any lattice heading and steps forward, and costs one action per turn
+        plus one for the step. The heuristic is the remaining distance in steps.
+        """
+        d_target = max(d_target, self.goal_radius - 1e-6)
+        ks = self._turns if not self._per_rev else np.arange(self._per_rev)
+        headings = heading + ks * self.turn_angle
+        start = pos[[0, 2]].astype(np.float64)
+        cells = 0.01
+        # nodes[n] = (parent, heading index into ks, xz)
+        nodes: list[tuple[int, int, np.ndarray]] = [(-1, int(np.nonzero(ks == 0)[0][0]), start)]
+        heap: list[tuple[float, int, float]] = [(0.0, 0, 0.0)]
+        seen: set[tuple[int, int]] = set()
+        expansions = 0
+        while heap and expansions < self.max_expansions:
+            _, n, g = heapq.heappop(heap)
+            parent, hk, xz = nodes[n]
+            key = (round(xz[0] / cells), round(xz[1] / cells))
+            if key in seen:
+                continue
+            seen.add(key)
+            if n > 0 and field._distance_xz(xz[None])[0] <= d_target:
+                return self._make_plan(nodes, n, ks, heading, pos)
+            expansions += 1
+            ends, free, d_end = self._steps(field, xz, headings)
+            for c in np.nonzero(free & np.isfinite(d_end))[0]:
+                end = ends[c]
+                if (round(end[0] / cells), round(end[1] / cells)) in seen:
+                    continue
+                g2 = g + 1 + abs(self._turn_count(int(ks[c]) - int(ks[hk])))
+                h = max(float(d_end[c]) - d_target, 0.0) / self.forward_step
+                nodes.append((n, int(c), end))
+                heapq.heappush(heap, (g2 + h, len(nodes) - 1, g2))
+        return None
+
+    def _make_plan(self, nodes: list[tuple[int, int, np.ndarray]], n: int, ks: np.ndarray, heading: float, pos: np.ndarray) -> _Plan:
+        chain = []
+        while n > 0:
+            parent, hk, _ = nodes[n]
+            chain.append(hk)
+            n = parent
+        chain.reverse()
+        actions: list[int] = []
+        cur = 0
+        for hk in chain:
+            t = self._turn_count(int(ks[hk]) - cur)
+            actions += [TURN_LEFT if t > 0 else TURN_RIGHT] * abs(t)
+            actions.append(MOVE_FORWARD)
+            cur = int(ks[hk])
+        return _Plan(actions, pos[[0, 2]].copy(), heading, self.turn_angle, self.forward_step)
+
+
+@dataclass
+class _Plan:
+    """Actions found by :meth:`ShortestPathFollower._search`, with the pose each one expects."""
+
+    actions: list[int]
+    xz: np.ndarray
+    heading: float
+    turn_angle: float
+    forward_step: float
+
+    def next(self, field: DistanceField, pos: np.ndarray, heading: float) -> int | None:
+        """Return the next action if the pose is the expected one, else None (plan void)."""
+        if not self.actions:
+            return None
+        if math.hypot(pos[0] - self.xz[0], pos[2] - self.xz[1]) > 1e-4 or abs(_wrap(heading - self.heading)) > 1e-4:
+            return None
+        action = self.actions.pop(0)
+        if action == TURN_LEFT:
+            self.heading += self.turn_angle
+        elif action == TURN_RIGHT:
+            self.heading -= self.turn_angle
+        else:
+            self.xz = self.xz + self.forward_step * np.array([-math.sin(self.heading), -math.cos(self.heading)])
+        return action

@@ -17,7 +17,6 @@ from tinav.runtime import init_taichi
 from tinav.scene import Scene
 
 GRID_CELL = 0.5  # metres per cell of the kernel's 2D acceleration grid
-RASTER_RES = 0.1  # metres per cell of the room-index raster used for floor and ceiling colours
 
 
 @dataclass
@@ -30,12 +29,11 @@ class PackedScene:
     psem: np.ndarray
     cell_start: np.ndarray
     cell_items: np.ndarray
-    raster: np.ndarray
     mats: np.ndarray
 
 
 def pack_scene(scene: Scene) -> PackedScene:
-    """Flatten a scene: primitives, a CSR grid of primitive lists, the room raster, materials."""
+    """Flatten a scene: primitives, a CSR grid of primitive lists, room materials and rectangles."""
     rows = []
     sems = []
     for box, r in zip(scene.walls, scene.wall_rooms, strict=True):
@@ -67,26 +65,11 @@ def pack_scene(scene: Scene) -> PackedScene:
     cell_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
     cell_items = np.array([k for v in lists for k in v], dtype=np.int32)
 
-    # Room raster.
-    rcols = int(math.ceil((scene.width + 2 * margin) / RASTER_RES))
-    rrows = int(math.ceil((scene.depth + 2 * margin) / RASTER_RES))
-    xs = gx0 + (np.arange(rcols) + 0.5) * RASTER_RES
-    zs = gz0 + (np.arange(rrows) + 0.5) * RASTER_RES
-    raster = np.full((rrows, rcols), -1, dtype=np.int32)
-    for room in scene.rooms:
-        x0, z0, x1, z1 = room.rect
-        raster[np.ix_((zs >= z0) & (zs < z1), (xs >= x0) & (xs < x1))] = room.index
-    # Cells at the outer margin take the nearest room, so that floor points a hair outside
-    # the house rectangle (under the exterior walls) still have a colour.
-    from scipy import ndimage
+    mats = np.array([[*r.floor, *r.floor_alt, r.tile, *r.ceiling, *r.rect] for r in scene.rooms], dtype=np.float32)
 
-    _, (ii, jj) = ndimage.distance_transform_edt(raster < 0, return_indices=True)
-    raster = raster[ii, jj]
-    mats = np.array([[*r.floor, *r.floor_alt, r.tile, *r.ceiling] for r in scene.rooms], dtype=np.float32)
-
-    fmeta = np.array([gx0, gz0, GRID_CELL, scene.ceiling_height, gx0, gz0, RASTER_RES, 0.0], dtype=np.float32)
-    imeta = np.array([0, 0, 0, 0, ncx, ncz, rcols, rrows, 0], dtype=np.int32)
-    return PackedScene(fmeta, imeta, prims, psem, cell_start, cell_items.reshape(-1), raster.reshape(-1), mats)
+    fmeta = np.array([gx0, gz0, GRID_CELL, scene.ceiling_height, scene.width, scene.depth, 0.0, 0.0], dtype=np.float32)
+    imeta = np.array([0, 0, 0, len(scene.rooms), ncx, ncz, 0, 0, 0], dtype=np.int32)
+    return PackedScene(fmeta, imeta, prims, psem, cell_start, cell_items.reshape(-1), mats)
 
 
 def _prim_row(box, color, full: bool) -> list[float]:
@@ -156,15 +139,15 @@ class Renderer:
     def _concatenated(self) -> tuple[np.ndarray, ...]:
         if self._arrays is None:
             fmeta, imeta = [], []
-            offs = np.zeros(5, dtype=np.int64)  # prims, cells, items, raster, mats
+            offs = np.zeros(4, dtype=np.int64)  # prims, cells, items, mats
             for p in self._packed:
                 im = p.imeta.copy()
-                im[0], im[1], im[2], im[3], im[8] = offs[0], offs[1], offs[2], offs[3], offs[4]
+                im[0], im[1], im[2], im[8] = offs[0], offs[1], offs[2], offs[3]
                 fmeta.append(p.fmeta)
                 imeta.append(im)
                 # CSR starts are local to each scene; the kernel adds the cell offset to index
                 # cell_start, so each scene keeps ncells + 1 entries.
-                offs += [len(p.prims), len(p.cell_start), len(p.cell_items), len(p.raster), len(p.mats)]
+                offs += [len(p.prims), len(p.cell_start), len(p.cell_items), len(p.mats)]
             self._arrays = (
                 np.ascontiguousarray(np.stack(fmeta)),
                 np.ascontiguousarray(np.stack(imeta)),
@@ -172,7 +155,6 @@ class Renderer:
                 np.ascontiguousarray(np.concatenate([p.psem for p in self._packed])),
                 np.ascontiguousarray(np.concatenate([p.cell_start for p in self._packed])),
                 np.ascontiguousarray(np.concatenate([p.cell_items for p in self._packed]).astype(np.int32)),
-                np.ascontiguousarray(np.concatenate([p.raster for p in self._packed])),
                 np.ascontiguousarray(np.concatenate([p.mats for p in self._packed])),
             )
         return self._arrays
@@ -218,10 +200,10 @@ class Renderer:
             "depth": np.empty((n, h, w), np.float32),
             "semantic": np.empty((n, h, w), np.int32),
         }
-        fmeta, imeta, prims, psem, _, _, raster, mats = self._concatenated()
+        fmeta, imeta, prims, psem, _, _, mats = self._concatenated()
         counts = np.array([len(p.prims) for p in self._packed], dtype=np.int32)
         naive.render_pixels(
-            idx, pose, fmeta, imeta, prims, psem, counts, raster, mats, out["rgb"], out["depth"], out["semantic"],
+            idx, pose, fmeta, imeta, prims, psem, counts, mats, out["rgb"], out["depth"], out["semantic"],
             self.tan_h, self.tan_v, self.max_depth,
         )  # fmt: skip
         return out

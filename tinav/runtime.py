@@ -7,7 +7,9 @@ tinav vectorises inside kernel launches instead of across processes.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 
 _initialised_threads: int | None = None
 
@@ -29,8 +31,10 @@ def init_taichi(threads: int | None = None) -> int:
         threads = int(env) if env else (os.cpu_count() or 1)
     if threads < 1:
         raise ValueError(f"threads: must be >= 1, got {threads}")
-    import taichi as ti
+    # Taichi prints a banner on import and init; keep stdout clean for JSON-printing tools.
+    with contextlib.redirect_stdout(sys.stderr):
+        import taichi as ti
 
-    ti.init(arch=ti.cpu, cpu_max_num_threads=threads, default_fp=ti.f32, log_level=ti.WARN, offline_cache=True)
+        ti.init(arch=ti.cpu, cpu_max_num_threads=threads, default_fp=ti.f32, log_level=ti.WARN, offline_cache=True)
     _initialised_threads = threads
     return threads

@@ -31,7 +31,7 @@ class DatasetFormatError(ValueError):
 
 
 def tokenize(text: str) -> list[str]:
-    """Split as habitat's ``VocabDict.tokenize``: lowercase, detach "'s", drop "," and "?", split on ``([^\\w-]+)``."""
+    r"""Split as habitat's ``VocabDict.tokenize``: lowercase, detach "'s", drop "," and "?", split on ``([^\w-]+)``."""
     text = text.lower().replace("'s", " 's")
     for token in (",", "?"):
         text = text.replace(token, "")
