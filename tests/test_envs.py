@@ -231,3 +231,44 @@ def test_episode_end_info_has_all_metrics(episodes, store):
     for key in ("trajectory_length", "navigation_error", "oracle_success", "success", "spl", "distance_to_goal", "collided", "heading"):
         assert key in info
     assert info["trajectory_length"] == 0.0
+
+
+# --- the expert in the real physics -------------------------------------------------------------------
+def _expert_success_rate(n_houses: int, pairs: int, seed: int) -> float:
+    from tinav.nav import ShortestPathFollower, geodesic_distance
+
+    rng = np.random.default_rng(seed)
+    mover = Mover()
+    reached = total = 0
+    for h in range(n_houses):
+        scene = generate_scene(5000 + h)
+        follower = ShortestPathFollower(scene)
+        for _ in range(pairs):
+            start, goal = scene.sample_navigable(rng), scene.sample_navigable(rng)
+            if not np.isfinite(geodesic_distance(scene, start, goal)):
+                continue
+            follower.reset()
+            pos, head = start[None].copy(), np.array([rng.uniform(-np.pi, np.pi)])
+            for _ in range(500):
+                a = follower.get_next_action(pos[0], head[0], goal)
+                if a == 0:
+                    break
+                if a == 1:
+                    pos, _ = mover.forward([scene], pos, head)
+                else:
+                    head = mover.turn(head, np.array([1.0 if a == 2 else -1.0]))
+            total += 1
+            # Judged independently of the follower's own geodesic: straight-line distance.
+            reached += int(np.hypot(pos[0, 0] - goal[0], pos[0, 2] - goal[2]) < 0.5)
+    return reached / total
+
+
+def test_follower_reaches_goals_with_sliding_physics():
+    rate = _expert_success_rate(n_houses=4, pairs=6, seed=0)
+    assert rate >= 0.99, rate
+
+
+@pytest.mark.slow
+def test_follower_reaches_99_percent_of_goals_in_50_houses():
+    rate = _expert_success_rate(n_houses=50, pairs=4, seed=1)
+    assert rate >= 0.99, rate

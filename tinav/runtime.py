@@ -32,9 +32,10 @@ def init_taichi(threads: int | None = None) -> int:
     if threads < 1:
         raise ValueError(f"threads: must be >= 1, got {threads}")
     # Taichi prints a banner on import and init; keep stdout clean for JSON-printing tools.
-    with contextlib.redirect_stdout(sys.stderr):
-        import taichi as ti
+    os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "false")
+    import taichi as ti
 
+    with contextlib.redirect_stdout(sys.stderr):  # "[Taichi] Starting on arch=x64"
         ti.init(arch=ti.cpu, cpu_max_num_threads=threads, default_fp=ti.f32, log_level=ti.WARN, offline_cache=True)
     _initialised_threads = threads
     return threads

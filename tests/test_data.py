@@ -1,0 +1,84 @@
+import copy
+import gzip
+import json
+import math
+
+import numpy as np
+import pytest
+
+from tinav.data import DatasetFormatError, Vocabulary, heading_to_quaternion, load_split, quaternion_to_heading, save_split, tokenize
+
+
+def test_tokenize_like_vlnce():
+    assert tokenize("Exit the bedroom, and turn LEFT.") == ["exit", "the", "bedroom", "and", "turn", "left", "."]
+    assert tokenize("walk-in closet?") == ["walk-in", "closet"]
+
+
+def test_vocabulary_pad_unk_and_padding():
+    v = Vocabulary.build(["go to the bed", "stop by the sink"])
+    assert v.words[:2] == ["<pad>", "<unk>"]
+    ids = v.encode("go to the sofa", length=8)
+    assert len(ids) == 8 and ids[3] == 1 and ids[4:] == [0, 0, 0, 0]
+    assert ids[0] == v.index["go"]
+
+
+@pytest.mark.parametrize("heading", [0.0, 0.7, -2.5, math.pi - 1e-6])
+def test_quaternion_round_trip(heading):
+    assert quaternion_to_heading(heading_to_quaternion(heading)) == pytest.approx(heading, abs=1e-9)
+
+
+def test_split_round_trip(tmp_path, episodes):
+    episodes = copy.deepcopy(episodes)
+    vocab = Vocabulary.build([e.instruction_text for e in episodes])
+    for e in episodes:
+        e.gt_locations = np.stack([e.start_position, e.goal_position])
+        e.gt_actions = [1, 0]
+    path = tmp_path / "val_seen" / "val_seen.json.gz"
+    save_split(path, episodes, vocab)
+    loaded, vocab2 = load_split(path)
+    assert vocab2.words == vocab.words
+    assert [e.episode_id for e in loaded] == [e.episode_id for e in episodes]
+    for a, b in zip(loaded, episodes):
+        np.testing.assert_allclose(a.start_position, b.start_position)
+        np.testing.assert_allclose(a.reference_path, b.reference_path)
+        np.testing.assert_allclose(a.gt_locations, b.gt_locations)
+        assert a.start_heading == pytest.approx(b.start_heading)
+        assert a.gt_actions == [1, 0]
+    save_split(tmp_path / "again.json.gz", loaded, vocab2)
+    again, _ = load_split(tmp_path / "again.json.gz")
+    assert [e.to_dict() for e in again] == [e.to_dict() for e in loaded]
+    assert not list(path.parent.glob(".*tmp"))
+
+
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda e: e.update(start_position=[1, 2]), "start_position"),
+        (lambda e: e.update(start_rotation=[0, 0, 0, 2]), "start_rotation"),
+        (lambda e: e["goals"][0].update(position="here"), "goals[0].position"),
+        (lambda e: e.pop("scene_id"), "scene_id"),
+        (lambda e: e["instruction"].update(instruction_tokens=[1, 99999]), "instruction.instruction_tokens"),
+        (lambda e: e.update(reference_path=[[0, 0, 0]]), "reference_path"),
+    ],
+)
+def test_malformed_episode_names_file_episode_and_field(tmp_path, episodes, mutate, field):
+    vocab = Vocabulary.build([e.instruction_text for e in episodes])
+    path = tmp_path / "train.json.gz"
+    save_split(path, episodes, vocab, with_gt=False)
+    with gzip.open(path, "rt") as f:
+        data = json.load(f)
+    mutate(data["episodes"][2])
+    with gzip.open(path, "wt") as f:
+        json.dump(data, f)
+    with pytest.raises(DatasetFormatError) as err:
+        load_split(path)
+    msg = str(err.value)
+    assert str(path) in msg and f"episode {episodes[2].episode_id}" in msg and field in msg, msg
+    assert "\n" not in msg
+
+
+def test_not_a_dataset_file(tmp_path):
+    p = tmp_path / "x.json.gz"
+    p.write_text("nope")
+    with pytest.raises(DatasetFormatError, match="x.json.gz"):
+        load_split(p)
