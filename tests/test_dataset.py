@@ -1,0 +1,153 @@
+import gzip
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tinav.data import load_split, save_split
+from tinav.data.generate import HOUSE_OPTIONS, PRESETS, SPLITS, generate_dataset, house_seeds
+from tinav.data.instructions import FORBIDDEN_OBJECT_WORDS
+from tinav.data.stats import replay_expert, split_stats
+from tinav.scene.categories import CATEGORY_NAMES
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    summary = generate_dataset(out, "tiny", seed=0, workers=1, progress=False)
+    return out, summary
+
+
+def test_layout_and_counts(tiny):
+    out, summary = tiny
+    for split in SPLITS:
+        assert (out / split / f"{split}.json.gz").exists()
+        assert summary[split] == 3 * PRESETS["tiny"].trajectories[split]
+    assert (out / "val_unseen" / "val_unseen_gt.json.gz").exists()
+    assert not (out / "test" / "test_gt.json.gz").exists()
+    assert len(list((out / "scenes").glob("*.scene.json.gz"))) == 4
+
+
+def test_three_instructions_per_trajectory_all_different(tiny):
+    out, _ = tiny
+    eps, _ = load_split(out / "train" / "train.json.gz")
+    by_traj = {}
+    for e in eps:
+        by_traj.setdefault(e.trajectory_id, []).append(e)
+    for group in by_traj.values():
+        assert len(group) == 3
+        assert len({e.instruction_text for e in group}) == 3
+        assert len({tuple(e.start_position) for e in group}) == 1
+
+
+def test_houses_of_unseen_and_test_are_disjoint_from_train(tiny):
+    out, _ = tiny
+    scenes = {s: {e.scene_id for e in load_split(out / s / f"{s}.json.gz")[0]} for s in SPLITS}
+    assert scenes["val_seen"] <= scenes["train"]
+    assert not scenes["val_unseen"] & scenes["train"]
+    assert not scenes["test"] & (scenes["train"] | scenes["val_unseen"])
+    seeds = house_seeds(PRESETS["r2r"], 0)
+    assert not set(seeds["val_unseen"]) & set(seeds["train"]) and not set(seeds["test"]) & set(seeds["train"])
+
+
+def test_test_split_hides_goals_paths_and_info(tiny):
+    out, _ = tiny
+    with gzip.open(out / "test" / "test.json.gz", "rt") as f:
+        raw = json.load(f)
+    for e in raw["episodes"]:
+        assert "goals" not in e and "reference_path" not in e and "info" not in e and "tinav" not in e
+
+
+def test_round_trip(tiny, tmp_path):
+    out, _ = tiny
+    eps, vocab = load_split(out / "val_seen" / "val_seen.json.gz")
+    save_split(tmp_path / "x" / "x.json.gz", eps, vocab)
+    again, vocab2 = load_split(tmp_path / "x" / "x.json.gz")
+    assert vocab2.words == vocab.words
+    assert [e.to_dict() for e in again] == [e.to_dict() for e in eps]
+    for a, b in zip(again, eps):
+        np.testing.assert_array_equal(a.gt_locations, b.gt_locations)
+        assert a.gt_actions == b.gt_actions
+
+
+def test_paths_are_room_to_room_and_r2r_shaped(tiny):
+    out, _ = tiny
+    from tinav.scene import Scene
+
+    for split in ("train", "val_unseen"):
+        for e in load_split(out / split / f"{split}.json.gz")[0]:
+            assert 4 <= len(e.reference_path) <= 7
+            assert 5.0 <= e.geodesic_distance <= 20.0
+            rooms = e.extra["tinav"]["rooms"]
+            assert 2 <= len(set(rooms)) <= 5
+            scene = Scene.load(out / "scenes" / f"{e.scene_id}.scene.json.gz")
+            first, last = scene.room_at(*e.start_position[[0, 2]]), scene.room_at(*e.goal_position[[0, 2]])
+            assert first != last  # it really goes from one room to another
+            assert e.gt_actions[-1] == 0 and len(e.gt_locations) == len(e.gt_actions)
+
+
+def test_instruction_words_are_category_words(tiny):
+    out, _ = tiny
+    eps, vocab = load_split(out / "train" / "train.json.gz")
+    words = set(vocab.words)
+    assert not words & FORBIDDEN_OBJECT_WORDS
+    for e in eps:
+        for m in e.extra["tinav"]["landmarks"]:
+            assert m["category"] in CATEGORY_NAMES
+            assert m["category"] in e.instruction_text.lower()
+
+
+def test_landmarks_are_visible_and_stop_landmark_seen_from_goal(tiny):
+    out, _ = tiny
+    row = split_stats(out, "val_unseen")
+    assert row["share_two_visible_landmarks"] >= 0.95, row
+    assert row["share_stop_landmark_visible_from_goal"] >= 0.95, row
+
+
+def test_expert_replay_succeeds_in_the_env(tiny):
+    out, _ = tiny
+    m = replay_expert(out, "val_unseen", progress=False)
+    assert m["success"] >= 0.98 and m["spl"] >= 0.90, m
+    assert m["ndtw"] > 0.99  # replaying the ground truth follows it exactly
+
+
+def test_same_seed_same_dataset(tiny, tmp_path):
+    out, _ = tiny
+    generate_dataset(tmp_path, "tiny", seed=0, workers=1, progress=False)
+    for split in SPLITS:
+        a = gzip.decompress((out / split / f"{split}.json.gz").read_bytes())
+        b = gzip.decompress((tmp_path / split / f"{split}.json.gz").read_bytes())
+        assert a == b, split
+
+
+def test_cli_stats_and_errors(tiny, tmp_path):
+    out, _ = tiny
+    r = subprocess.run([sys.executable, "-m", "tinav.data", "stats", str(out), "--no-visibility"], capture_output=True, text=True)
+    assert r.returncode == 0 and "| val_unseen |" in r.stdout, r.stderr
+    bad = tmp_path / "bad" / "train"
+    bad.mkdir(parents=True)
+    (bad / "train.json.gz").write_bytes(
+        gzip.compress(b'{"episodes": [{"episode_id": 1}], "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}}')
+    )
+    r = subprocess.run([sys.executable, "-m", "tinav.data", "stats", str(tmp_path / "bad")], capture_output=True, text=True)
+    assert r.returncode != 0
+    last = r.stderr.strip().splitlines()[-1]
+    assert "train.json.gz" in last and "episode 1" in last and "trajectory_id" in last and "Traceback" not in r.stderr
+
+
+def test_env_reads_the_dataset(tiny):
+    import gymnasium as gym
+
+    import tinav.envs  # noqa: F401
+
+    out, _ = tiny
+    env = gym.make("tinav/VLNCE-v0", data=Path(out), split="val_seen", width=16, height=16)
+    obs, info = env.reset(seed=0)
+    assert obs["instruction"].max() > 1 and info["distance_to_goal"] > 3.0
+
+
+def test_house_options_stay_within_the_generator_rules():
+    assert 3 <= HOUSE_OPTIONS["min_rooms"] <= HOUSE_OPTIONS["max_rooms"] <= 9

@@ -1,0 +1,109 @@
+"""Dataset command line.
+
+Usage::
+
+    python -m tinav.data generate --out DATA --preset small [--seed 0]
+    python -m tinav.data stats DATA
+    python -m tinav.data replay DATA --split val_unseen
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+
+@dataclass
+class Generate:
+    """Generate an R2R-CE-style dataset (train, val_seen, val_unseen, test) from procedural houses."""
+
+    out: Path
+    """Output folder (the R2R_VLNCE_v1-3 layout)."""
+    preset: str = "small"
+    """tiny (tests, seconds), small (make demo, minutes) or r2r (R2R-CE sized)."""
+    seed: int = 0
+    """Dataset seed: the same seed gives the same dataset."""
+    workers: int | None = None
+    """Worker processes (default: one per core)."""
+
+
+@dataclass
+class Stats:
+    """Print a table of statistics per split, with the landmark-visibility checks."""
+
+    data: Annotated[Path, tyro.conf.Positional]
+    """Dataset folder."""
+    json: bool = False
+    """Print JSON instead of a table."""
+    no_visibility: bool = False
+    """Skip the (rendering) landmark-visibility checks."""
+
+
+@dataclass
+class Replay:
+    """Replay the expert's ground-truth actions in tinav/VLNCE-v0 and print the VLN-CE metrics."""
+
+    data: Annotated[Path, tyro.conf.Positional]
+    """Dataset folder."""
+    split: str = "val_unseen"
+    """Which split to replay."""
+
+
+def _fmt(v) -> str:
+    return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+
+def main(cmd: Generate | Stats | Replay) -> None:
+    """Run one dataset command."""
+    from tinav.data.episodes import DatasetFormatError
+    from tinav.scene import SceneFormatError
+
+    try:
+        if isinstance(cmd, Generate):
+            from tinav.data.generate import PRESETS, generate_dataset
+
+            if cmd.preset not in PRESETS:
+                raise SystemExit(f"--preset: unknown preset {cmd.preset!r}; choose from {', '.join(PRESETS)}")
+            t = time.time()
+            summary = generate_dataset(cmd.out, cmd.preset, cmd.seed, cmd.workers)
+            print(
+                json.dumps(
+                    {"out": str(cmd.out), "preset": cmd.preset, "seed": cmd.seed, "episodes": summary, "seconds": round(time.time() - t, 1)}
+                )
+            )
+        elif isinstance(cmd, Stats):
+            from tinav.data.generate import SPLITS
+            from tinav.data.stats import split_stats
+
+            rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in SPLITS if (cmd.data / s / f"{s}.json.gz").exists()]
+            if not rows:
+                raise SystemExit(f"{cmd.data}: no split files found (expected e.g. {cmd.data}/train/train.json.gz)")
+            if cmd.json:
+                print(json.dumps(rows, indent=1))
+            else:
+                keys = list(dict.fromkeys(k for r in rows for k in r))
+                print("| " + " | ".join(keys) + " |")
+                print("|" + "---|" * len(keys))
+                for r in rows:
+                    print("| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |")
+        else:
+            from tinav.data.stats import replay_expert
+
+            print(json.dumps({"split": cmd.split, **replay_expert(cmd.data, cmd.split)}, indent=1))
+    except (DatasetFormatError, SceneFormatError) as e:
+        raise SystemExit(f"error: {e}") from None
+
+
+if __name__ == "__main__":
+    main(
+        tyro.extras.subcommand_cli_from_dict(
+            {"generate": Generate, "stats": Stats, "replay": Replay}, description="tinav datasets in the R2R-CE format."
+        )
+    )
+    sys.stdout.flush()

@@ -1,0 +1,514 @@
+"""The R2R-CE-style dataset: room-to-room paths, expert trajectories, grounded instructions, splits.
+
+Per trajectory (one house, one seeded generator):
+
+1. **Path.** A goal and a few candidate starts are drawn on the navigability grid; the start whose
+   geodesic distance is nearest a draw from the R2R-CE distribution (mean 8.9 m, 5-20 m) is kept
+   if the shortest route crosses 2-5 rooms. The reference path is that route cut into 4-7 nodes:
+   the start, the route's point in every doorway it passes (so turns happen at doorways), points along
+   the route 1.5-3 m apart where the route bends, and the goal. Every straight segment between nodes is free.
+2. **Expert.** A shortest-path follower with VLN-CE's actions walks the nodes in order in the
+   real physics (collision, sliding) and stops within 0.5 m of the goal; its per-step positions
+   and actions are the ground truth (``{split}_gt.json.gz``).
+3. **What is visible.** The semantic sensor is rendered along the reference path (looking ahead,
+   left and right) and in a panorama at the goal. Landmarks are chosen only among objects that
+   cover enough pixels and stand near the path; the stop landmark is the one nearest the goal
+   among those visible from it.
+4. **Instructions.** The route becomes a sequence of events (exit/enter rooms, doors, turns with
+   their real direction from the path geometry, landmarks passed on a side, the stop) that
+   ``tinav.data.instructions`` turns into three different instructions.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tinav.data.episodes import Episode, Vocabulary, heading_to_quaternion, save_split
+from tinav.data.instructions import Event, Landmark, Route, generate_instructions, mentioned_landmarks
+from tinav.scene import Scene, generate_scene
+from tinav.scene.categories import DOOR_CATEGORY
+
+SPLITS = ("train", "val_seen", "val_unseen", "test")
+VIEW_SIZE = 64  # semantic views for the visibility checks
+MIN_PIXELS = 40  # an object counts as visible from a view when it covers this many pixels (~1 %)
+LANDMARK_RANGE = 2.5  # metres from the path
+# Dataset houses are apartment-sized (6-9 rooms of 12-20 m²), so that room-to-room paths reach
+# R2R-CE's lengths; any house the generator makes could be used.
+HOUSE_OPTIONS = {"min_rooms": 6, "max_rooms": 9, "room_area": (12.0, 20.0)}
+STOP_RANGE = 2.0  # metres from the goal
+MAX_PASSES = 1  # landmarks passed on the way, at most, per route
+NODE_SPACING = (2.5, 4.0)  # metres between reference-path nodes
+MIN_GAP = 0.8  # metres: nodes closer than this are merged where possible
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of a dataset: houses per split and trajectories per split (3 instructions each)."""
+
+    train_houses: int
+    unseen_houses: int
+    test_houses: int
+    trajectories: dict[str, int]
+
+
+PRESETS: dict[str, Preset] = {
+    "tiny": Preset(2, 1, 1, {"train": 4, "val_seen": 2, "val_unseen": 2, "test": 2}),
+    "small": Preset(8, 3, 2, {"train": 60, "val_seen": 12, "val_unseen": 24, "test": 12}),
+    # R2R-CE: 10,819 / 778 / 1,839 / 3,408 episodes on 61 / 53 (of the 61) / 11 / 18 scenes.
+    "r2r": Preset(61, 11, 18, {"train": 3606, "val_seen": 259, "val_unseen": 613, "test": 1136}),
+}
+
+
+def house_seeds(preset: Preset, seed: int) -> dict[str, list[int]]:
+    """House seeds per split: train and val_seen share houses; the others are disjoint."""
+    base = 1000 * (seed + 1)
+    train = [base + k for k in range(preset.train_houses)]
+    unseen = [base + 500 + k for k in range(preset.unseen_houses)]
+    test = [base + 800 + k for k in range(preset.test_houses)]
+    return {"train": train, "val_seen": train, "val_unseen": unseen, "test": test}
+
+
+# =============================================================================================
+# One house's trajectories (runs in a worker process)
+# =============================================================================================
+@dataclass
+class Trajectory:
+    """A generated path with its expert and its three instructions (before tokenising)."""
+
+    scene_id: str
+    start: np.ndarray
+    heading: float
+    goal: np.ndarray
+    geodesic: float
+    nodes: np.ndarray
+    locations: np.ndarray
+    actions: list[int]
+    instructions: list[str]
+    landmarks: list[list[dict]]
+    stop_landmark: int | None
+    rooms: list[str] = field(default_factory=list)
+
+
+def house_trajectories(task: tuple[int, int, int]) -> list[Trajectory]:
+    """Generate ``count`` trajectories in house ``house_seed`` with generator seed ``seed``."""
+    house_seed, count, seed = task
+    from tinav.runtime import init_taichi
+
+    init_taichi(1)  # one thread per worker process: the pool uses the cores
+    scene = generate_scene(house_seed, **HOUSE_OPTIONS)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, house_seed, count]))
+    maker = _TrajectoryMaker(scene)
+    out: list[Trajectory] = []
+    attempts = 0
+    while len(out) < count and attempts < 60 * count:
+        attempts += 1
+        t = maker.make(rng)
+        if t is not None:
+            out.append(t)
+    return out
+
+
+class _TrajectoryMaker:
+    def __init__(self, scene: Scene):
+        from tinav.nav import ShortestPathFollower
+        from tinav.render import Renderer
+        from tinav.sim import Mover
+
+        self.scene = scene
+        # Node-to-node lines are tested with a thinner disc than the agent's: the shortest route
+        # hugs corners at exactly the agent radius, and a line between two of its points grazes them.
+        self.grid = scene.navigability(radius=0.05)
+        self.follower = ShortestPathFollower(scene)
+        self.mover = Mover()
+        self.renderer = Renderer(VIEW_SIZE, VIEW_SIZE, hfov=90.0)
+        self.objects = {o.instance_id: o for o in scene.objects}
+        self.door_of = {}
+        for o in scene.objects:
+            if o.category == DOOR_CATEGORY:
+                self.door_of[(round(o.box.cx, 3), round(o.box.cz, 3))] = o
+
+    # -----------------------------------------------------------------------------------------
+    def make(self, rng: np.random.Generator) -> Trajectory | None:
+        from tinav.nav import distance_field
+
+        scene = self.scene
+        goal = scene.sample_navigable(rng)
+        field = distance_field(scene, goal)
+        starts = np.stack([scene.sample_navigable(rng) for _ in range(12)])
+        d = np.asarray(field.distance(starts))
+        ok = (d >= 5.0) & (d <= 20.0) & np.isfinite(d)
+        if not ok.any():
+            return None
+        # Drawn a little above R2R-CE's 8.9 m mean: long pairs are rejected more often below.
+        target = float(np.clip(rng.lognormal(math.log(9.6), 0.3), 5.0, 20.0))
+        k = int(np.argmin(np.where(ok, np.abs(d - target), np.inf)))
+        start, geo = starts[k], float(d[k])
+        dense = field.path(start)
+        if len(dense) < 2:
+            return None
+        dense = np.concatenate([start[None], dense])
+        rooms = self._room_sequence(dense)
+        if not 2 <= len(set(rooms)) <= 5:
+            return None
+        nodes = self._nodes(dense)
+        if nodes is None:
+            return None
+        heading = float(rng.uniform(-np.pi, np.pi))
+        expert = self._expert(start, heading, nodes, goal)
+        if expert is None:
+            return None
+        locations, actions = expert
+        route, stop_id = self._route(nodes, heading, goal, rooms)
+        if stop_id is None:
+            return None  # the stop must be tied to a landmark seen from the goal
+        # Of a few drafts, keep the three shortest that name the stop landmark and at least one
+        # other (every route landmark is a visible one), so lengths stay R2R-like.
+        drafts = []
+        # Targets below R2R's 26.6 words: a route's shortest wording is a floor, so the kept
+        # lengths end up near R2R's mean.
+        for text in generate_instructions(route, rng, 12, mean_words=19.0, std_words=7.0):
+            named = mentioned_landmarks(text, route)
+            if len(named) >= 2 and any(m.instance_id == stop_id for m in named):
+                drafts.append((len(text.split()), text, [{"category": m.category, "instance_id": m.instance_id} for m in named]))
+        if len(drafts) < 3:
+            return None
+        drafts.sort(key=lambda d: d[0])
+        order = sorted(range(3), key=lambda k: rng.random())  # not always shortest first
+        texts = [drafts[k][1] for k in order]
+        mentions = [drafts[k][2] for k in order]
+        return Trajectory(
+            scene.scene_id, start, heading, goal, geo, nodes, locations, actions, texts, mentions, stop_id,
+            [scene.rooms[r].type for r in rooms],
+        )  # fmt: skip
+
+    def _room_sequence(self, pts: np.ndarray) -> list[int]:
+        seq = []
+        for p in pts:
+            r = self.scene.room_at(p[0], p[2])
+            if r >= 0 and (not seq or seq[-1] != r):
+                seq.append(r)
+        return seq
+
+    def _nodes(self, dense: np.ndarray) -> np.ndarray | None:
+        """Cut the dense route into 4-7 nodes: start, doorway points, points in between, goal.
+
+        Between two anchors (start, the route's point in each doorway, goal) nodes are placed greedily: the next
+        node is the farthest route point within ``NODE_SPACING`` that the current node sees in
+        a straight free line, so every segment is free and turns fall where the route bends. The
+        spacing grows with the route (1.5-3 m) so that a route has about R2R's 5.9 nodes.
+        """
+        from tinav.nav import segments_free
+
+        rooms = [self.scene.room_at(p[0], p[2]) for p in dense]
+        anchors = [(0, dense[0])]
+        for i in range(1, len(dense)):
+            if rooms[i] != rooms[i - 1] and rooms[i] >= 0 and rooms[i - 1] >= 0:
+                # The route's own point in the doorway (the doorway centre is often not in a
+                # straight free line from the route, which hugs the jamb).
+                anchors.append((i, dense[i]))
+        anchors.append((len(dense) - 1, dense[-1]))
+        total = float(np.hypot(*np.diff(dense[:, [0, 2]], axis=0).T).sum())
+        spacing = float(np.clip(total / 3.2, NODE_SPACING[0], NODE_SPACING[1]))  # ~5.9 nodes, as R2R
+        # A long route through several doors may need wider spacing to keep within 7 nodes.
+        for stretch in (1.0, 1.4, 2.0):
+            nodes = self._place_nodes(dense, anchors, spacing * stretch)
+            if nodes is not None and len(nodes) <= 7:
+                break
+        else:
+            return None
+        # Too few nodes: halve the longest segments (halves of a free segment are free).
+        while len(nodes) < 4:
+            g = int(np.argmax(np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T)))
+            nodes = np.insert(nodes, g + 1, (nodes[g] + nodes[g + 1]) / 2, axis=0)
+        return nodes
+
+    def _place_nodes(self, dense: np.ndarray, anchors: list, spacing: float) -> np.ndarray | None:
+        from tinav.nav import segments_free
+
+        nodes = [dense[0]]
+        for (ia, _), (ib, q) in zip(anchors[:-1], anchors[1:]):
+            cur, i = nodes[-1], ia
+            for _ in range(64):
+                if math.hypot(*(q - cur)[[0, 2]]) <= spacing and segments_free(self.grid, cur[[0, 2]], q[None, [0, 2]])[0]:
+                    break
+                cands = np.arange(i + 1, ib + 1)
+                if len(cands) == 0:
+                    return None
+                near = np.hypot(*(dense[cands][:, [0, 2]] - cur[[0, 2]]).T) <= spacing
+                cands = cands[near] if near.any() else cands[:1]
+                free = segments_free(self.grid, cur[[0, 2]], dense[cands][:, [0, 2]])
+                j = int(cands[np.flatnonzero(free)[-1]]) if free.any() else int(cands[0])
+                cur, i = dense[j], j
+                nodes.append(cur)
+            else:
+                return None
+            nodes.append(q)
+        nodes = np.stack(nodes)
+        # Drop a node that sits within MIN_GAP of a neighbour when its neighbours see each other.
+        changed = True
+        while changed and len(nodes) > 2:
+            changed = False
+            gaps = np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T)
+            for i in range(1, len(nodes) - 1):
+                if min(gaps[i - 1], gaps[i]) < MIN_GAP and segments_free(self.grid, nodes[i - 1, [0, 2]], nodes[i + 1, [0, 2]][None])[0]:
+                    nodes = np.delete(nodes, i, axis=0)
+                    changed = True
+                    break
+        return nodes
+
+    def _expert(self, start: np.ndarray, heading: float, nodes: np.ndarray, goal: np.ndarray):
+        pos, head = start[None].copy(), np.array([heading])
+        locations, actions = [start.copy()], []
+        node = 0
+        self.follower.reset()
+        for _ in range(499):
+            a, node = self.follower.get_next_action_path(pos[0], head[0], nodes, node)
+            actions.append(int(a))
+            if a == 0:
+                break
+            if a == 1:
+                pos, _ = self.mover.forward([self.scene], pos, head)
+            else:
+                head = self.mover.turn(head, np.array([1.0 if a == 2 else -1.0]))
+            locations.append(pos[0].copy())
+        else:
+            return None
+        if math.hypot(pos[0, 0] - goal[0], pos[0, 2] - goal[2]) >= 0.5:
+            return None
+        return np.stack(locations), actions
+
+    # -----------------------------------------------------------------------------------------
+    def _visible(self, points: np.ndarray, headings: np.ndarray) -> Counter:
+        """Largest pixel count of every instance over the views at ``points``/``headings``."""
+        out = self.renderer.render(self.scene, points, headings, rgb=False)["semantic"]
+        best: Counter = Counter()
+        for view in out:
+            ids, counts = np.unique(view, return_counts=True)
+            for i, c in zip(ids.tolist(), counts.tolist()):
+                if i > 0 and c > best[i]:
+                    best[i] = c
+        return best
+
+    def _route(self, nodes: np.ndarray, heading: float, goal: np.ndarray, rooms: list[int]):
+        scene = self.scene
+        dirs = np.diff(nodes[:, [0, 2]], axis=0)
+        seg_heading = np.arctan2(-dirs[:, 0], -dirs[:, 1])  # heading that walks along each segment
+        events: list[Event] = []
+        used: set[int] = set()
+        pass_scores: list[tuple[float, int]] = []
+        n_doors = 0
+
+        # The stop landmark: the nearest object to the goal among those visible from it.
+        pano = self._visible(np.repeat(goal[None], 12, 0), np.arange(12) * (np.pi / 6))
+        stop_obj = None
+        best = STOP_RANGE
+        for i, c in pano.items():
+            o = self.objects[i]
+            if c < MIN_PIXELS or o.category == DOOR_CATEGORY:
+                continue
+            dist = float(o.box.distance(goal[0], goal[2]))
+            if dist < best:
+                best, stop_obj = dist, o
+
+        # Visible objects along each segment (ahead, and 60 degrees to each side).
+        for s in range(len(dirs)):
+            a, b = nodes[s], nodes[s + 1]
+            length = float(np.hypot(*dirs[s]))
+            n = max(int(length / 0.75), 1)
+            pts = np.stack([a + (b - a) * t for t in np.linspace(0.0, 1.0, n, endpoint=False)])
+            views = np.repeat(pts, 3, 0)
+            heads = np.tile([seg_heading[s], seg_heading[s] + 1.05, seg_heading[s] - 1.05], n)
+            seen = self._visible(views, heads)
+            # Turn at the start node of this segment; small bends add up until they are a turn.
+            if s == 0:
+                initial = _turn_name(_wrap(seg_heading[0] - heading))
+                if initial is not None and initial.startswith("slight"):
+                    initial = None  # people rarely say "turn slightly" before setting off
+                facing = seg_heading[0]
+            else:
+                turn = _turn_name(_wrap(seg_heading[s] - facing))
+                if turn is not None:
+                    events.append(Event("turn", direction=turn))
+                    facing = seg_heading[s]
+            # Door crossing on this segment: exit, door, enter.
+            ra, rb = scene.room_at(a[0], a[2]), scene.room_at(b[0], b[2])
+            door = self._door_at(b) if ra != rb else None
+            # A landmark passed on this segment: salient, near the path, not used before.
+            cand = []
+            for i, c in seen.items():
+                o = self.objects[i]
+                if c < MIN_PIXELS or i in used or o.category == DOOR_CATEGORY or (stop_obj is not None and i == stop_obj.instance_id):
+                    continue
+                dist = _segment_distance(o.box.cx, o.box.cz, a, b)
+                if dist <= LANDMARK_RANGE:
+                    cand.append((c / (1.0 + dist), o))
+            cand.sort(key=lambda t: -t[0])
+            if cand:
+                score, o = cand[0]
+                used.add(o.instance_id)
+                events.append(Event("pass", landmark=self._landmark(o, a, b, seen)))
+                pass_scores.append((score, len(events) - 1))
+            if ra != rb and ra >= 0 and rb >= 0:
+                if not any(e.kind == "exit" for e in events):
+                    events.append(Event("exit", room=scene.rooms[ra].type))  # later rooms are just entered
+                if door is not None and door.instance_id in seen and n_doors == 0:
+                    events.append(Event("door", landmark=self._landmark(door, a, b, seen)))  # the first door only
+                    n_doors += 1
+                events.append(Event("enter", room=scene.rooms[rb].type))
+        # Keep the MAX_PASSES most salient landmarks passed, so that instructions stay R2R-long.
+        drop = {i for _, i in sorted(pass_scores, reverse=True)[MAX_PASSES:]}
+        events = [e for i, e in enumerate(events) if i not in drop]
+        stop_lm = None
+        if stop_obj is not None:
+            stop_lm = self._landmark(stop_obj, nodes[-2], nodes[-1], pano)
+        goal_room = scene.room_at(goal[0], goal[2])
+        events.append(Event("stop", room=scene.rooms[goal_room].type, landmark=stop_lm))
+        route = Route(scene.rooms[rooms[0]].type, initial, tuple(events))
+        return route, (stop_obj.instance_id if stop_obj is not None else None)
+
+    def _door_at(self, point: np.ndarray):
+        best, bd = None, 1.0
+        for o in self.scene.objects:
+            if o.category == DOOR_CATEGORY:
+                d = math.hypot(o.box.cx - point[0], o.box.cz - point[2])
+                if d < bd:
+                    best, bd = o, d
+        return best
+
+    def _landmark(self, obj, a: np.ndarray, b: np.ndarray, seen: Counter) -> Landmark:
+        """Name an object, with a colour or size adjective when that tells it from a look-alike in view."""
+        same = [self.objects[i] for i in seen if i != obj.instance_id and self.objects[i].category == obj.category]
+        color = size = None
+        if same:
+            if all(o.color_name != obj.color_name for o in same):
+                color = obj.color_name
+            else:
+                vol = _volume(obj.box)
+                others = [_volume(o.box) for o in same]
+                if all(vol > 1.5 * v for v in others):
+                    size = "large"
+                elif all(vol * 1.5 < v for v in others):
+                    size = "small"
+                else:
+                    color = obj.color_name if all(o.color_name != obj.color_name for o in same) else None
+        elif obj.color_name not in ("wooden",) and obj.category in _COLOURFUL:
+            color = obj.color_name  # people often name the colour of big coloured things anyway
+        d = b[[0, 2]] - a[[0, 2]]
+        v = np.array([obj.box.cx, obj.box.cz]) - a[[0, 2]]
+        cross = d[0] * v[1] - d[1] * v[0]
+        along = float(d @ v) / (np.hypot(*d) + 1e-9)
+        lateral = abs(cross) / (np.hypot(*d) + 1e-9)
+        # Seen from above with -z up and x right, walking along d, the left side has cross < 0.
+        side = "ahead" if lateral < 0.6 and along > 0 else ("left" if cross < 0 else "right")
+        return Landmark(obj.category, color, size, side, obj.instance_id)
+
+
+_COLOURFUL = {"sofa", "couch", "armchair", "rug", "bed", "painting", "curtain", "bean bag", "poster", "mat"}
+
+
+def _volume(b) -> float:
+    return 8 * b.hx * b.hz * (b.y1 - b.y0) / 2
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def _turn_name(delta: float) -> str | None:
+    """Name a heading change (positive = left): none below 35°, slight below 60°, around above 135°."""
+    mag = abs(math.degrees(delta))
+    if mag < 35:
+        return None
+    side = "left" if delta > 0 else "right"
+    if mag < 60:
+        return f"slight {side}"
+    if mag > 135:
+        return "around"
+    return side
+
+
+def _segment_distance(x: float, z: float, a: np.ndarray, b: np.ndarray) -> float:
+    p, a2, b2 = np.array([x, z]), a[[0, 2]], b[[0, 2]]
+    d = b2 - a2
+    t = float(np.clip((p - a2) @ d / max(d @ d, 1e-12), 0.0, 1.0))
+    return float(np.hypot(*(p - a2 - t * d)))
+
+
+# =============================================================================================
+# The whole dataset
+# =============================================================================================
+def generate_dataset(out: Path, preset: str | Preset, seed: int = 0, workers: int | None = None, progress: bool = True) -> dict:
+    """Generate every split of a preset under ``out`` (the R2R_VLNCE_v1-3 layout).
+
+    Returns:
+        A summary: episodes per split.
+    """
+    from tqdm import tqdm
+
+    p = PRESETS[preset] if isinstance(preset, str) else preset
+    out = Path(out)
+    houses = house_seeds(p, seed)
+    tasks = []
+    for si, split in enumerate(SPLITS):
+        hs = houses[split]
+        n = p.trajectories[split]
+        for k, h in enumerate(hs):
+            count = n // len(hs) + (1 if k < n % len(hs) else 0)
+            if count:
+                tasks.append((split, (h, count, seed * 10 + si)))
+    workers = workers or min(mp.cpu_count(), len(tasks))
+    results: dict[str, list[Trajectory]] = {s: [] for s in SPLITS}
+    bar = tqdm(total=len(tasks), desc="houses", unit="house", disable=not progress)
+    if workers > 1:
+        # Taichi does not survive fork: each worker is a fresh (spawned) interpreter.
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for (split, _), trajs in zip(tasks, pool.imap(house_trajectories, [t for _, t in tasks])):
+                results[split].extend(trajs)
+                bar.update()
+    else:
+        for split, t in tasks:
+            results[split].extend(house_trajectories(t))
+            bar.update()
+    bar.close()
+
+    # Vocabulary over every instruction, as R2R's is one fixed word list.
+    vocab = Vocabulary.build([text for trajs in results.values() for t in trajs for text in t.instructions])
+    scenes_dir = out / "scenes"
+    for h in sorted({h for hs in houses.values() for h in hs}):
+        scene = generate_scene(h, **HOUSE_OPTIONS)
+        path = scenes_dir / f"{scene.scene_id}.scene.json.gz"
+        if not path.exists():
+            scene.save(path)
+    summary = {}
+    for split in SPLITS:
+        episodes = []
+        eid = 1
+        for tid, t in enumerate(results[split], start=1):
+            for text, mentions in zip(t.instructions, t.landmarks):
+                test = split == "test"
+                ep = Episode(
+                    episode_id=eid,
+                    trajectory_id=tid,
+                    scene_id=t.scene_id,
+                    start_position=t.start,
+                    start_rotation=heading_to_quaternion(t.heading),
+                    instruction_text=text,
+                    instruction_tokens=vocab.encode(text),
+                    goal_position=None if test else t.goal,
+                    geodesic_distance=None if test else t.geodesic,
+                    reference_path=None if test else t.nodes,
+                    gt_locations=None if test else t.locations,
+                    gt_actions=None if test else t.actions,
+                    extra={} if test else {"tinav": {"landmarks": mentions, "stop_landmark": t.stop_landmark, "rooms": t.rooms}},
+                )
+                episodes.append(ep)
+                eid += 1
+        save_split(out / split / f"{split}.json.gz", episodes, vocab, with_gt=split != "test")
+        summary[split] = len(episodes)
+    return summary
