@@ -203,8 +203,6 @@ class _TrajectoryMaker:
         a straight free line, so every segment is free and turns fall where the route bends. The
         spacing grows with the route (1.5-3 m) so that a route has about R2R's 5.9 nodes.
         """
-        from tinav.nav import segments_free
-
         rooms = [self.scene.room_at(p[0], p[2]) for p in dense]
         anchors = [(0, dense[0])]
         for i in range(1, len(dense)):
