@@ -443,3 +443,15 @@ def test_follower_plans_its_way_into_a_passage_one_cell_wide():
     stopped, pos, steps = run_episode(scene, follower, start, goal, heading, strict=True)
     assert stopped and euclid(pos, goal) < 0.5, (pos, steps)
     assert any(plan is not None for plan in searches)
+
+
+def test_follower_does_not_push_again_into_a_refused_step(houses):
+    scene = next(s for s in houses if open_spot(s) is not None)
+    p = open_spot(scene)
+    goal = p + [0.0, 0.0, -0.8]
+    follower = ShortestPathFollower(scene)
+    assert follower.get_next_action(p, 0.0, goal) == MOVE_FORWARD
+    # The environment refused the step (the agent did not move): try something else.
+    assert follower.get_next_action(p, 0.0, goal) in (TURN_LEFT, TURN_RIGHT)
+    follower.reset()
+    assert follower.get_next_action(p, 0.0, goal) == MOVE_FORWARD

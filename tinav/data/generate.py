@@ -44,7 +44,7 @@ HOUSE_OPTIONS = {"min_rooms": 6, "max_rooms": 9, "room_area": (12.0, 20.0)}
 STOP_RANGE = 2.0  # metres from the goal
 MAX_PASSES = 1  # landmarks passed on the way, at most, per route
 NODE_SPACING = (2.5, 4.0)  # metres between reference-path nodes
-MIN_GAP = 0.8  # metres: nodes closer than this are merged where possible
+MIN_GAP = 1.3  # metres: nodes closer than this are merged where possible
 
 
 @dataclass(frozen=True)
@@ -124,6 +124,8 @@ class _TrajectoryMaker:
         # Node-to-node lines are tested with a thinner disc than the agent's: the shortest route
         # hugs corners at exactly the agent radius, and a line between two of its points grazes them.
         self.grid = scene.navigability(radius=0.05)
+        # Short segments at corners are merged when the line clears the furniture itself.
+        self.thin_grid = scene.navigability(radius=0.0)
         self.follower = ShortestPathFollower(scene)
         self.mover = Mover()
         self.renderer = Renderer(VIEW_SIZE, VIEW_SIZE, hfov=90.0)
@@ -172,7 +174,7 @@ class _TrajectoryMaker:
         drafts = []
         # Targets below R2R's 26.6 words: a route's shortest wording is a floor, so the kept
         # lengths end up near R2R's mean.
-        for text in generate_instructions(route, rng, 12, mean_words=19.0, std_words=7.0):
+        for text in generate_instructions(route, rng, 12, mean_words=17.0, std_words=7.0):
             named = mentioned_landmarks(text, route)
             if len(named) >= 2 and any(m.instance_id == stop_id for m in named):
                 drafts.append((len(text.split()), text, [{"category": m.category, "instance_id": m.instance_id} for m in named]))
@@ -220,9 +222,13 @@ class _TrajectoryMaker:
                 break
         else:
             return None
-        # Too few nodes: halve the longest segments (halves of a free segment are free).
-        while len(nodes) < 4:
-            g = int(np.argmax(np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T)))
+        # Too few nodes, or segments over 3 m while there is room: halve the longest segment
+        # (the halves of a free segment are free).
+        while True:
+            gaps = np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T)
+            g = int(np.argmax(gaps))
+            if not (len(nodes) < 4 or (len(nodes) < 7 and gaps[g] > 3.0)):
+                break
             nodes = np.insert(nodes, g + 1, (nodes[g] + nodes[g + 1]) / 2, axis=0)
         return nodes
 
@@ -254,7 +260,7 @@ class _TrajectoryMaker:
             changed = False
             gaps = np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T)
             for i in range(1, len(nodes) - 1):
-                if min(gaps[i - 1], gaps[i]) < MIN_GAP and segments_free(self.grid, nodes[i - 1, [0, 2]], nodes[i + 1, [0, 2]][None])[0]:
+                if min(gaps[i - 1], gaps[i]) < MIN_GAP and segments_free(self.thin_grid, nodes[i - 1, [0, 2]], nodes[i + 1, [0, 2]][None])[0]:
                     nodes = np.delete(nodes, i, axis=0)
                     changed = True
                     break
@@ -419,12 +425,12 @@ def _wrap(a: float) -> float:
 
 
 def _turn_name(delta: float) -> str | None:
-    """Name a heading change (positive = left): none below 35°, slight below 60°, around above 135°."""
+    """Name a heading change (positive = left): none below 40°, slight below 65°, around above 135°."""
     mag = abs(math.degrees(delta))
-    if mag < 35:
+    if mag < 40:
         return None
     side = "left" if delta > 0 else "right"
-    if mag < 60:
+    if mag < 65:
         return f"slight {side}"
     if mag > 135:
         return "around"
