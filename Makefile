@@ -1,11 +1,12 @@
 # tinav: two commands from a fresh clone.
-#   make demo   - create .venv, install, generate a small house, render views and a video
+#   make demo   - create .venv, install, generate the small dataset, replay its expert, render views
 #   make test   - create .venv if missing, install, run the default test suite
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= out/demo
+DATA   ?= DATA
 
 .PHONY: demo test test-slow bench lint clean
 
@@ -18,6 +19,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
+	test -f $(DATA)/val_unseen/val_unseen.json.gz || $(PY) -m tinav.data generate --out $(DATA) --preset small
+	$(PY) -m tinav.data replay $(DATA) --split val_unseen
 	$(PY) -m tinav.views --out $(OUT)
 
 test: $(STAMP)

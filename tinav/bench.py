@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import tyro
 
+from tinav.readme import atomic_write, replace_section
+
 
 @dataclass
 class Render:
@@ -84,7 +86,6 @@ class Readme:
 
 
 COMMANDS = {"render": Render, "env": Env, "readme": Readme}
-START, END = "<!-- bench:start -->", "<!-- bench:end -->"
 
 
 def _median_rate(fn, items: int, repeats: int) -> float:
@@ -228,9 +229,6 @@ def _table(result: dict) -> str:
 
 def update_readme(cfg: Readme) -> None:
     """Replace the README text between the bench markers with tables of the JSON files."""
-    text = cfg.readme.read_text()
-    if START not in text or END not in text:
-        raise SystemExit(f"{cfg.readme}: no {START} ... {END} section to replace")
     parts = []
     for path in cfg.inputs:
         try:
@@ -240,16 +238,7 @@ def update_readme(cfg: Readme) -> None:
         machine = result.get("machine", {})
         parts.append(f"From `{path}` ({machine.get('cpus')} CPUs, {machine.get('threads')} Taichi threads):\n")
         parts.append(_table(result))
-    head, rest = text.split(START, 1)
-    _, tail = rest.split(END, 1)
-    _atomic_write(cfg.readme, head + START + "\n" + "\n".join(parts) + END + tail)
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    replace_section(cfg.readme, "bench", "\n".join(parts))
 
 
 def main(cmd: Render | Env | Readme) -> dict | None:
@@ -259,7 +248,7 @@ def main(cmd: Render | Env | Readme) -> dict | None:
         return None
     result = bench_render(cmd) if isinstance(cmd, Render) else bench_env(cmd)
     if cmd.out is not None:
-        _atomic_write(cmd.out, json.dumps(result, indent=1) + "\n")
+        atomic_write(cmd.out, json.dumps(result, indent=1) + "\n")
     print(json.dumps(result, indent=1) if cmd.json else _table(result))
     return result
 

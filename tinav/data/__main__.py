@@ -43,6 +43,8 @@ class Stats:
     """Print JSON instead of a table."""
     no_visibility: bool = False
     """Skip the (rendering) landmark-visibility checks."""
+    readme: Path | None = None
+    """Also write the table into this README's data section."""
 
 
 @dataclass
@@ -88,10 +90,14 @@ def main(cmd: Generate | Stats | Replay) -> None:
                 print(json.dumps(rows, indent=1))
             else:
                 keys = list(dict.fromkeys(k for r in rows for k in r))
-                print("| " + " | ".join(keys) + " |")
-                print("|" + "---|" * len(keys))
-                for r in rows:
-                    print("| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |")
+                lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+                lines += ["| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
+                table = "\n".join(lines)
+                print(table)
+                if cmd.readme is not None:
+                    from tinav.readme import replace_section
+
+                    replace_section(cmd.readme, "data", f"`python -m tinav.data stats {cmd.data} --readme {cmd.readme}`:\n\n{table}")
         else:
             from tinav.data.stats import replay_expert
 

@@ -260,7 +260,8 @@ class _TrajectoryMaker:
             changed = False
             gaps = np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T)
             for i in range(1, len(nodes) - 1):
-                if min(gaps[i - 1], gaps[i]) < MIN_GAP and segments_free(self.thin_grid, nodes[i - 1, [0, 2]], nodes[i + 1, [0, 2]][None])[0]:
+                short = min(gaps[i - 1], gaps[i]) < MIN_GAP
+                if short and segments_free(self.thin_grid, nodes[i - 1, [0, 2]], nodes[i + 1, [0, 2]][None])[0]:
                     nodes = np.delete(nodes, i, axis=0)
                     changed = True
                     break
