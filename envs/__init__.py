@@ -7,6 +7,7 @@ Importing ``tinav`` registers both ids; each has a native batched ``vector_entry
 """
 
 import gymnasium as gym
+
 from tinav.envs.core import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, VLNCEConfig
 
 ENV_IDS = ("tinav/VLNCE-v0", "tinav/VLNCE-Waypoint-v0")

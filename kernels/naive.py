@@ -5,6 +5,7 @@ coherence and no early exit: the design a first attempt would take.
 """
 
 import taichi as ti
+
 from tinav.kernels.raycast import CEIL_MARK, FLOOR_MARK, INF, NEAR, _plane_color, _shade
 
 

@@ -140,6 +140,7 @@ def test_cli_stats_and_errors(tiny, tmp_path):
 
 def test_env_reads_the_dataset(tiny):
     import gymnasium as gym
+
     import tinav.envs  # noqa: F401
 
     out, _ = tiny

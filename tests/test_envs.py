@@ -4,12 +4,12 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-import tinav.envs
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import SyncVectorEnv
-from tinav.envs.waypoint import NUM_VIEWS
 
+import tinav.envs
 from tinav.data import Episode
+from tinav.envs.waypoint import NUM_VIEWS
 from tinav.scene import AGENT_RADIUS, generate_scene
 from tinav.sim import Mover
 

@@ -577,6 +577,9 @@ class ShortestPathFollower:
     ):
         self.scene = scene
         self.goal_radius = float(goal_radius)
+        # A micrometre inside, so that float rounding in the field (a sum of many moves) never
+        # stops an agent at a straight-line distance of exactly goal_radius.
+        self._stop_radius = self.goal_radius - 1e-6
         self.turn_angle = float(turn_angle)
         self.forward_step = float(forward_step)
         self.radius = float(radius)
@@ -646,7 +649,7 @@ class ShortestPathFollower:
         k = min(max(int(node_index), 0), len(nodes) - 1)
         while k < len(nodes) - 1:
             d = distance_field(self.scene, nodes[k], self.radius).distance(pos)
-            if d < self.goal_radius or not np.isfinite(d):
+            if d < self._stop_radius or not np.isfinite(d):
                 k += 1
             else:
                 break
@@ -658,7 +661,7 @@ class ShortestPathFollower:
     def _next_action(self, pos: np.ndarray, heading: float, goal: npt.ArrayLike) -> int:
         field = distance_field(self.scene, goal, self.radius)
         d = float(field.distance(pos))
-        if d < self.goal_radius or not np.isfinite(d):
+        if d < self._stop_radius or not np.isfinite(d):
             self._plan = None
             return STOP
         if self._plan is not None:
@@ -749,7 +752,7 @@ class ShortestPathFollower:
         a move turns to any lattice heading and steps forward, and costs one action per turn
         plus one for the step. The heuristic is the remaining distance in steps.
         """
-        d_target = max(d_target, self.goal_radius - 1e-6)
+        d_target = max(d_target, self._stop_radius - 1e-6)
         ks = self._turns if not self._per_rev else np.arange(self._per_rev)
         headings = heading + ks * self.turn_angle
         start = pos[[0, 2]].astype(np.float64)

@@ -1,0 +1,213 @@
+"""Episode plumbing shared by the low-level and the waypoint environments.
+
+Subclasses say how an action is checked (``_parse``), how a batch of parsed actions moves the
+agents (``_apply``), how observations are made (``_observations``) and the step limit
+(``_max_steps``); resetting, STOP and truncation, rewards, metrics, seeding and autoreset
+live here once, for the single env (one row of a :class:`BatchCore`) and the native vector
+env (N rows) alike.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from tinav.data import Episode, SceneStore
+from tinav.envs.core import BatchCore, EpisodeSource, VLNCEConfig
+
+
+def configure(name: str, config: VLNCEConfig | None, overrides: dict[str, Any], render_mode: str | None) -> VLNCEConfig:
+    """A config with keyword overrides applied, after checking them and the render mode."""
+    cfg = config or VLNCEConfig()
+    for k, v in overrides.items():
+        if not hasattr(cfg, k):
+            raise TypeError(f"{name}: unknown option {k!r}")
+        setattr(cfg, k, v)
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f"{name}: render_mode must be None or 'rgb_array', got {render_mode!r}")
+    return cfg
+
+
+def row_outcome(core: BatchCore, row: int, before: float, terminated: bool, truncated: bool, success_reward: float) -> tuple[float, dict]:
+    """Reward (decrease of the geodesic distance, plus the success bonus) and info of one row."""
+    reward = 0.0 if np.isnan(before) else float(before - core.distance[row])
+    info = core.info(row)
+    if terminated or truncated:
+        metrics = core.finish(row, called_stop=terminated)
+        info.update(metrics)
+        if metrics.get("success", 0.0) > 0:
+            reward += success_reward
+    return reward, info
+
+
+class _Episodes(abc.ABC):
+    """What both env kinds implement (see the module docstring)."""
+
+    core: BatchCore
+    cfg: VLNCEConfig
+    _max_steps: int
+
+    @abc.abstractmethod
+    def _spaces(self) -> tuple[spaces.Space, spaces.Space]:
+        """The single-agent observation and action spaces."""
+
+    @abc.abstractmethod
+    def _parse(self, action: Any, where: str) -> Any:
+        """Check one agent's action; raise a one-line ValueError naming ``where`` if it is bad."""
+
+    @abc.abstractmethod
+    def _apply(self, rows: np.ndarray, actions: list) -> np.ndarray:
+        """Move ``rows`` by their parsed actions; return which rows called STOP."""
+
+    @abc.abstractmethod
+    def _observations(self, rows: np.ndarray) -> list[dict[str, np.ndarray]]:
+        """One observation dict per row."""
+
+
+class EpisodeEnv(_Episodes, gym.Env):
+    """A single environment: one agent following one instruction at a time.
+
+    Args:
+        config: a :class:`VLNCEConfig`; keyword overrides of its fields are accepted too.
+        episodes: episodes to draw from, instead of ``config.data``/``config.split``.
+        scenes: where ``episodes`` find their houses (default: generated from their ids).
+        render_mode: ``"rgb_array"`` returns the agent's RGB view.
+    """
+
+    def __init__(
+        self,
+        config: VLNCEConfig | None = None,
+        episodes: list[Episode] | None = None,
+        scenes: SceneStore | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ):
+        self.cfg = configure(type(self).__name__, config, overrides, render_mode)
+        self.render_mode = render_mode
+        self.source = EpisodeSource(self.cfg, episodes, scenes)
+        self.core = BatchCore(self.cfg, self.source, 1)
+        self.observation_space, self.action_space = self._spaces()
+        self._obs: dict[str, np.ndarray] | None = None
+        self._done = True
+
+    @property
+    def episode(self) -> Episode | None:
+        """The current episode."""
+        return self.core.episode[0]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.core.begin(0, self.source.pick(self.np_random, options))
+        self._done = False
+        self._obs = self._observations(np.array([0]))[0]
+        return self._obs, self.core.info(0)
+
+    def step(self, action):
+        parsed = self._parse(action, f"{type(self).__name__}.step")
+        if self._done:
+            raise RuntimeError(f"{type(self).__name__}.step: the episode has ended; call reset()")
+        before = self.core.distance[0]
+        terminated = bool(self._apply(np.array([0]), [parsed])[0])
+        truncated = not terminated and self.core.steps[0] >= self._max_steps
+        reward, info = row_outcome(self.core, 0, before, terminated, truncated, self.cfg.success_reward)
+        self._done = terminated or truncated
+        self._obs = self._observations(np.array([0]))[0]
+        return self._obs, reward, terminated, truncated, info
+
+    def topdown(self, pixels_per_meter: float = 40.0) -> np.ndarray:
+        """Top-down map with the house, reference path, goal radius and the trajectory so far."""
+        return self.core.topdown(0, pixels_per_meter)
+
+
+class EpisodeVectorEnv(_Episodes, VectorEnv):
+    """N agents, each in its own episode and house, advanced together.
+
+    Autoreset is ``NEXT_STEP`` (gymnasium's default): the step after an episode ends resets that
+    sub-environment and returns its first observation, with reward 0 and no termination.
+    Sub-environment ``i`` is seeded ``seed + i`` by ``reset(seed=seed)``, as ``SyncVectorEnv``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int,
+        config: VLNCEConfig | None = None,
+        episodes: list[Episode] | None = None,
+        scenes: SceneStore | None = None,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ):
+        name = type(self).__name__
+        if num_envs < 1:
+            raise ValueError(f"{name}: num_envs must be >= 1, got {num_envs}")
+        self.cfg = configure(name, config, overrides, render_mode)
+        self.num_envs = num_envs
+        self.render_mode = render_mode
+        self.source = EpisodeSource(self.cfg, episodes, scenes)
+        self.core = BatchCore(self.cfg, self.source, num_envs)
+        self.single_observation_space, self.single_action_space = self._spaces()
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self._rngs = [np.random.default_rng() for _ in range(num_envs)]
+        self._autoreset = np.zeros(num_envs, dtype=bool)
+        self._obs: dict[str, np.ndarray] | None = None
+
+    @abc.abstractmethod
+    def _split_actions(self, actions: Any) -> list:
+        """The N per-row actions of a batched action."""
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"reset: got {len(seeds)} seeds for {self.num_envs} envs")
+            self._rngs = [gym.utils.seeding.np_random(s)[0] for s in seeds]
+        infos: dict = {}
+        for i in range(self.num_envs):
+            self.core.begin(i, self.source.pick(self._rngs[i], options))
+            infos = self._add_info(infos, self.core.info(i), i)
+        self._autoreset[:] = False
+        return self._stack(np.arange(self.num_envs)), infos
+
+    def step(self, actions):
+        name = type(self).__name__
+        parsed = [self._parse(a, f"{name}.step[{i}]") for i, a in enumerate(self._split_actions(actions))]
+        core, n = self.core, self.num_envs
+        rewards = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        before = core.distance.copy()
+        for i in np.flatnonzero(self._autoreset):
+            core.begin(i, self.source.pick(self._rngs[i], None))
+        active = np.flatnonzero(~self._autoreset)
+        stopped = self._apply(active, [parsed[i] for i in active])
+        terminated[active] = stopped
+        moving = active[~stopped]
+        truncated[moving] = core.steps[moving] >= self._max_steps
+        infos: dict = {}
+        for i in range(n):
+            if self._autoreset[i]:
+                info = core.info(i)
+            else:
+                rewards[i], info = row_outcome(core, i, before[i], bool(terminated[i]), bool(truncated[i]), self.cfg.success_reward)
+            infos = self._add_info(infos, info, i)
+        self._autoreset = terminated | truncated
+        return self._stack(np.arange(n)), rewards, terminated, truncated, infos
+
+    def _stack(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        per_row = self._observations(rows)
+        self._obs = {key: np.stack([o[key] for o in per_row]) for key in self.single_observation_space.spaces}
+        return self._obs
+
+    def render(self):
+        """The sub-environments' RGB views (``render_mode="rgb_array"``)."""
+        if self.render_mode == "rgb_array" and self._obs is not None and "rgb" in self._obs:
+            return self._obs["rgb"]
+        return None
