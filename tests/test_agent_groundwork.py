@@ -1,0 +1,100 @@
+import math
+
+import numpy as np
+import pytest
+
+from tinav.agent.waypoints import (
+    NUM_ANGLES,
+    NUM_DISTANCES,
+    free_profile,
+    ground_truth_waypoints,
+    nms,
+    relative_xz,
+    target_heatmap,
+    waypoint_metrics,
+)
+from tinav.scene import generate_scene
+
+
+@pytest.fixture(scope="module")
+def house():
+    return generate_scene(1003, min_rooms=6, max_rooms=9, room_area=(12.0, 20.0))
+
+
+def test_free_profile_stops_at_obstacles(house):
+    rng = np.random.default_rng(0)
+    obstacles = house.obstacles()
+    for _ in range(5):
+        p = house.sample_navigable(rng)
+        prof = free_profile(house, p, 0.0)
+        assert prof.shape == (NUM_ANGLES,) and prof.min() >= 0 and prof.max() <= 3.0
+        for k in range(0, NUM_ANGLES, 10):
+            if prof[k] >= 3.0:
+                continue
+            # Independent check: just past the reach, the disc touches an obstacle box.
+            q = p[[0, 2]] + relative_xz(0.0, k * 2 * math.pi / NUM_ANGLES, prof[k] + 0.1)
+            d = min(float(b.distance(q[0], q[1])) for b in obstacles)
+            assert d < 0.1 + 0.1, (k, prof[k], d)
+
+
+def test_ground_truth_waypoints_are_reachable_open_points(house):
+    rng = np.random.default_rng(1)
+    from tinav.nav import segments_free
+
+    grid = house.navigability()
+    total = 0
+    for _ in range(8):
+        p = house.sample_navigable(rng)
+        wps = ground_truth_waypoints(house, p, 0.4)
+        total += len(wps)
+        for rel, dist in wps:
+            q = p[[0, 2]] + relative_xz(0.4, rel, dist)
+            assert 0 < dist <= 3.0
+            assert segments_free(grid, p[[0, 2]], q[None])[0]
+    assert total >= 8  # about one or more per pose
+
+
+def test_heatmap_peaks_where_the_waypoints_are_and_wraps():
+    wps = np.array([[0.0, 1.0], [math.pi, 2.5]])
+    hm = target_heatmap(wps)
+    assert hm.shape == (NUM_ANGLES, NUM_DISTANCES)
+    assert hm[0, 3] == pytest.approx(1.0) and hm[60, 9] == pytest.approx(1.0)
+    assert hm[NUM_ANGLES - 1, 3] == pytest.approx(hm[1, 3])  # circular in angle
+    assert hm[30, 3] < 1e-3
+
+
+def test_nms_keeps_separated_peaks_and_caps_the_count():
+    wps = np.array([[0.0, 1.0], [0.05, 1.0], [math.pi / 2, 2.0], [math.pi, 2.5], [4.0, 1.5], [5.0, 0.5], [5.8, 3.0]])
+    out = nms(target_heatmap(wps), max_candidates=5)
+    assert len(out) == 5
+    angles = sorted(out[:, 0])
+    gaps = np.diff(angles + [angles[0] + 2 * math.pi])
+    assert gaps.min() > 7 * 2 * math.pi / NUM_ANGLES  # suppressed within 7 bins
+    assert out[0, 2] == pytest.approx(1.0)
+
+
+def test_waypoint_metrics_on_perfect_and_shifted_predictions(house):
+    p = house.sample_navigable(np.random.default_rng(2))
+    gt = ground_truth_waypoints(house, p, 0.0)
+    assert len(gt) > 0
+    perfect = waypoint_metrics(house, p, 0.0, gt, gt)
+    assert perfect["chamfer"] == pytest.approx(0.0, abs=1e-9) and perfect["open_space"] == 1.0
+    shifted = gt.copy()
+    shifted[:, 1] = np.maximum(shifted[:, 1] - 0.5, 0.25)
+    worse = waypoint_metrics(house, p, 0.0, shifted, gt)
+    assert worse["chamfer"] > 0.1
+
+
+def test_minilm_features_are_cached_and_meaningful(tmp_path):
+    from tinav.agent.text import MiniLM
+
+    m = MiniLM(cache_dir=tmp_path)
+    a = m.tokens("walk past the grey sofa and stop by the bed")
+    assert a.shape[1] == 384 and a.dtype == np.float32 and a.shape[0] >= 9
+    assert len(list(tmp_path.glob("*.npy"))) == 1
+    np.testing.assert_array_equal(a, m.tokens("walk past the grey sofa and stop by the bed"))
+    sofa, couch, toilet = (m.sentence(w) for w in ("sofa", "couch", "toilet"))
+    assert float(sofa @ couch) > float(sofa @ toilet) + 0.2
+    import kernels
+
+    assert "site-packages" in kernels.__file__  # the Hugging Face package, not tinav's kernels/

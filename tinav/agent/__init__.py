@@ -1,0 +1,1 @@
+"""The agents: encoders, waypoint predictor, policies (CMA, BG-CMA, Graph-CMA)."""
