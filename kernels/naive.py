@@ -86,7 +86,7 @@ def render_pixels(
                 ln[axis] = sign
                 col = _shade(prims[p, 8], prims[p, 9], prims[p, 10], co * ln[0] + si * ln[2], ln[1], -si * ln[0] + co * ln[2], t0)
         if bid < 0:
-            col = _plane_color(mats, imeta, fmeta, s, px + best * dx, pz + best * dz, bid, best)
+            col, _ = _plane_color(mats, imeta, fmeta, s, px + best * dx, pz + best * dz, bid, best, imeta[s, 8])
             bid = 0
         depth[n, i, j] = ti.min(best, max_depth)
         sem[n, i, j] = bid

@@ -10,7 +10,9 @@ z-depth), tests the boxes listed in each cell, and fills rows from the box's fac
 - the top face (camera above it) covers the rows whose ray meets ``y = y1`` for ``f`` in
   ``[f_in, f_out]``; likewise the bottom face when the camera is below.
 
-The image is a z-buffer seeded with the floor (``y = 0``) and ceiling planes. A box is handled
+The image is a z-buffer seeded with the floor (``y = 0``) and ceiling planes. It lives in
+column-major scratch buffers (one contiguous row per image column, so a column's pixels stay in
+L1 while it is drawn); the outputs are written once, at the end. A box is handled
 in the cell where the column enters it, so each face is drawn once; the walk stops after the
 cell where a full-height wall was hit, since nothing behind it can show. Floors and ceilings
 are shaded last, from the material of the room whose rectangle holds the hit point.
@@ -51,18 +53,27 @@ def _shade(base_r: ti.f32, base_g: ti.f32, base_b: ti.f32, nx: ti.f32, ny: ti.f3
 
 
 @ti.func
-def _plane_color(mats: ti.template(), imeta: ti.template(), fmeta: ti.template(), s: ti.i32, x: ti.f32, z: ti.f32, mark: ti.i32, d: ti.f32):
+def _in_room(mats: ti.template(), k: ti.i32, x: ti.f32, z: ti.f32) -> ti.i32:
+    return mats[k, 10] <= x and x <= mats[k, 12] and mats[k, 11] <= z and z <= mats[k, 13]
+
+
+@ti.func
+def _plane_color(
+    mats: ti.template(), imeta: ti.template(), fmeta: ti.template(), s: ti.i32, x: ti.f32, z: ti.f32, mark: ti.i32, d: ti.f32, hint: ti.i32
+):
     # The room whose rectangle holds the hit point (clamped into the house: a floor point under
-    # an exterior wall belongs to the room inside it).
+    # an exterior wall belongs to the room inside it). Neighbouring pixels of a column are
+    # mostly in the same room, so the caller's hint is tried first.
     cx = ti.min(ti.max(x, 0.0), fmeta[s, 4])
     cz = ti.min(ti.max(z, 0.0), fmeta[s, 5])
     moff = imeta[s, 8]
-    q = moff
-    for r in range(imeta[s, 3]):
-        k = moff + r
-        if mats[k, 10] <= cx and cx <= mats[k, 12] and mats[k, 11] <= cz and cz <= mats[k, 13]:
-            q = k
-            break
+    q = hint
+    if not _in_room(mats, hint, cx, cz):
+        q = moff
+        for r in range(imeta[s, 3]):
+            if _in_room(mats, moff + r, cx, cz):
+                q = moff + r
+                break
     col = ti.Vector([0.0, 0.0, 0.0])
     if mark == FLOOR_MARK:
         tile = mats[q, 6]
@@ -73,7 +84,12 @@ def _plane_color(mats: ti.template(), imeta: ti.template(), fmeta: ti.template()
             col = _shade(mats[q, 3], mats[q, 4], mats[q, 5], 0.0, 1.0, 0.0, d)
     else:
         col = _shade(mats[q, 7], mats[q, 8], mats[q, 9], 0.0, -1.0, 0.0, d)
-    return col
+    return col, q
+
+
+@ti.func
+def _pack(col) -> ti.u32:
+    return ti.cast(col[0], ti.u32) | (ti.cast(col[1], ti.u32) << 8) | (ti.cast(col[2], ti.u32) << 16)
 
 
 @ti.func
@@ -96,6 +112,9 @@ def render_columns(
     rgb: ti.types.ndarray(dtype=ti.u8, ndim=4),
     depth: ti.types.ndarray(dtype=ti.f32, ndim=3),
     sem: ti.types.ndarray(dtype=ti.i32, ndim=3),
+    zbuf: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    zsem: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    zcol: ti.types.ndarray(dtype=ti.u32, ndim=2),
     tan_h: ti.f32,
     tan_v: ti.f32,
     max_depth: ti.f32,
@@ -104,8 +123,11 @@ def render_columns(
     N = depth.shape[0]
     H = depth.shape[1]
     W = depth.shape[2]
+    # Chunks of 256 consecutive columns per thread: neighbouring columns share cache lines.
+    ti.loop_config(block_dim=256)
     for n, j in ti.ndrange(N, W):
         s = scene_idx[n]
+        q_col = n * W + j  # this column's row in the column-major scratch buffers
         px = pose[n, 0]
         pz = pose[n, 1]
         cy = pose[n, 2]
@@ -127,8 +149,8 @@ def render_columns(
             elif yc > 0.0:
                 d = (ceil_h - cy) / yc
                 mark = CEIL_MARK
-            depth[n, i, j] = d
-            sem[n, i, j] = mark
+            zbuf[q_col, i] = d
+            zsem[q_col, i] = mark
 
         # --- walk the grid front to back --------------------------------------------------
         gx0 = fmeta[s, 0]
@@ -220,16 +242,15 @@ def render_columns(
                     wnx = co * lnx + si * lnz
                     wnz = -si * lnx + co * lnz
                     col = _shade(br, bg, bb, wnx, 0.0, wnz, f_in)
+                    packed = _pack(col)
                     lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_in, tan_v, H)), ti.i32), 0)
                     hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_in, tan_v, H)), ti.i32), H - 1)
                     for i in range(lo, hi + 1):
-                        if f_in < depth[n, i, j]:
-                            depth[n, i, j] = f_in
-                            sem[n, i, j] = sid
+                        if f_in < zbuf[q_col, i]:
+                            zbuf[q_col, i] = f_in
+                            zsem[q_col, i] = sid
                             if ti.static(with_rgb):
-                                rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
-                                rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
-                                rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+                                zcol[q_col, i] = packed
                     if prims[p, 11] > 0.5:
                         hit_full = True
                 # Top face, seen from above.
@@ -239,14 +260,11 @@ def render_columns(
                     for i in range(lo, hi + 1):
                         yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
                         f = (y1 - cy) / yc
-                        if f < depth[n, i, j]:
-                            depth[n, i, j] = f
-                            sem[n, i, j] = sid
+                        if f < zbuf[q_col, i]:
+                            zbuf[q_col, i] = f
+                            zsem[q_col, i] = sid
                             if ti.static(with_rgb):
-                                col = _shade(br, bg, bb, 0.0, 1.0, 0.0, f)
-                                rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
-                                rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
-                                rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+                                zcol[q_col, i] = _pack(_shade(br, bg, bb, 0.0, 1.0, 0.0, f))
                 # Bottom face, seen from below.
                 if y0 > cy:
                     lo = ti.max(ti.cast(ti.ceil(_row_of((y0 - cy) / f_first, tan_v, H)), ti.i32), 0)
@@ -254,14 +272,11 @@ def render_columns(
                     for i in range(lo, hi + 1):
                         yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
                         f = (y0 - cy) / yc
-                        if f < depth[n, i, j]:
-                            depth[n, i, j] = f
-                            sem[n, i, j] = sid
+                        if f < zbuf[q_col, i]:
+                            zbuf[q_col, i] = f
+                            zsem[q_col, i] = sid
                             if ti.static(with_rgb):
-                                col = _shade(br, bg, bb, 0.0, -1.0, 0.0, f)
-                                rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
-                                rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
-                                rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+                                zcol[q_col, i] = _pack(_shade(br, bg, bb, 0.0, -1.0, 0.0, f))
             if hit_full:
                 done = True
             else:
@@ -274,14 +289,20 @@ def render_columns(
                     iz += step_z
 
         # --- floor and ceiling colours, depth clipping ------------------------------------
+        hint = imeta[s, 8]
         for i in range(H):
-            d = depth[n, i, j]
-            m = sem[n, i, j]
-            if m < 0:
-                sem[n, i, j] = 0
-                if ti.static(with_rgb):
-                    col = _plane_color(mats, imeta, fmeta, s, px + d * dx, pz + d * dz, m, d)
+            d = zbuf[q_col, i]
+            m = zsem[q_col, i]
+            if ti.static(with_rgb):
+                if m < 0:
+                    col, hint = _plane_color(mats, imeta, fmeta, s, px + d * dx, pz + d * dz, m, d, hint)
                     rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
                     rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
                     rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+                else:
+                    packed_col = zcol[q_col, i]
+                    rgb[n, i, j, 0] = ti.cast(packed_col & 0xFF, ti.u8)
+                    rgb[n, i, j, 1] = ti.cast((packed_col >> 8) & 0xFF, ti.u8)
+                    rgb[n, i, j, 2] = ti.cast((packed_col >> 16) & 0xFF, ti.u8)
+            sem[n, i, j] = ti.max(m, 0)
             depth[n, i, j] = ti.min(d, max_depth)

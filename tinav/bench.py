@@ -33,7 +33,7 @@ class Render:
     """Batch sizes (views per kernel launch)."""
     houses: int = 4
     """Distinct houses in each batch (rows cycle through them)."""
-    repeats: int = 15
+    repeats: int = 25
     """Timed calls per configuration; the median is reported."""
     naive_repeats: int = 3
     """Timed calls of the naive kernel (batch 4) per size."""

@@ -124,6 +124,7 @@ class Renderer:
         self._packed: list[PackedScene] = []
         self._arrays: tuple[np.ndarray, ...] | None = None
         self._dummy_rgb = np.zeros((1, 1, 1, 3), dtype=np.uint8)
+        self._scratch: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # -----------------------------------------------------------------------------------------
     def _slot(self, scene: Scene) -> int:
@@ -158,6 +159,17 @@ class Renderer:
                 np.ascontiguousarray(np.concatenate([p.mats for p in self._packed])),
             )
         return self._arrays
+
+    def _buffers(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Column-major z-buffer, id and colour scratch for ``n`` views (grown, never shrunk)."""
+        cols = n * self.width
+        if self._scratch is None or self._scratch[0].shape[0] < cols:
+            self._scratch = (
+                np.empty((cols, self.height), np.float32),
+                np.empty((cols, self.height), np.int32),
+                np.empty((cols, self.height), np.uint32),
+            )
+        return self._scratch
 
     def _prepare(self, scenes, positions, headings) -> tuple[np.ndarray, np.ndarray]:
         """Validate a batch and return scene slots ``(N,)`` and kernel poses ``(N, 4)``."""
@@ -251,7 +263,9 @@ class Renderer:
             if rgb:
                 result["rgb"] = color
             return result
-        self._kernel(idx, pose, *self._concatenated(), color, depth, sem, self.tan_h, self.tan_v, self.max_depth, bool(rgb))
+        self._kernel(
+            idx, pose, *self._concatenated(), color, depth, sem, *self._buffers(n), self.tan_h, self.tan_v, self.max_depth, bool(rgb)
+        )
         result = {"depth": depth, "semantic": sem}
         if rgb:
             result["rgb"] = color
