@@ -30,8 +30,10 @@ class VLNCEConfig:
         data: dataset folder (the R2R-CE layout: ``{data}/{split}/{split}.json.gz`` and
             ``{data}/scenes``); ignored when ``episodes`` is given.
         split: which split of ``data`` to load.
-        width: sensor width in pixels.
-        height: sensor height in pixels.
+        width: RGB and semantic sensor width in pixels.
+        height: RGB and semantic sensor height in pixels.
+        depth_width: depth sensor width (None: ``width``); another size costs a second render launch.
+        depth_height: depth sensor height (None: ``height``).
         hfov: horizontal field of view, degrees.
         sensor_height: camera height above the floor, metres.
         max_depth: depth clip, metres.
@@ -56,6 +58,8 @@ class VLNCEConfig:
     split: str = "train"
     width: int = 128
     height: int = 128
+    depth_width: int | None = None
+    depth_height: int | None = None
     hfov: float = 90.0
     sensor_height: float = 1.25
     max_depth: float = 10.0
@@ -124,6 +128,11 @@ class BatchCore:
         self.source = source
         self.n = num_rows
         self.renderer = Renderer(config.width, config.height, config.hfov, config.sensor_height, config.max_depth, config.threads)
+        dw, dh = config.depth_width or config.width, config.depth_height or config.height
+        # Depth at its own resolution needs its own launch; the same size shares the one above.
+        self.depth_renderer = None
+        if config.depth and (dw, dh) != (config.width, config.height):
+            self.depth_renderer = Renderer(dw, dh, config.hfov, config.sensor_height, config.max_depth, config.threads)
         self.mover = Mover(config.agent_radius, config.forward_step, math.radians(config.turn_angle), config.allow_sliding, config.threads)
         self.episode: list[Episode | None] = [None] * num_rows
         self.scene = [None] * num_rows
@@ -213,6 +222,8 @@ class BatchCore:
             scenes = [self.scene[r] for r in rows for _ in range(k)]
         cfg = self.cfg
         out = self.renderer.render(scenes, pos, head, rgb=cfg.rgb)
+        if self.depth_renderer is not None:
+            out["depth"] = self.depth_renderer.render(scenes, pos, head, rgb=False)["depth"]
         obs = {}
         if cfg.rgb:
             obs["rgb"] = out["rgb"]

@@ -27,7 +27,8 @@ def observation_space(cfg: VLNCEConfig, vocab_size: int, views: int | None = Non
     if cfg.rgb:
         d["rgb"] = spaces.Box(0, 255, (*lead, h, w, 3), np.uint8)
     if cfg.depth:
-        d["depth"] = spaces.Box(0.0, 1.0 if cfg.normalize_depth else cfg.max_depth, (*lead, h, w, 1), np.float32)
+        dh, dw = cfg.depth_height or h, cfg.depth_width or w
+        d["depth"] = spaces.Box(0.0, 1.0 if cfg.normalize_depth else cfg.max_depth, (*lead, dh, dw, 1), np.float32)
     if cfg.semantic:
         d["semantic"] = spaces.Box(0, np.iinfo(np.int32).max, (*lead, h, w), np.int32)
     d["instruction"] = spaces.Box(0, max(vocab_size - 1, 1), (cfg.instruction_length,), np.int64)

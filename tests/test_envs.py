@@ -272,3 +272,16 @@ def test_follower_reaches_goals_with_sliding_physics():
 def test_follower_reaches_99_percent_of_goals_in_50_houses():
     rate = _expert_success_rate(n_houses=50, pairs=4, seed=1)
     assert rate >= 0.99, rate
+
+
+def test_sensors_have_their_own_resolutions(episodes, store):
+    env = gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=40, height=30, depth_width=24, depth_height=20, semantic=True)
+    obs, _ = env.reset(seed=0)
+    assert obs["rgb"].shape == (30, 40, 3) and obs["semantic"].shape == (30, 40) and obs["depth"].shape == (20, 24, 1)
+    assert env.observation_space.contains(obs)
+    # The depth image is a real render at its own size, not a resize: it matches a direct render.
+    from tinav.render import Renderer
+
+    u = env.unwrapped
+    direct = Renderer(24, 20).render(u.core.scene[0], u.core.position[:1], u.core.heading[:1], rgb=False)["depth"][0]
+    np.testing.assert_allclose(obs["depth"][..., 0], direct / 10.0, rtol=1e-6)
