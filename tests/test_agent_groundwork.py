@@ -98,3 +98,35 @@ def test_minilm_features_are_cached_and_meaningful(tmp_path):
     import kernels
 
     assert "site-packages" in kernels.__file__  # the Hugging Face package, not tinav's kernels/
+
+
+def test_predictor_shapes_and_neighbour_attention():
+    import torch
+
+    from tinav.agent.models import WaypointPredictor, neighbour_mask
+
+    m = neighbour_mask()
+    assert m.shape == (12, 12) and not m[0, 11] and not m[0, 1] and m[0, 2]  # circular ±1
+    model = WaypointPredictor()
+    out = model(torch.rand(2, 12, 32, 32, 1))
+    assert out.shape == (2, 120, 12)
+    # A view's features only reach bins within its neighbours' wedges after 2 layers (±2 views = ±60°, +15°).
+    x = torch.rand(1, 12, 32, 32, 1)
+    y = x.clone()
+    y[0, 0] = torch.rand(32, 32, 1)
+    d = (model(x) - model(y)).abs().sum(-1)[0]
+    assert d[60].item() == 0.0 and d[0].item() > 0.0
+
+
+def test_pretraining_smoke_learns_and_writes_a_checkpoint(tmp_path):
+    from tinav.agent.pretrain import PretrainConfig, pretrain
+    from tinav.data.generate import generate_dataset
+
+    data = tmp_path / "data"
+    generate_dataset(data, "tiny", workers=1, progress=False)
+    cfg = PretrainConfig(data=data, out=tmp_path / "run", poses_per_house=6, eval_poses_per_house=3, view_size=32, epochs=3, batch_size=4)
+    res = pretrain(cfg, progress=False)
+    assert (tmp_path / "run" / "waypoint_predictor.pt").exists() and (tmp_path / "run" / "metrics.json").exists()
+    losses = [r["loss"] for r in res["log"]]
+    assert losses[-1] < losses[0]
+    assert set(res["val_unseen"]) == {"predictor", "fixed"}
