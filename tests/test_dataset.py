@@ -151,3 +151,12 @@ def test_env_reads_the_dataset(tiny):
 
 def test_house_options_stay_within_the_generator_rules():
     assert 3 <= HOUSE_OPTIONS["min_rooms"] <= HOUSE_OPTIONS["max_rooms"] <= 9
+
+
+def test_parallel_generation_gives_the_same_files(tiny, tmp_path):
+    out, _ = tiny
+    generate_dataset(tmp_path, "tiny", seed=0, workers=2, progress=False)
+    for split in SPLITS:
+        a = gzip.decompress((out / split / f"{split}.json.gz").read_bytes())
+        b = gzip.decompress((tmp_path / split / f"{split}.json.gz").read_bytes())
+        assert a == b, split
