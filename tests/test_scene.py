@@ -163,6 +163,8 @@ def test_bad_options_are_refused():
         generate_scene(0, rooms=4)
     with pytest.raises(ValueError, match="rooms"):
         generate_scene(0, min_rooms=2)
+    with pytest.raises(ValueError, match="seed"):
+        generate_scene(-1)
 
 
 # --- files ----------------------------------------------------------------------------------

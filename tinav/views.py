@@ -62,6 +62,9 @@ def main(args: Args) -> list[Path]:
 
 
 if __name__ == "__main__":
-    paths = main(tyro.cli(Args))
+    try:
+        paths = main(tyro.cli(Args))
+    except (ValueError, OSError) as e:
+        raise SystemExit(f"error: {e}") from None
     print(f"wrote {len(paths)} images to {paths[0].parent}/:", ", ".join(p.name for p in paths), file=sys.stderr)
     print(paths[0].parent)

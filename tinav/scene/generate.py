@@ -67,6 +67,8 @@ def generate_scene(seed: int, **options) -> Scene:
     Returns:
         The scene, after its invariants were checked.
     """
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"generate_scene: seed must be a non-negative integer, got {seed!r}")
     known = {f.name for f in fields(SceneOptions)}
     unknown = set(options) - known
     if unknown:
