@@ -30,6 +30,8 @@ class Args:
     """Image width and height in pixels."""
     threads: int | None = None
     """Taichi threads (default: every core)."""
+    images_only: bool = False
+    """Write only the PNG images (no house file or mesh)."""
 
 
 def main(args: Args) -> list[Path]:
@@ -56,8 +58,9 @@ def main(args: Args) -> list[Path]:
     path = args.out / "map.png"
     cv2.imwrite(str(path), top[:, :, ::-1])
     written.append(path)
-    scene.save(args.out / f"{scene.scene_id}.scene.json.gz")
-    scene.export_mesh(args.out / f"{scene.scene_id}.glb")
+    if not args.images_only:
+        scene.save(args.out / f"{scene.scene_id}.scene.json.gz")
+        scene.export_mesh(args.out / f"{scene.scene_id}.glb")
     return written
 
 
