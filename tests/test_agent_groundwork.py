@@ -130,3 +130,38 @@ def test_pretraining_smoke_learns_and_writes_a_checkpoint(tmp_path):
     losses = [r["loss"] for r in res["log"]]
     assert losses[-1] < losses[0]
     assert set(res["val_unseen"]) == {"predictor", "fixed"}
+
+
+def test_waypoint_cma_shapes_masks_and_ablation():
+    import torch
+
+    from tinav.agent.policy import WaypointCMA
+
+    torch.manual_seed(0)
+    b, m, k = 3, 7, 5
+    pol = WaypointCMA()
+    tokens = torch.randn(b, m, 384)
+    tmask = torch.ones(b, m, dtype=torch.bool)
+    tmask[0, 4:] = False
+    text = pol.text(tokens, tmask)
+    assert text.shape == (b, m, 256) and text[0, 4:].abs().sum() == 0
+    cand = pol.candidates(torch.randn(b, k, 256), torch.randn(b, k, 128), torch.rand(b, k) * 6)
+    assert cand.shape == (b, k, 256)
+    cmask = torch.ones(b, k, dtype=torch.bool)
+    cmask[1, 3:] = False
+    h0 = torch.zeros(b, 256)
+    logits, h, attn = pol(text, tmask, cand, cmask, torch.zeros(b), h0, torch.ones(b))
+    assert logits.shape == (b, k + 1) and h.shape == (b, 256)
+    assert torch.isinf(logits[1, 3:5]).all() and torch.isfinite(logits[1, 5])  # STOP always allowed
+    assert attn["text"].shape == (b, m) and attn["text"][0, 4:].sum() == 0
+    # not_done = 0 resets the state: the same inputs give the same output as from zeros.
+    l2, _, _ = pol(text, tmask, cand, cmask, torch.zeros(b), torch.randn(b, 256), torch.zeros(b))
+    torch.testing.assert_close(l2, logits)
+    # The instruction matters unless ablated.
+    other = pol.text(torch.randn(b, m, 384), tmask)
+    l3, _, _ = pol(other, tmask, cand, cmask, torch.zeros(b), h0, torch.ones(b))
+    assert not torch.allclose(l3[0, :5], logits[0, :5])
+    pol.ablate_instruction = True
+    la, _, _ = pol(text, tmask, cand, cmask, torch.zeros(b), h0, torch.ones(b))
+    lb, _, _ = pol(other, tmask, cand, cmask, torch.zeros(b), h0, torch.ones(b))
+    torch.testing.assert_close(la, lb)

@@ -1,0 +1,180 @@
+"""BG-CMA's cross-modal-attention policy over candidate waypoints (the base of Graph-CMA).
+
+Per decision step, with ``C`` the BiLSTM features of the instruction and ``V_j`` the fused
+features of candidate ``j`` (``[V_rgb W_rgb; V_depth W_depth; sin, cos] W_fuse``, from the view
+nearest the candidate), as in the Graph-CMA paper's §3.3 without the ERG terms:
+
+- ``V̄_t = Attn(h_{t-1}, V)`` and ``h_t = GRU([V̄_t, a_{t-1} W_action], h_{t-1})``;
+- ``Ĉ_t = Attn(h_t, C)`` and ``V̂_t = Attn(Ĉ_t, V)``;
+- ``p_{t,j} = softmax_j([h_t, Ĉ_t, V̂_t] W_a (V_j W_v)^T)`` over the candidates plus STOP (a
+  learned candidate vector).
+
+``Attn(q, K) = Σ_k softmax_k(q W_q (K_k W_k)^T) K_k``, dot-product attention with learned
+projections. The recurrent state resets through ``(1 - done)`` masks.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class Attention(nn.Module):
+    """Dot-product attention pooling ``Attn(q, K)`` with learned query and key projections.
+
+    Args:
+        q_dim: query size.
+        k_dim: key (and value) size.
+        hidden: projection size.
+    """
+
+    def __init__(self, q_dim: int, k_dim: int, hidden: int = 128):
+        super().__init__()
+        self.q = nn.Linear(q_dim, hidden, bias=False)
+        self.k = nn.Linear(k_dim, hidden, bias=False)
+        self.scale = hidden**-0.5
+
+    def forward(self, query: torch.Tensor, keys: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pool ``keys`` by their match with ``query``.
+
+        Args:
+            query: ``(B, q_dim)``.
+            keys: ``(B, K, k_dim)``.
+            mask: ``(B, K)`` bool, True for valid keys.
+
+        Returns:
+            ``(B, k_dim)`` pooled keys and ``(B, K)`` attention weights.
+        """
+        scores = torch.einsum("bh,bkh->bk", self.q(query), self.k(keys)) * self.scale
+        if mask is not None:
+            scores = scores.masked_fill(~mask, float("-inf"))
+        w = torch.softmax(scores, dim=-1)
+        return torch.einsum("bk,bkd->bd", w, keys), w
+
+
+class InstructionEncoder(nn.Module):
+    """BiLSTM over frozen MiniLM token features (the paper's TinyBERT + Bi-LSTM).
+
+    Args:
+        in_dim: token feature size (384 for MiniLM-L6).
+        hidden: LSTM hidden size per direction.
+    """
+
+    def __init__(self, in_dim: int = 384, hidden: int = 128):
+        super().__init__()
+        self.lstm = nn.LSTM(in_dim, hidden, batch_first=True, bidirectional=True)
+        self.out_dim = 2 * hidden
+
+    def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Encode instructions.
+
+        Args:
+            tokens: ``(B, M, in_dim)`` token features, 0-padded.
+            mask: ``(B, M)`` bool, True for real tokens.
+
+        Returns:
+            ``(B, M, 2 * hidden)`` features ``C``; padded positions are zero.
+        """
+        lengths = mask.sum(1).clamp(min=1).cpu()
+        packed = nn.utils.rnn.pack_padded_sequence(tokens, lengths, batch_first=True, enforce_sorted=False)
+        out, _ = self.lstm(packed)
+        out, _ = nn.utils.rnn.pad_packed_sequence(out, batch_first=True, total_length=tokens.shape[1])
+        return out * mask[..., None]
+
+
+class WaypointCMA(nn.Module):
+    """The BG-CMA policy: scores candidate waypoints and STOP.
+
+    Args:
+        rgb_dim: RGB feature size of a candidate view.
+        depth_dim: depth feature size of a candidate view.
+        hidden: GRU and fused feature size.
+        ablate_instruction: zero the instruction features.
+        ablate_rgb: zero the RGB features.
+        ablate_depth: zero the depth features.
+    """
+
+    def __init__(
+        self,
+        rgb_dim: int = 256,
+        depth_dim: int = 128,
+        hidden: int = 256,
+        ablate_instruction: bool = False,
+        ablate_rgb: bool = False,
+        ablate_depth: bool = False,
+    ):
+        super().__init__()
+        self.ablate_instruction, self.ablate_rgb, self.ablate_depth = ablate_instruction, ablate_rgb, ablate_depth
+        self.text = InstructionEncoder()
+        c_dim = self.text.out_dim
+        self.w_rgb = nn.Linear(rgb_dim, 128)
+        self.w_depth = nn.Linear(depth_dim, 64)
+        self.w_fuse = nn.Linear(128 + 64 + 2, hidden)
+        self.w_action = nn.Linear(2, 32)
+        self.stop = nn.Parameter(torch.randn(hidden) * 0.02)
+        self.gru = nn.GRUCell(hidden + 32, hidden)
+        self.attn_v_hist = Attention(hidden, hidden)
+        self.attn_c = Attention(hidden, c_dim)
+        self.attn_v = Attention(c_dim, hidden)
+        self.w_a = nn.Linear(hidden + c_dim + hidden, hidden)
+        self.w_v = nn.Linear(hidden, hidden)
+        self.hidden = hidden
+
+    def candidates(self, rgb: torch.Tensor, depth: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+        """Fuse candidate features ``V_j = [V_rgb W_rgb; V_depth W_depth; sin, cos] W_fuse``.
+
+        Args:
+            rgb: ``(B, K, rgb_dim)`` features of each candidate's nearest view.
+            depth: ``(B, K, depth_dim)``.
+            heading: ``(B, K)`` candidate heading offsets in radians.
+
+        Returns:
+            ``(B, K, hidden)``.
+        """
+        if self.ablate_rgb:
+            rgb = torch.zeros_like(rgb)
+        if self.ablate_depth:
+            depth = torch.zeros_like(depth)
+        d = torch.stack([heading.sin(), heading.cos()], dim=-1)
+        return torch.relu(self.w_fuse(torch.cat([torch.relu(self.w_rgb(rgb)), torch.relu(self.w_depth(depth)), d], dim=-1)))
+
+    def forward(
+        self,
+        text: torch.Tensor,
+        text_mask: torch.Tensor,
+        cand: torch.Tensor,
+        cand_mask: torch.Tensor,
+        prev_heading: torch.Tensor,
+        h: torch.Tensor,
+        not_done: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """One decision step.
+
+        Args:
+            text: ``(B, M, 2 * 128)`` instruction features ``C`` (from :attr:`text`).
+            text_mask: ``(B, M)`` bool.
+            cand: ``(B, K, hidden)`` fused candidates ``V`` (from :meth:`candidates`).
+            cand_mask: ``(B, K)`` bool, True for real candidates.
+            prev_heading: ``(B,)`` heading offset of the previous action (0 at the start).
+            h: ``(B, hidden)`` recurrent state.
+            not_done: ``(B,)`` float, 0 where an episode starts (resets ``h``).
+
+        Returns:
+            ``(B, K + 1)`` logits (the last is STOP), the new state ``(B, hidden)``, and the
+            attention weights ``{"text": (B, M), "vision": (B, K)}``.
+        """
+        if self.ablate_instruction:
+            text = torch.zeros_like(text)
+        h = h * not_done[:, None]
+        b = cand.shape[0]
+        stop = self.stop.expand(b, 1, -1)
+        cands = torch.cat([cand, stop], dim=1)
+        mask = torch.cat([cand_mask, torch.ones(b, 1, dtype=torch.bool)], dim=1)
+        v_bar, _ = self.attn_v_hist(h, cands, mask)
+        a = torch.relu(self.w_action(torch.stack([prev_heading.sin(), prev_heading.cos()], dim=-1)))
+        h = self.gru(torch.cat([v_bar, a], dim=-1), h)
+        c_hat, w_text = self.attn_c(h, text, text_mask)
+        v_hat, w_vis = self.attn_v(c_hat, cands, mask)
+        q = self.w_a(torch.cat([h, c_hat, v_hat], dim=-1))
+        logits = torch.einsum("bh,bkh->bk", q, self.w_v(cands))
+        return logits.masked_fill(~mask, float("-inf")), h, {"text": w_text, "vision": w_vis}
