@@ -165,3 +165,31 @@ def test_waypoint_cma_shapes_masks_and_ablation():
     la, _, _ = pol(text, tmask, cand, cmask, torch.zeros(b), h0, torch.ones(b))
     lb, _, _ = pol(other, tmask, cand, cmask, torch.zeros(b), h0, torch.ones(b))
     torch.testing.assert_close(la, lb)
+
+
+def test_oracle_over_ground_truth_candidates_reaches_goals(tmp_path):
+    import gymnasium as gym
+
+    import tinav.envs  # noqa: F401
+    from tinav.agent.bgcma import oracle, propose_ground_truth, to_env_actions
+    from tinav.data.generate import generate_dataset
+
+    data = tmp_path / "data"
+    generate_dataset(data, "tiny", workers=1, progress=False)
+    n = 3
+    env = gym.make_vec(
+        "tinav/VLNCE-Waypoint-v0", num_envs=n, vectorization_mode="vector_entry_point", data=data, split="train", width=16, height=16
+    )
+    env.reset(seed=0)
+    core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
+    rows = np.arange(n)
+    results = []
+    for _ in range(60):
+        cands = propose_ground_truth(core, rows, 5)
+        _, _, term, trunc, info = env.step(to_env_actions(cands, oracle(core, rows, cands)))
+        for i in np.flatnonzero(term | trunc):
+            results.append(info["success"][i])
+        if len(results) >= 9:
+            break
+    assert len(results) >= 6
+    assert np.mean(results) >= 0.8, results
