@@ -114,13 +114,17 @@ def test_expert_replay_succeeds_in_the_env(tiny):
     assert m["ndtw"] > 0.99  # replaying the ground truth follows it exactly
 
 
+def _assert_same_files(a: Path, b: Path) -> None:
+    for split in SPLITS:
+        fa = gzip.decompress((a / split / f"{split}.json.gz").read_bytes())
+        fb = gzip.decompress((b / split / f"{split}.json.gz").read_bytes())
+        assert fa == fb, split
+
+
 def test_same_seed_same_dataset(tiny, tmp_path):
     out, _ = tiny
     generate_dataset(tmp_path, "tiny", seed=0, workers=1, progress=False)
-    for split in SPLITS:
-        a = gzip.decompress((out / split / f"{split}.json.gz").read_bytes())
-        b = gzip.decompress((tmp_path / split / f"{split}.json.gz").read_bytes())
-        assert a == b, split
+    _assert_same_files(out, tmp_path)
 
 
 def test_cli_stats_and_errors(tiny, tmp_path):
@@ -156,7 +160,4 @@ def test_house_options_stay_within_the_generator_rules():
 def test_parallel_generation_gives_the_same_files(tiny, tmp_path):
     out, _ = tiny
     generate_dataset(tmp_path, "tiny", seed=0, workers=2, progress=False)
-    for split in SPLITS:
-        a = gzip.decompress((out / split / f"{split}.json.gz").read_bytes())
-        b = gzip.decompress((tmp_path / split / f"{split}.json.gz").read_bytes())
-        assert a == b, split
+    _assert_same_files(out, tmp_path)

@@ -97,8 +97,10 @@ def _atomic_torch_save(obj, path: Path) -> None:
     tmp.replace(path)
 
 
-def _text_features(minilm, episodes) -> dict[int, np.ndarray]:
-    return {e.episode_id: minilm.tokens(e.instruction_text) for e in episodes}
+def _text_features(minilm, episodes, progress: bool = True) -> dict[int, np.ndarray]:
+    from tqdm import tqdm
+
+    return {e.episode_id: minilm.tokens(e.instruction_text) for e in tqdm(episodes, desc="instruction features", disable=not progress)}
 
 
 def _batch_text(feats: dict[int, np.ndarray], ids) -> tuple:
