@@ -213,6 +213,7 @@ def _load_predictor(cfg: TrainConfig):
 def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) -> dict:
     """One epoch of imitation with schedule sampling; returns the mean loss and oracle agreement."""
     import torch
+    from tqdm import tqdm
 
     from tinav.agent.bgcma import oracle, propose, schedule_beta, to_env_actions
 
@@ -231,7 +232,8 @@ def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) 
     losses, agree = [], []
     chunk_loss = 0.0
     rows = np.arange(n)
-    for t in range(cfg.sizes.steps_per_epoch):
+    bar = tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=cfg.preset == "quick")
+    for t in bar:
         cands = propose(agent.predictor, obs["depth"], cfg.max_candidates)
         text, tmask = _batch_text(text_feats, info["episode_id"])
         prev = torch.where(torch.from_numpy(fresh), torch.zeros(n), prev)
@@ -264,6 +266,7 @@ def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) 
 def evaluate(cfg: TrainConfig, agent: Agent, split: str, episodes: int, text_feats) -> dict:
     """Greedy rollouts on the first ``episodes`` of ``split``; the aggregated VLN-CE metrics."""
     import torch
+    from tqdm import tqdm
 
     from tinav.agent.bgcma import propose, to_env_actions
     from tinav.metrics import aggregate
@@ -273,7 +276,7 @@ def evaluate(cfg: TrainConfig, agent: Agent, split: str, episodes: int, text_fea
     ids = [e.episode_id for e in core.source.episodes[:episodes]]
     rows = []
     with torch.no_grad():
-        for eid in ids:
+        for eid in tqdm(ids, desc=f"eval {split}", leave=False, disable=cfg.preset == "quick"):
             obs, info = env.reset(seed=0, options={"episode_id": eid})
             h, prev, nd = torch.zeros(1, agent.policy.hidden), torch.zeros(1), torch.zeros(1)
             for _ in range(25):
