@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -70,3 +71,48 @@ def test_bad_checkpoint_is_a_one_line_error(tiny, tmp_path):
     assert r.returncode != 0
     last = r.stderr.strip().splitlines()[-1]
     assert "bad.pt" in last and "Traceback" not in r.stderr
+
+
+@pytest.fixture(scope="module")
+def quick_run(tiny, tmp_path_factory):
+    from tinav.train import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("quick")
+    train(TrainConfig(data=tiny, out=out, preset="quick"))
+    return out
+
+
+def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny, quick_run, tmp_path):
+    from tinav.results import load_results, table
+
+    res = tmp_path / "results"
+    pred = quick_run / "predictor" / "waypoint_predictor.pt"
+    for agent, extra in (("checkpoint", ["--checkpoint", str(quick_run / "last.pt")]), ("expert", ["--predictor", str(pred)]), ("random", ["--predictor", str(pred)])):
+        r = subprocess.run(
+            [sys.executable, "-m", "tinav.eval", "--agent", agent, *extra, "--data", str(tiny), "--split", "val_unseen", "--out", str(res / f"{agent}.json")],
+            capture_output=True,
+            text=True,
+        )
+        assert r.returncode == 0, r.stderr[-2000:]
+    docs = {d["agent"]: d for d in load_results(res)}
+    assert set(docs) == {"checkpoint", "expert", "random"}
+    for d in docs.values():
+        assert set(d["metrics"]) >= {"TL", "NE", "nDTW", "SDTW", "OSR", "SR", "SPL"}
+        assert len(d["episodes"]) == 6 and len(d["commit"]) >= 7 and d["seed"] == 0
+    # Per-episode rows and the aggregate agree (the aggregate is their mean).
+    sr = np.mean([row["success"] for row in docs["random"]["episodes"]])
+    assert docs["random"]["metrics"]["SR"] == pytest.approx(sr)
+    md = table(load_results(res))
+    assert "| expert |" in md and "| random |" in md
+
+
+def test_eval_refuses_a_bad_checkpoint(tiny, tmp_path):
+    bad = tmp_path / "x.pt"
+    bad.write_bytes(b"junk")
+    r = subprocess.run(
+        [sys.executable, "-m", "tinav.eval", "--checkpoint", str(bad), "--data", str(tiny), "--out", str(tmp_path / "o.json")],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode != 0 and "x.pt" in r.stderr.strip().splitlines()[-1] and "Traceback" not in r.stderr
+    assert not (tmp_path / "o.json").exists()
