@@ -87,9 +87,11 @@ def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny, quick_run, 
 
     res = tmp_path / "results"
     pred = quick_run / "predictor" / "waypoint_predictor.pt"
-    for agent, extra in (("checkpoint", ["--checkpoint", str(quick_run / "last.pt")]), ("expert", ["--predictor", str(pred)]), ("random", ["--predictor", str(pred)])):
+    agents = {"checkpoint": ["--checkpoint", str(quick_run / "last.pt")], "expert": ["--predictor", str(pred)], "random": ["--predictor", str(pred)]}
+    for agent, extra in agents.items():
+        args = ["--agent", agent, *extra, "--data", str(tiny), "--split", "val_unseen", "--out", str(res / f"{agent}.json")]
         r = subprocess.run(
-            [sys.executable, "-m", "tinav.eval", "--agent", agent, *extra, "--data", str(tiny), "--split", "val_unseen", "--out", str(res / f"{agent}.json")],
+            [sys.executable, "-m", "tinav.eval", *args],
             capture_output=True,
             text=True,
         )
