@@ -87,7 +87,8 @@ def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny, quick_run, 
 
     res = tmp_path / "results"
     pred = quick_run / "predictor" / "waypoint_predictor.pt"
-    agents = {"checkpoint": ["--checkpoint", str(quick_run / "last.pt")], "expert": ["--predictor", str(pred)], "random": ["--predictor", str(pred)]}
+    with_pred = ["--predictor", str(pred)]
+    agents = {"checkpoint": ["--checkpoint", str(quick_run / "last.pt")], "expert": with_pred, "random": with_pred}
     for agent, extra in agents.items():
         args = ["--agent", agent, *extra, "--data", str(tiny), "--split", "val_unseen", "--out", str(res / f"{agent}.json")]
         r = subprocess.run(
