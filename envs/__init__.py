@@ -2,8 +2,11 @@
 
 Importing ``tinav`` registers both ids; each has a native batched ``vector_entry_point``::
 
-    env = gymnasium.make("tinav/VLNCE-v0", episodes=episodes)
-    venv = gymnasium.make_vec("tinav/VLNCE-v0", num_envs=8, vectorization_mode="vector_entry_point", episodes=episodes)
+    env = gymnasium.make("tinav/VLNCE-v0", data=Path("DATA"), split="val_unseen")
+    venv = gymnasium.make_vec("tinav/VLNCE-v0", num_envs=8, vectorization_mode="vector_entry_point", data=Path("DATA"), split="train")
+
+Episodes built in memory are passed as ``episodes=[...]`` with ``scenes=SceneStore(...)`` holding
+their houses; without one, an id ``house_<seed>`` is regenerated with the default house options.
 """
 
 import gymnasium as gym

@@ -36,7 +36,8 @@ def configure(name: str, config: VLNCEConfig | None, overrides: dict[str, Any], 
 
 def row_outcome(core: BatchCore, row: int, before: float, terminated: bool, truncated: bool, success_reward: float) -> tuple[float, dict]:
     """Reward (decrease of the geodesic distance, plus the success bonus) and info of one row."""
-    reward = 0.0 if np.isnan(before) else float(before - core.distance[row])
+    # No progress reward where the goal is unreachable (infinite distance) or absent (test split).
+    reward = float(before - core.distance[row]) if np.isfinite(before) and np.isfinite(core.distance[row]) else 0.0
     info = core.info(row)
     if terminated or truncated:
         metrics = core.finish(row, called_stop=terminated)
@@ -178,6 +179,8 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
 
     def step(self, actions):
         name = type(self).__name__
+        if any(e is None for e in self.core.episode):
+            raise RuntimeError(f"{name}.step: call reset() first")
         parsed = [self._parse(a, f"{name}.step[{i}]") for i, a in enumerate(self._split_actions(actions))]
         core, n = self.core, self.num_envs
         rewards = np.zeros(n)

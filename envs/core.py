@@ -92,6 +92,8 @@ class EpisodeSource:
             scenes = scenes or SceneStore(Path(config.data) / "scenes")
         else:
             self.vocab = None
+            if scenes is None and config.data is not None:
+                scenes = SceneStore(Path(config.data) / "scenes")  # the dataset's own house files
         if not episodes:
             raise ValueError("VLNCE env: the episode list is empty")
         self.episodes = list(episodes)
@@ -159,6 +161,13 @@ class BatchCore:
         slot = self.mover.collider.slot(scene)
         if not self.mover.collider.is_free(np.array([slot]), start[None, [0, 2]])[0]:
             raise ValueError(f"{where}: field 'start_position' {start.tolist()} is inside geometry")
+        field = None
+        if episode.goal_position is not None:
+            goal = np.asarray(episode.goal_position, dtype=np.float64)
+            if not (0.0 <= goal[0] <= scene.width and 0.0 <= goal[2] <= scene.depth):
+                raise ValueError(f"{where}: field 'goals[0].position' {goal.tolist()} is outside the house")
+            field = distance_field(scene, goal, self.cfg.agent_radius)
+        # Checked: only now does the row switch to the new episode.
         self.episode[row] = episode
         self.scene[row] = scene
         self.position[row] = start
@@ -166,11 +175,7 @@ class BatchCore:
         self.steps[row] = 0
         self.collided[row] = False
         self.path[row] = [start.copy()]
-        if episode.goal_position is not None:
-            goal = np.asarray(episode.goal_position, dtype=np.float64)
-            if not (0.0 <= goal[0] <= scene.width and 0.0 <= goal[2] <= scene.depth):
-                raise ValueError(f"{where}: field 'goals[0].position' {goal.tolist()} is outside the house")
-            field = distance_field(scene, goal, self.cfg.agent_radius)
+        if field is not None:
             self.fields[row] = field
             m = EpisodeMetrics(lambda a, b, f=field: float(f.distance(a)), self.cfg.success_distance)
             m.reset(start, goal, episode.gt_locations)

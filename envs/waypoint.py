@@ -50,8 +50,11 @@ class _Waypoints:
     def _parse(self, action: Any, where: str) -> tuple[bool, float, float]:
         if not isinstance(action, dict) or set(action) != {"stop", "heading", "distance"}:
             raise ValueError(f"{where}: action must be a dict with keys stop, heading, distance; got {action!r}")
+        raw_stop = np.asarray(action["stop"])
+        if raw_stop.shape != () or raw_stop.dtype.kind not in "biu":
+            raise ValueError(f"{where}: action['stop'] must be the integer 0 or 1, got {action['stop']!r}")
         try:
-            stop = int(np.asarray(action["stop"]))
+            stop = int(raw_stop)
             heading, distance = float(np.asarray(action["heading"])), float(np.asarray(action["distance"]))
         except (TypeError, ValueError):
             raise ValueError(f"{where}: action values must be numbers, got {action!r}") from None

@@ -82,3 +82,18 @@ def test_not_a_dataset_file(tmp_path):
     p.write_text("nope")
     with pytest.raises(DatasetFormatError, match="x.json.gz"):
         load_split(p)
+
+
+def test_saving_without_gt_removes_a_stale_gt_file_and_names_must_end_json_gz(tmp_path, episodes):
+    eps = copy.deepcopy(episodes)
+    vocab = Vocabulary.build([e.instruction_text for e in eps])
+    for e in eps:
+        e.gt_locations, e.gt_actions = np.stack([e.start_position, e.goal_position]), [1, 0]
+    path = tmp_path / "s" / "s.json.gz"
+    save_split(path, eps, vocab)
+    assert (tmp_path / "s" / "s_gt.json.gz").exists()
+    save_split(path, eps, vocab, with_gt=False)
+    assert not (tmp_path / "s" / "s_gt.json.gz").exists()
+    assert load_split(path)[0][0].gt_locations is None
+    with pytest.raises(ValueError, match="json.gz"):
+        save_split(tmp_path / "s.json", eps, vocab)

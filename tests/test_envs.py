@@ -285,3 +285,26 @@ def test_sensors_have_their_own_resolutions(episodes, store):
     u = env.unwrapped
     direct = Renderer(24, 20).render(u.core.scene[0], u.core.position[:1], u.core.heading[:1], rgb=False)["depth"][0]
     np.testing.assert_allclose(obs["depth"][..., 0], direct / 10.0, rtol=1e-6)
+
+
+def test_vector_step_before_reset_and_fractional_stop_are_one_line_errors(episodes, store):
+    venv = gym.make_vec(
+        "tinav/VLNCE-v0", num_envs=2, vectorization_mode="vector_entry_point", episodes=episodes, scenes=store, width=16, height=16
+    )
+    with pytest.raises(RuntimeError, match="reset"):
+        venv.step(np.array([1, 1]))
+    wenv = gym.make("tinav/VLNCE-Waypoint-v0", episodes=episodes, scenes=store, width=16, height=16).unwrapped
+    wenv.reset(seed=0)
+    with pytest.raises(ValueError, match="stop"):
+        wenv.step({"stop": 0.7, "heading": 0.0, "distance": 1.0})
+
+
+def test_a_refused_episode_leaves_the_row_as_it_was(episodes, store):
+    env = gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=16, height=16).unwrapped
+    env.reset(seed=0)
+    before = (env.core.episode[0], env.core.position[0].copy(), env.core.distance[0])
+    bad = Episode(**{**episodes[1].__dict__, "goal_position": np.array([-3.0, 0.0, 1.0]), "episode_id": 998})
+    with pytest.raises(ValueError, match="goals"):
+        env.core.begin(0, bad)
+    assert env.core.episode[0] is before[0] and env.core.distance[0] == before[2]
+    np.testing.assert_array_equal(env.core.position[0], before[1])

@@ -221,7 +221,9 @@ def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) 
     rng = np.random.default_rng([cfg.seed, epoch])
     n = env.num_envs
     core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
-    obs, info = env.reset(seed=cfg.seed * 1000 + epoch)
+    # One independent seed per row and epoch: consecutive integers would let row i of epoch e+1
+    # replay row i+1 of epoch e.
+    obs, info = env.reset(seed=[int(x) for x in np.random.SeedSequence([cfg.seed, epoch]).generate_state(n)])
     h = torch.zeros(n, agent.policy.hidden)
     prev = torch.zeros(n)
     # Autoreset is NEXT_STEP: the step after an episode ends only resets it (its action is
@@ -230,7 +232,7 @@ def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) 
     fresh = np.ones(n, dtype=bool)
     beta = schedule_beta(epoch)
     losses, agree = [], []
-    chunk_loss = 0.0
+    chunk_loss, chunk_steps = 0.0, 0
     rows = np.arange(n)
     bar = tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=cfg.preset == "quick")
     for t in bar:
@@ -245,6 +247,7 @@ def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) 
         if not torch.isfinite(loss):
             raise SystemExit(f"training: loss became {loss.item()} at epoch {epoch + 1}, step {t}; lower --lr or check the data")
         chunk_loss = chunk_loss + loss
+        chunk_steps += 1
         greedy = logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
@@ -254,11 +257,11 @@ def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) 
         fresh, pending = pending, term | trunc
         if (t + 1) % cfg.chunk == 0 or t + 1 == cfg.sizes.steps_per_epoch:
             opt.zero_grad()
-            (chunk_loss / cfg.chunk).backward()
+            (chunk_loss / chunk_steps).backward()
             torch.nn.utils.clip_grad_norm_(agent.params, 5.0)
             opt.step()
             losses.append(float(chunk_loss.item()))
-            chunk_loss = 0.0
+            chunk_loss, chunk_steps = 0.0, 0
             h = h.detach()
     return {"loss": float(np.sum(losses) / cfg.sizes.steps_per_epoch), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
 
@@ -312,7 +315,9 @@ def train(cfg: TrainConfig) -> dict:
     minilm = MiniLM()
     train_eps, _ = load_split(cfg.data / "train" / "train.json.gz")
     val_eps, _ = load_split(cfg.data / "val_unseen" / "val_unseen.json.gz")
-    text_feats = _text_features(minilm, train_eps + val_eps[: cfg.sizes.eval_episodes])
+    # Episode ids restart in every split: keep one feature table per split.
+    train_feats = _text_features(minilm, train_eps)
+    val_feats = _text_features(minilm, val_eps[: cfg.sizes.eval_episodes])
     torch.manual_seed(cfg.seed)
     agent = Agent(cfg, predictor)
     opt = torch.optim.Adam(agent.params, lr=cfg.lr)
@@ -326,6 +331,13 @@ def train(cfg: TrainConfig) -> dict:
             agent.load_state_dict(ck["agent"])
             opt.load_state_dict(ck["optimizer"])
             start, best = ck["epoch"], ck["best_spl"]
+            # Log rows of an epoch whose checkpoint was never written are dropped (it is rerun).
+            log = cfg.out / "log.jsonl"
+            if log.exists():
+                from tinav.readme import atomic_write
+
+                kept = [line for line in log.read_text().splitlines() if line.strip() and json.loads(line)["epoch"] <= start]
+                atomic_write(log, "".join(f"{line}\n" for line in kept))
         except Exception as e:
             raise SystemExit(
                 f"{last}: cannot resume from this checkpoint ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
@@ -336,8 +348,8 @@ def train(cfg: TrainConfig) -> dict:
     # --- epochs -------------------------------------------------------------------------------
     for epoch in range(start, cfg.sizes.epochs):
         t0 = time.time()
-        stats = run_epoch(cfg, agent, opt, env, text_feats, epoch)
-        val = evaluate(cfg, agent, "val_unseen", cfg.sizes.eval_episodes, text_feats)
+        stats = run_epoch(cfg, agent, opt, env, train_feats, epoch)
+        val = evaluate(cfg, agent, "val_unseen", cfg.sizes.eval_episodes, val_feats)
         row = {"epoch": epoch + 1, **stats, **{f"val_unseen_{k}": v for k, v in val.items()}, "seconds": round(time.time() - t0, 1)}
         row = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
         with log_path.open("a") as f:

@@ -42,7 +42,11 @@ class Candidates:
 
 
 def propose(predictor: torch.nn.Module, depth: np.ndarray, k: int) -> Candidates:
-    """Run the predictor on ``(N, 12, H, W, 1)`` depth panoramas and keep ``k`` candidates each."""
+    """Run the predictor on ``(N, 12, H, W, 1)`` depth panoramas and keep ``k`` candidates each.
+
+    The predictor runs on the whole batch; batched CPU convolutions may differ from one-row ones
+    in the last bits, so a row's candidates are not guaranteed bit-identical across batch sizes.
+    """
     with torch.no_grad():
         probs = torch.sigmoid(predictor(torch.as_tensor(depth, dtype=torch.float32))).numpy()
     n = len(depth)

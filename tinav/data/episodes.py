@@ -182,6 +182,7 @@ def _write_json_gz(path: Path, data: Any) -> None:
     try:
         with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
             f.write(json.dumps(data, separators=(",", ":")).encode())
+        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only; a dataset is shared
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -295,9 +296,18 @@ def _attach_gt(path: Path, episodes: list[Episode]) -> None:
 
 
 def save_split(path: str | os.PathLike, episodes: list[Episode], vocab: Vocabulary, with_gt: bool = True) -> None:
-    """Write ``{split}.json.gz`` (and ``{split}_gt.json.gz`` if ``with_gt``), atomically."""
+    """Write ``{split}.json.gz`` (and ``{split}_gt.json.gz`` if ``with_gt``), atomically.
+
+    Without ``with_gt``, a ground-truth file left from an earlier save is removed, so that it is
+    never attached to other episodes.
+    """
     path = Path(path)
+    if not path.name.endswith(".json.gz"):
+        raise ValueError(f"{path}: a split file must be named '<split>.json.gz'")
     _write_json_gz(path, {"episodes": [e.to_dict() for e in episodes], "instruction_vocab": vocab.to_dict()})
+    gt_path = path.with_name(path.name.replace(".json.gz", "_gt.json.gz"))
+    if not with_gt:
+        gt_path.unlink(missing_ok=True)
     if with_gt:
         gt = {}
         for e in episodes:
@@ -309,7 +319,7 @@ def save_split(path: str | os.PathLike, episodes: list[Episode], vocab: Vocabula
                 "actions": acts,
                 "forward_steps": sum(1 for a in acts if a == 1),
             }
-        _write_json_gz(path.with_name(path.name.replace(".json.gz", "_gt.json.gz")), gt)
+        _write_json_gz(gt_path, gt)
 
 
 class SceneStore:

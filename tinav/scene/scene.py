@@ -315,6 +315,7 @@ class Scene:
         try:
             with os.fdopen(fd, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
                 f.write(payload)
+            os.chmod(tmp, 0o644)  # mkstemp makes it owner-only
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
