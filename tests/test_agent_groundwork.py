@@ -95,9 +95,9 @@ def test_minilm_features_are_cached_and_meaningful(tmp_path):
     np.testing.assert_array_equal(a, m.tokens("walk past the grey sofa and stop by the bed"))
     sofa, couch, toilet = (m.sentence(w) for w in ("sofa", "couch", "toilet"))
     assert float(sofa @ couch) > float(sofa @ toilet) + 0.2
-    import kernels
+    import sys
 
-    assert "site-packages" in kernels.__file__  # the Hugging Face package, not tinav's kernels/
+    assert "site-packages" in sys.modules["kernels"].__file__  # Hugging Face's package, not tinav's kernels/
 
 
 def test_predictor_shapes_and_neighbour_attention():

@@ -13,6 +13,7 @@ top-level ``kernels/`` folder would shadow it. The import below hides the checko
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
 import sys
 from pathlib import Path
@@ -31,10 +32,11 @@ def _import_transformers():
     try:
         os.environ.setdefault("HF_HUB_OFFLINE", "1")
         os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
-        # transformers loads its model code lazily, so bind the Hugging Face ``kernels`` now.
         from transformers import AutoModel, AutoTokenizer
 
-        import kernels  # noqa: F401
+        # transformers loads its model code lazily: bind the Hugging Face ``kernels`` package (a
+        # transformers dependency, not tinav's kernels/) into sys.modules while the checkout is hidden.
+        importlib.import_module("kernels")
     finally:
         sys.path[:] = saved
     return AutoModel, AutoTokenizer
