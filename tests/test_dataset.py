@@ -161,3 +161,20 @@ def test_parallel_generation_gives_the_same_files(tiny, tmp_path):
     out, _ = tiny
     generate_dataset(tmp_path, "tiny", seed=0, workers=2, progress=False)
     _assert_same_files(out, tmp_path)
+
+
+def test_every_start_and_goal_fits_the_agent_by_the_exact_collider(tiny):
+    # The env refuses a start inside geometry; a thin wall-mounted box once slipped between the
+    # navigability grid's cell centres and left 30 r2r starts 6 cm from it.
+    from tinav.data import SceneStore
+    from tinav.sim import Collider
+
+    root = tiny[0]
+    store, collider = SceneStore(root / "scenes"), Collider()
+    for split in ("train", "val_seen", "val_unseen", "test"):
+        eps, _ = load_split(root / split / f"{split}.json.gz")
+        for e in eps:
+            pts = np.array([e.start_position] + ([e.goal_position] if e.goal_position is not None else []))[:, [0, 2]]
+            slot = collider.slot(store.get(e.scene_id))
+            clearance, _ = collider.query(np.full(len(pts), slot, np.int32), pts)
+            assert (clearance >= collider.radius - 1e-4).all(), (split, e.episode_id, clearance)

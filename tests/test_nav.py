@@ -15,6 +15,7 @@ from tinav.nav import (
     ShortestPathFollower,
     distance_field,
     geodesic_distance,
+    segments_free,
 )
 from tinav.scene import generate_scene
 
@@ -455,3 +456,43 @@ def test_follower_does_not_push_again_into_a_refused_step(houses):
     assert follower.get_next_action(p, 0.0, goal) in (TURN_LEFT, TURN_RIGHT)
     follower.reset()
     assert follower.get_next_action(p, 0.0, goal) == MOVE_FORWARD
+
+
+def _brute_clearance(scene, x, z):
+    d = np.minimum(np.minimum(x, scene.width - x), np.minimum(z, scene.depth - z))
+    for b in scene.obstacles():
+        d = np.minimum(d, b.distance(x, z))
+    return d
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_grid_clearance_is_exact_near_obstacles_and_a_lower_bound_elsewhere(seed):
+    scene = generate_scene(seed)
+    grid = scene.navigability()
+    rng = np.random.default_rng(seed)
+    rows, cols = grid.clearance.shape
+    i, j = rng.integers(0, rows, 4000), rng.integers(0, cols, 4000)
+    x = grid.origin[0] + (j + 0.5) * grid.resolution
+    z = grid.origin[1] + (i + 0.5) * grid.resolution
+    inside = (x > 0) & (x < scene.width) & (z > 0) & (z < scene.depth)
+    truth = _brute_clearance(scene, x[inside], z[inside])
+    got = grid.clearance[i[inside], j[inside]]
+    assert (got <= truth + 1e-9).all()  # never claims more room than there is
+    near = truth < 0.5
+    np.testing.assert_allclose(got[near], truth[near], atol=1e-9)
+    assert (grid.clearance[i[~inside], j[~inside]] == 0).all()
+
+
+def test_grid_sees_a_box_thinner_than_a_cell_between_cell_centres():
+    from tinav.scene.scene import Box, Room, Scene, SceneObject
+
+    room = Room(0, "bedroom", (0.0, 0.0, 4.0, 4.0), (150, 120, 90), (90, 60, 40), 0.5, (200, 190, 180), (230, 230, 220))
+    # 2 cm thick, between the centres at x = 1.975 and 2.025 of the 5 cm grid.
+    panel = Box(2.0, 2.0, 0.01, 0.8, 0.0, 0.0, 2.0)
+    scene = Scene(0, 4.0, 4.0, 2.5, [room], [], [], [0], [SceneObject(1, "door", 0, panel, (panel,), (10, 10, 10), "black")])
+    grid = scene.navigability()
+    # Cell centres at 11.5, 6.5, 1.5 cm from the panel on each side: free only beyond the 10 cm radius.
+    free = [grid.is_free(x, 2.0) for x in (1.875, 1.925, 1.975, 2.025, 2.075, 2.125)]
+    assert free == [True, False, False, False, False, True]
+    assert not segments_free(grid, np.array([1.5, 2.0]), np.array([[2.5, 2.0]]))[0]
+    assert segments_free(grid, np.array([1.5, 1.0]), np.array([[2.5, 1.0]]))[0]  # past the panel's end

@@ -567,18 +567,29 @@ class NavGrid:
         inside_x = (xs > 0) & (xs < scene.width)
         inside_z = (zs > 0) & (zs < scene.depth)
         occ[np.ix_(inside_z, inside_x)] = False
+        # Near an obstacle the clearance is exact: the distance from the cell centre to the
+        # nearest footprint within ``near`` (a box thinner than a cell can fall between cell
+        # centres, so a raster alone can miss it). Farther out, a lower bound from the distance
+        # transform of a conservative raster, where a cell is occupied when its square may touch
+        # a footprint (its centre within half a cell diagonal): every footprint point then lies
+        # in an occupied cell, and the distance between centres less half a diagonal is a bound.
+        near = 0.5
+        half_diag = resolution * math.sqrt(0.5)
+        gx, gz = np.meshgrid(xs, zs)
+        exact = np.minimum(np.minimum(gx, scene.width - gx), np.minimum(gz, scene.depth - gz))  # to the house's edge
         for box in scene.obstacles():
             x0, z0, x1, z1 = box.aabb()
-            j0, j1 = max(int((x0 - ox) / resolution) - 1, 0), min(int((x1 - ox) / resolution) + 2, cols)
-            i0, i1 = max(int((z0 - oz) / resolution) - 1, 0), min(int((z1 - oz) / resolution) + 2, rows)
+            j0, j1 = max(int((x0 - near - ox) / resolution) - 1, 0), min(int((x1 + near - ox) / resolution) + 2, cols)
+            i0, i1 = max(int((z0 - near - oz) / resolution) - 1, 0), min(int((z1 + near - oz) / resolution) + 2, rows)
             if j0 >= j1 or i0 >= i1:
                 continue
             gx, gz = np.meshgrid(xs[j0:j1], zs[i0:i1])
-            occ[i0:i1, j0:j1] |= box.contains(gx, gz)
-        # Distance between cell centres, less half a cell diagonal: a lower bound of the
-        # distance from a free centre to the obstacle surface.
-        dist = ndimage.distance_transform_edt(~occ) * resolution - resolution * math.sqrt(0.5)
-        clearance = np.where(occ, 0.0, np.maximum(dist, 0.0))
+            d = box.distance(gx, gz)
+            exact[i0:i1, j0:j1] = np.minimum(exact[i0:i1, j0:j1], d)
+            occ[i0:i1, j0:j1] |= d <= half_diag
+        far = np.maximum(ndimage.distance_transform_edt(~occ) * resolution - half_diag, near)
+        outside = ~(inside_z[:, None] & inside_x[None, :])
+        clearance = np.where(outside, 0.0, np.where(exact < near, exact, far))
         return cls(clearance > radius, clearance, (ox, oz), resolution, radius)
 
     @property
