@@ -10,6 +10,7 @@ env (N rows) alike.
 from __future__ import annotations
 
 import abc
+import collections
 from typing import Any
 
 import gymnasium as gym
@@ -132,6 +133,11 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
     Autoreset is ``NEXT_STEP`` (gymnasium's default): the step after an episode ends resets that
     sub-environment and returns its first observation, with reward 0 and no termination.
     Sub-environment ``i`` is seeded ``seed + i`` by ``reset(seed=seed)``, as ``SyncVectorEnv``.
+
+    ``reset(options={"episode_queue": ids})`` plays the listed episodes first, in order: the
+    reset and every later autoreset take the next queued id while any is left, then random
+    episodes again. :attr:`from_queue` tells which rows are in a queued episode, so a batched
+    evaluation can run a split with N rows and count each episode once.
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -159,6 +165,8 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._obs: dict[str, np.ndarray] | None = None
+        self._queue: collections.deque = collections.deque()
+        self.from_queue = np.zeros(num_envs, dtype=bool)
 
     @abc.abstractmethod
     def _split_actions(self, actions: Any) -> list:
@@ -170,9 +178,17 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"reset: got {len(seeds)} seeds for {self.num_envs} envs")
             self._rngs = [gym.utils.seeding.np_random(s)[0] for s in seeds]
+        options = dict(options or {})
+        queue = options.pop("episode_queue", None)
+        self._queue = collections.deque()
+        if queue is not None:
+            missing = [q for q in queue if q not in self.source.by_id]
+            if missing:
+                raise ValueError(f"reset: options['episode_queue'] holds ids not in this split: {missing[:5]}")
+            self._queue.extend(queue)
         infos: dict = {}
         for i in range(self.num_envs):
-            self.core.begin(i, self.source.pick(self._rngs[i], options))
+            self._begin(i, options)
             infos = self._add_info(infos, self.core.info(i), i)
         self._autoreset[:] = False
         return self._stack(np.arange(self.num_envs)), infos
@@ -188,7 +204,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         truncated = np.zeros(n, dtype=bool)
         before = core.distance.copy()
         for i in np.flatnonzero(self._autoreset):
-            core.begin(i, self.source.pick(self._rngs[i], None))
+            self._begin(i, None)
         active = np.flatnonzero(~self._autoreset)
         stopped = self._apply(active, [parsed[i] for i in active])
         terminated[active] = stopped
@@ -203,6 +219,16 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
             infos = self._add_info(infos, info, i)
         self._autoreset = terminated | truncated
         return self._stack(np.arange(n)), rewards, terminated, truncated, infos
+
+    def _begin(self, row: int, options: dict | None) -> None:
+        """Start row ``row``'s next episode: the next queued one, else as ``options`` say."""
+        if self._queue:
+            self.core.begin(row, self.source.episodes[self.source.by_id[self._queue[0]]])
+            self._queue.popleft()  # only once the episode was accepted
+            self.from_queue[row] = True
+        else:
+            self.core.begin(row, self.source.pick(self._rngs[row], options))
+            self.from_queue[row] = False
 
     def _stack(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         per_row = self._observations(rows)
