@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,10 +17,13 @@ def tiny(tmp_path_factory):
     return out
 
 
-def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, tmp_path):
+@pytest.mark.parametrize("model", ["bg-cma", "cma"])
+def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, tmp_path, model):
     run = tmp_path / "run"
     r = subprocess.run(
-        [sys.executable, "-m", "tinav.train", "--data", str(tiny), "--out", str(run), "--preset", "quick"], capture_output=True, text=True
+        [sys.executable, "-m", "tinav.train", "--model", model, "--data", str(tiny), "--out", str(run), "--preset", "quick"],
+        capture_output=True,
+        text=True,
     )
     assert r.returncode == 0, r.stderr[-2000:]
     rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
@@ -30,22 +34,59 @@ def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, tmp_path):
     assert not list(run.glob(".*tmp*"))
 
 
-def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, tmp_path):
+@pytest.mark.parametrize("model", ["bg-cma", "cma"])
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, tmp_path, model):
     from tinav.train import TrainConfig, train
 
-    full = TrainConfig(data=tiny, out=tmp_path / "full", preset="quick", epochs=2, predictor=None)
+    full = TrainConfig(data=tiny, out=tmp_path / "full", model=model, preset="quick", epochs=2, chunk=4, predictor=None)
     full.out.mkdir()
     train(full)
     # Share the pretrained predictor, so both runs start from the same one.
     (tmp_path / "half" / "predictor").mkdir(parents=True)
     (tmp_path / "half" / "predictor" / "waypoint_predictor.pt").write_bytes((full.out / "predictor" / "waypoint_predictor.pt").read_bytes())
-    train(TrainConfig(data=tiny, out=tmp_path / "half", preset="quick", epochs=1))
-    train(TrainConfig(data=tiny, out=tmp_path / "half", preset="quick", epochs=2, resume=True))
-    a = torch.load(full.out / "last.pt", weights_only=False)["agent"]["policy"]
-    b = torch.load(tmp_path / "half" / "last.pt", weights_only=False)["agent"]["policy"]
-    assert a.keys() == b.keys()
-    for k in a:
-        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    # The first run is "killed" after epoch 1: only its epoch-1 checkpoint survives.
+    train(TrainConfig(data=tiny, out=tmp_path / "half", model=model, preset="quick", epochs=1, chunk=4))
+    train(TrainConfig(data=tiny, out=tmp_path / "half", model=model, preset="quick", epochs=2, chunk=4, resume=True))
+    ck_a = torch.load(full.out / "last.pt", weights_only=False)
+    ck_b = torch.load(tmp_path / "half" / "last.pt", weights_only=False)
+    for part in ("policy", "rgb"):
+        a, b = ck_a["agent"][part], ck_b["agent"][part]
+        assert a.keys() == b.keys()
+        for k in a:
+            torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    assert ck_a["epoch"] == ck_b["epoch"] == 2
+    # Training moved the weights (the equality above is not between two untouched inits).
+    init = TrainConfig(data=tiny, out=tmp_path / "x", model=model, preset="quick")
+    from tinav.agent.models import WaypointPredictor
+    from tinav.train import make_agent
+
+    torch.manual_seed(init.seed)
+    fresh = make_agent(init, WaypointPredictor()).policy.state_dict()
+    assert any(not torch.equal(fresh[k], ck_a["agent"]["policy"][k]) for k in fresh)
+
+
+def test_two_rank_ddp_keeps_the_weights_identical(tiny, tmp_path):
+    import os
+
+    run = tmp_path / "ddp"
+    torchrun = Path(sys.executable).with_name("torchrun")
+    r = subprocess.run(
+        [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "tinav.train", "--model", "cma", "--data", str(tiny)]
+        + ["--out", str(run), "--preset", "quick", "--chunk", "4", "--threads", "1"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+        timeout=600,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    assert [x["epoch"] for x in rows] == [1, 2]  # only rank 0 logs
+    for x in rows:
+        assert x["world_size"] == 2
+        a, b = x["rank_losses"]
+        assert a != b  # each rank learnt from its own episodes...
+        assert x["rank_weight_spread"] == 0.0  # ...and the averaged updates kept the weights equal
+    assert torch.load(run / "last.pt", weights_only=False)["world_size"] == 2
 
 
 def test_bad_checkpoint_is_a_one_line_error(tiny, tmp_path):
@@ -79,34 +120,48 @@ def quick_run(tiny, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("quick")
     train(TrainConfig(data=tiny, out=out, preset="quick"))
-    return out
+    cma = tmp_path_factory.mktemp("quick_cma")
+    (cma / "predictor").mkdir()
+    (cma / "predictor" / "waypoint_predictor.pt").write_bytes((out / "predictor" / "waypoint_predictor.pt").read_bytes())
+    train(TrainConfig(data=tiny, out=cma, model="cma", preset="quick"))
+    return out, cma
 
 
 def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny, quick_run, tmp_path):
     from tinav.results import load_results, table
 
+    bg, cma = quick_run
     res = tmp_path / "results"
-    pred = quick_run / "predictor" / "waypoint_predictor.pt"
-    with_pred = ["--predictor", str(pred)]
-    agents = {"checkpoint": ["--checkpoint", str(quick_run / "last.pt")], "expert": with_pred, "random": with_pred}
-    for agent, extra in agents.items():
-        args = ["--agent", agent, *extra, "--data", str(tiny), "--split", "val_unseen", "--out", str(res / f"{agent}.json")]
-        r = subprocess.run(
-            [sys.executable, "-m", "tinav.eval", *args],
-            capture_output=True,
-            text=True,
-        )
-        assert r.returncode == 0, r.stderr[-2000:]
-    docs = {d["agent"]: d for d in load_results(res)}
-    assert set(docs) == {"checkpoint", "expert", "random"}
+    with_pred = ["--predictor", str(bg / "predictor" / "waypoint_predictor.pt")]
+    runs = {
+        "bg-cma": ["--agent", "checkpoint", "--checkpoint", str(bg / "last.pt"), "--name", "bg-cma"],
+        "cma": ["--agent", "checkpoint", "--checkpoint", str(cma / "last.pt"), "--name", "cma", "--num-envs", "3"],
+        "expert": ["--agent", "expert", *with_pred],
+        "random": ["--agent", "random", *with_pred],
+        "forward": ["--agent", "forward", *with_pred],
+        "random (low-level)": ["--agent", "random", "--level", "low"],
+        "forward (low-level)": ["--agent", "forward", "--level", "low"],
+        "expert (low-level)": ["--agent", "expert", "--level", "low"],
+    }
+    for k, (name, extra) in enumerate(runs.items()):
+        args = [*extra, "--data", str(tiny), "--split", "val_unseen", "--out", str(res / f"{k}.json")]
+        r = subprocess.run([sys.executable, "-m", "tinav.eval", *args], capture_output=True, text=True)
+        assert r.returncode == 0, (name, r.stderr[-2000:])
+    docs = {d["name"]: d for d in load_results(res)}
+    assert set(docs) == set(runs)
     for d in docs.values():
         assert set(d["metrics"]) >= {"TL", "NE", "nDTW", "SDTW", "OSR", "SR", "SPL"}
         assert len(d["episodes"]) == 6 and len(d["commit"]) >= 7 and d["seed"] == 0
+        assert sorted(r["episode_id"] for r in d["episodes"]) == sorted(docs["cma"]["episodes"][i]["episode_id"] for i in range(6))
     # Per-episode rows and the aggregate agree (the aggregate is their mean).
     sr = np.mean([row["success"] for row in docs["random"]["episodes"]])
     assert docs["random"]["metrics"]["SR"] == pytest.approx(sr)
+    # The low-level expert is the shortest-path follower: it reaches the goals; forward stops
+    # after the train split's mean number of forward steps.
+    assert docs["expert (low-level)"]["metrics"]["SR"] >= 5 / 6
+    assert len({r["steps"] for r in docs["forward (low-level)"]["episodes"]}) == 1
     md = table(load_results(res))
-    assert "| expert |" in md and "| random |" in md
+    assert "| expert |" in md and "| random |" in md and "| cma |" in md
 
 
 def test_eval_refuses_a_bad_checkpoint(tiny, tmp_path):

@@ -1,11 +1,25 @@
-"""Training by imitation: ``python -m tinav.train --model bg-cma --data DATA --out RUN``.
+"""Training by imitation: ``python -m tinav.train --model {cma,bg-cma} --data DATA --out RUN``.
 
-Work in progress: the BG-CMA baseline trains here (waypoint predictor pretraining, then the
-policy with BG-CMA's oracle and schedule sampling); CMA, DDP and the evaluation CLI follow.
+- ``bg-cma``: BG-CMA in ``tinav/VLNCE-Waypoint-v0``. The waypoint predictor is pretrained first
+  (``tinav.agent.pretrain``, unless ``--predictor`` names one); the policy learns from BG-CMA's
+  oracle (STOP within 1.5 m, else the candidate geodesically closest to the goal) with schedule
+  sampling, ``β = 0.75^(epoch // 5 + 1)``.
+- ``cma``: VLN-CE's low-level CMA in ``tinav/VLNCE-v0`` (``tinav.agent.cma``): the
+  shortest-path follower as oracle, inflection-weighted cross-entropy and DAgger with
+  ``β = 0.75^epoch``. Its frozen depth encoder is the waypoint predictor's.
+
+Both train online: the N rows of one vector env act (the oracle's action with probability β,
+else the policy's), and every ``chunk`` steps the loss of those steps is backpropagated through
+them (truncated BPTT). The visual encoders: RGB is a small CNN trained with the policy (no
+pretrained ResNet can be had offline), depth is the predictor's CNN, frozen.
 
 Determinism and resume: every epoch re-seeds its environments and its sampling from
-``(seed, epoch)``, and a checkpoint is written atomically after each epoch with the model, the
-optimizer and the epoch, so ``--resume`` continues exactly where the last epoch ended.
+``(seed, epoch, rank)``, and a checkpoint is written atomically after each epoch with the model,
+the optimizer and the epoch, so ``--resume`` continues exactly where the last epoch ended.
+
+Scale-out: under ``torchrun --nproc_per_node N`` each rank owns its own vector env and seeds;
+gradients are averaged across ranks after every backward (what DDP does; gloo on CPU, nccl on
+CUDA) and rank 0 evaluates, logs and writes checkpoints.
 """
 
 from __future__ import annotations
@@ -32,8 +46,15 @@ class Preset:
 
 
 PRESETS = {
-    "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
-    "default": Preset(epochs=15, steps_per_epoch=400, num_envs=8, eval_episodes=200),
+    "bg-cma": {
+        "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
+        "default": Preset(epochs=15, steps_per_epoch=400, num_envs=8, eval_episodes=200),
+    },
+    # Low-level episodes are ~10x longer in steps than waypoint ones.
+    "cma": {
+        "quick": Preset(epochs=2, steps_per_epoch=12, num_envs=2, eval_episodes=2),
+        "default": Preset(epochs=10, steps_per_epoch=2500, num_envs=8, eval_episodes=100),
+    },
 }
 
 
@@ -45,8 +66,8 @@ class TrainConfig:
     """Dataset folder (``python -m tinav.data generate``)."""
     out: Path
     """Run folder: checkpoints, ``log.jsonl``, ``curve.png``."""
-    model: Literal["bg-cma"] = "bg-cma"
-    """Which agent."""
+    model: Literal["cma", "bg-cma"] = "bg-cma"
+    """Which agent: VLN-CE's low-level CMA, or BG-CMA over predicted waypoints."""
     preset: Literal["default", "quick"] = "default"
     """Run size (``quick`` is a smoke run of seconds)."""
     seed: int = 0
@@ -59,8 +80,8 @@ class TrainConfig:
     """Candidate waypoints kept by NMS (the Graph-CMA paper: 6)."""
     lr: float = 2.5e-4
     """Adam learning rate (VLN-CE's)."""
-    chunk: int = 10
-    """Decision steps per update (truncated backpropagation through time)."""
+    chunk: int | None = None
+    """Steps per update (truncated backpropagation through time); default 10 (bg-cma), 25 (cma)."""
     predictor: Path | None = None
     """Pretrained waypoint predictor (``python -m tinav.agent.pretrain``); None: pretrain it first."""
     ablate_instruction: bool = False
@@ -79,7 +100,9 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         """Derive the run sizes from the preset."""
-        self.sizes = PRESETS[self.preset]
+        self.sizes = PRESETS[self.model][self.preset]
+        if self.chunk is None:
+            self.chunk = 10 if self.model == "bg-cma" else 25
         if self.epochs is not None:
             if self.epochs < 1:
                 raise ValueError(f"--epochs must be >= 1, got {self.epochs}")
@@ -104,16 +127,93 @@ def _text_features(minilm, episodes, progress: bool = True) -> dict[int, np.ndar
 
 
 def _batch_text(feats: dict[int, np.ndarray], ids) -> tuple:
-    import torch
+    from tinav.agent.actors import batch_text
 
-    arrs = [feats[int(i)] for i in ids]
-    m = max(len(a) for a in arrs)
-    out = np.zeros((len(arrs), m, arrs[0].shape[1]), np.float32)
-    mask = np.zeros((len(arrs), m), bool)
-    for k, a in enumerate(arrs):
-        out[k, : len(a)] = a
-        mask[k, : len(a)] = True
-    return torch.from_numpy(out), torch.from_numpy(mask)
+    return batch_text(feats, ids)
+
+
+class Dist:
+    """This process's place in a ``torchrun`` job (rank 0 of 1 without one).
+
+    Gradients are averaged over ranks after each backward, in one flat ``all_reduce`` (what DDP
+    does, without hooking the forward: an update spans many forward calls of several modules).
+    """
+
+    def __init__(self, device: str):
+        import os
+
+        import torch.distributed as dist
+
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.dist = dist
+        self.device = device
+        if self.world > 1 and not dist.is_initialized():
+            dist.init_process_group("nccl" if device == "cuda" else "gloo")
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def broadcast(self, params: list) -> None:
+        """Give every rank rank 0's parameters."""
+        if self.world > 1:
+            for p in params:
+                self.dist.broadcast(p.data, 0)
+
+    def average_gradients(self, params: list) -> None:
+        """Replace each gradient by its mean over ranks (a missing gradient counts as zero)."""
+        import torch
+
+        if self.world == 1:
+            return
+        for p in params:
+            if p.grad is None:
+                p.grad = torch.zeros_like(p)
+        flat = torch.cat([p.grad.reshape(-1) for p in params])
+        self.dist.all_reduce(flat)
+        flat /= self.world
+        i = 0
+        for p in params:
+            p.grad.copy_(flat[i : i + p.numel()].view_as(p))
+            i += p.numel()
+
+    def barrier(self) -> None:
+        if self.world > 1:
+            self.dist.barrier()
+
+    def spread(self, params: list) -> float:
+        """The largest difference of a parameter between ranks (0.0: all ranks hold the same weights)."""
+        import torch
+
+        if self.world == 1:
+            return 0.0
+        flat = torch.cat([p.detach().reshape(-1) for p in params])
+        hi, lo = flat.clone(), flat.clone()
+        self.dist.all_reduce(hi, op=self.dist.ReduceOp.MAX)
+        self.dist.all_reduce(lo, op=self.dist.ReduceOp.MIN)
+        return float((hi - lo).abs().max())
+
+    def gather(self, value: float) -> list[float]:
+        """``value`` of every rank, in rank order."""
+        import torch
+
+        if self.world == 1:
+            return [value]
+        out = [torch.zeros(1, dtype=torch.float64, device=self.device) for _ in range(self.world)]
+        self.dist.all_gather(out, torch.tensor([value], dtype=torch.float64, device=self.device))
+        return [float(x) for x in out]
+
+    def close(self) -> None:
+        if self.world > 1 and self.dist.is_initialized():
+            self.dist.destroy_process_group()
+
+
+def _frozen(module):
+    module.eval()
+    for p in module.parameters():
+        p.requires_grad_(False)
+    return module
 
 
 class Agent:
@@ -126,11 +226,11 @@ class Agent:
         from tinav.agent.policy import WaypointCMA
 
         self.cfg = cfg
-        self.predictor = predictor.eval()
-        for p in self.predictor.parameters():
-            p.requires_grad_(False)
-        self.rgb = RGBEncoder(256)
+        self.device = torch.device(cfg.device)
+        self.predictor = _frozen(predictor).to(self.device)
+        self.rgb = RGBEncoder(256).to(self.device)
         self.policy = WaypointCMA(ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth)
+        self.policy.to(self.device)
         self.params = list(self.rgb.parameters()) + list(self.policy.parameters())
         self.torch = torch
 
@@ -144,17 +244,67 @@ class Agent:
 
     def step(self, obs, cands, text, text_mask, prev_heading, h, not_done):
         """Logits ``(N, K + 1)`` and the new state for one decision of N agents."""
-        torch = self.torch
+        torch, dev = self.torch, self.device
         n, k = cands.mask.shape
         idx = torch.from_numpy(cands.view)
-        rgb_views = torch.from_numpy(obs["rgb"])[torch.arange(n)[:, None], idx]  # (N, K, H, W, 3)
-        depth_views = torch.from_numpy(obs["depth"])[torch.arange(n)[:, None], idx].float()
+        rgb_views = torch.from_numpy(obs["rgb"])[torch.arange(n)[:, None], idx].to(dev)  # (N, K, H, W, 3)
+        depth_views = torch.from_numpy(obs["depth"])[torch.arange(n)[:, None], idx].float().to(dev)
         rgb_f = self.rgb(rgb_views.reshape(n * k, *rgb_views.shape[2:])).reshape(n, k, -1)
         with torch.no_grad():
             depth_f = self.predictor.depth(depth_views.reshape(n * k, *depth_views.shape[2:])).reshape(n, k, -1)
-        v = self.policy.candidates(rgb_f, depth_f, torch.from_numpy(cands.heading).float())
-        c = self.policy.text(text, text_mask)
-        return self.policy(c, text_mask, v, torch.from_numpy(cands.mask), prev_heading, h, not_done)
+        v = self.policy.candidates(rgb_f, depth_f, torch.from_numpy(cands.heading).float().to(dev))
+        c = self.policy.text(text.to(dev), text_mask.to(dev))
+        logits, h, attn = self.policy(
+            c, text_mask.to(dev), v, torch.from_numpy(cands.mask).to(dev), prev_heading.to(dev), h.to(dev), not_done.to(dev)
+        )
+        return logits.cpu(), h, attn
+
+
+class LowLevelAgent:
+    """The low-level CMA agent: the predictor's frozen depth CNN, a trainable RGB CNN and the policy."""
+
+    def __init__(self, cfg: TrainConfig, predictor):
+        import torch
+
+        from tinav.agent.cma import CMAPolicy
+        from tinav.agent.models import RGBEncoder
+
+        self.cfg = cfg
+        self.device = torch.device(cfg.device)
+        self.predictor = _frozen(predictor).to(self.device)
+        self.rgb = RGBEncoder(256).to(self.device)
+        self.policy = CMAPolicy(ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth)
+        self.policy.to(self.device)
+        self.params = list(self.rgb.parameters()) + list(self.policy.parameters())
+        self.torch = torch
+
+    state_dict = Agent.state_dict
+    load_state_dict = Agent.load_state_dict
+
+    def encode(self, text, text_mask):
+        """Instruction features ``C`` ``(N, M, 256)``: encode once per episode, reuse every step."""
+        return self.policy.text(text.to(self.device), text_mask.to(self.device))
+
+    def step(self, obs, c, text_mask, prev_action, state, not_done):
+        """Logits ``(N, 4)``, the new state and the attention weights for one step of N agents.
+
+        ``c`` is :meth:`encode`'s output for the rows' instructions.
+        """
+        from tinav.agent.cma import spatial
+
+        torch, dev = self.torch, self.device
+        rgb = torch.from_numpy(obs["rgb"]).to(dev).permute(0, 3, 1, 2).float() / 255.0 - 0.5
+        depth = torch.from_numpy(obs["depth"]).to(dev).permute(0, 3, 1, 2).float()
+        r = spatial(self.rgb.net, rgb)
+        with torch.no_grad():
+            d = spatial(self.predictor.depth.net, depth)
+        logits, state, attn = self.policy(c, text_mask.to(dev), r, d, prev_action.to(dev), state.to(dev), not_done.to(dev))
+        return logits.cpu(), state, attn
+
+
+def make_agent(cfg: TrainConfig, predictor):
+    """The agent of ``cfg.model``."""
+    return Agent(cfg, predictor) if cfg.model == "bg-cma" else LowLevelAgent(cfg, predictor)
 
 
 def _make_env(cfg: TrainConfig, split: str, n: int):
@@ -162,8 +312,9 @@ def _make_env(cfg: TrainConfig, split: str, n: int):
 
     import tinav.envs  # noqa: F401
 
+    env_id = "tinav/VLNCE-Waypoint-v0" if cfg.model == "bg-cma" else "tinav/VLNCE-v0"
     return gym.make_vec(
-        "tinav/VLNCE-Waypoint-v0",
+        env_id,
         num_envs=n,
         vectorization_mode="vector_entry_point",
         data=cfg.data,
@@ -174,7 +325,7 @@ def _make_env(cfg: TrainConfig, split: str, n: int):
     )
 
 
-def _load_predictor(cfg: TrainConfig):
+def _load_predictor(cfg: TrainConfig, dist: Dist | None = None):
     import torch
 
     from tinav.agent.models import WaypointPredictor
@@ -183,7 +334,7 @@ def _load_predictor(cfg: TrainConfig):
     path = cfg.predictor
     if path is None:
         path = cfg.out / "predictor" / "waypoint_predictor.pt"
-        if not path.exists():
+        if not path.exists() and (dist is None or dist.main):
             quick = cfg.preset == "quick"
             pretrain(
                 PretrainConfig(
@@ -198,6 +349,8 @@ def _load_predictor(cfg: TrainConfig):
                 ),
                 progress=not quick,
             )
+        if dist is not None:
+            dist.barrier()  # the other ranks wait for rank 0's predictor
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
         model = WaypointPredictor()
@@ -210,32 +363,74 @@ def _load_predictor(cfg: TrainConfig):
 # ---------------------------------------------------------------------------------------------
 # The algorithm
 # ---------------------------------------------------------------------------------------------
-def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) -> dict:
-    """One epoch of imitation with schedule sampling; returns the mean loss and oracle agreement."""
+def _epoch_seeds(cfg: TrainConfig, epoch: int, n: int, rank: int) -> list[int]:
+    # One independent seed per row, epoch and rank: consecutive integers would let row i of
+    # epoch e+1 replay row i+1 of epoch e.
+    key = [cfg.seed, epoch] + ([rank] if rank else [])
+    return [int(x) for x in np.random.SeedSequence(key).generate_state(n)]
+
+
+class _Updater:
+    """Accumulates the loss of ``chunk`` steps, then backpropagates, averages over ranks and steps."""
+
+    def __init__(self, cfg: TrainConfig, agent, opt, dist: Dist, epoch: int):
+        self.cfg, self.agent, self.opt, self.dist, self.epoch = cfg, agent, opt, dist, epoch
+        self.loss, self.steps, self.losses = 0.0, 0, []
+
+    def add(self, loss, t: int) -> bool:
+        """Add step ``t``'s loss; True when an update was made (detach the recurrent state then)."""
+        import torch
+
+        if not torch.isfinite(loss):
+            raise SystemExit(f"training: loss became {loss.item()} at epoch {self.epoch + 1}, step {t}; lower --lr or check the data")
+        self.loss = self.loss + loss
+        self.steps += 1
+        if (t + 1) % self.cfg.chunk and t + 1 != self.cfg.sizes.steps_per_epoch:
+            return False
+        self.opt.zero_grad()
+        (self.loss / self.steps).backward()
+        self.dist.average_gradients(self.agent.params)
+        torch.nn.utils.clip_grad_norm_(self.agent.params, 5.0)
+        self.opt.step()
+        self.losses.append(float(self.loss.item()))
+        self.loss, self.steps = 0.0, 0
+        return True
+
+    def mean(self) -> float:
+        return float(np.sum(self.losses) / self.cfg.sizes.steps_per_epoch)
+
+
+def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: Dist | None = None) -> dict:
+    """One epoch of imitation; returns the mean loss, the oracle agreement and β."""
+    dist = dist or Dist(cfg.device)
+    if cfg.model == "bg-cma":
+        return _run_epoch_waypoints(cfg, agent, opt, env, text_feats, epoch, dist)
+    return _run_epoch_low_level(cfg, agent, opt, env, text_feats, epoch, dist)
+
+
+def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int, dist: Dist) -> dict:
     import torch
     from tqdm import tqdm
 
     from tinav.agent.bgcma import oracle, propose, schedule_beta, to_env_actions
 
-    torch.manual_seed(cfg.seed * 1000 + epoch)
-    rng = np.random.default_rng([cfg.seed, epoch])
+    torch.manual_seed(cfg.seed * 1000 + epoch + 7919 * dist.rank)
+    rng = np.random.default_rng([cfg.seed, epoch] + ([dist.rank] if dist.rank else []))
     n = env.num_envs
     core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
-    # One independent seed per row and epoch: consecutive integers would let row i of epoch e+1
-    # replay row i+1 of epoch e.
-    obs, info = env.reset(seed=[int(x) for x in np.random.SeedSequence([cfg.seed, epoch]).generate_state(n)])
-    h = torch.zeros(n, agent.policy.hidden)
+    obs, info = env.reset(seed=_epoch_seeds(cfg, epoch, n, dist.rank))
+    h = torch.zeros(n, agent.policy.hidden, device=agent.device)
     prev = torch.zeros(n)
     # Autoreset is NEXT_STEP: the step after an episode ends only resets it (its action is
     # ignored, so it carries no loss), and the step after that starts the new episode.
     pending = np.zeros(n, dtype=bool)
     fresh = np.ones(n, dtype=bool)
     beta = schedule_beta(epoch)
-    losses, agree = [], []
-    chunk_loss, chunk_steps = 0.0, 0
+    agree = []
+    upd = _Updater(cfg, agent, opt, dist, epoch)
     rows = np.arange(n)
-    bar = tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=cfg.preset == "quick")
-    for t in bar:
+    quiet = cfg.preset == "quick" or not dist.main
+    for t in tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=quiet):
         cands = propose(agent.predictor, obs["depth"], cfg.max_candidates)
         text, tmask = _batch_text(text_feats, info["episode_id"])
         prev = torch.where(torch.from_numpy(fresh), torch.zeros(n), prev)
@@ -244,10 +439,6 @@ def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) 
         valid = torch.from_numpy(~pending).float()
         per_row = torch.nn.functional.cross_entropy(logits, torch.from_numpy(target), reduction="none")
         loss = (per_row * valid).sum() / valid.sum().clamp(min=1.0)
-        if not torch.isfinite(loss):
-            raise SystemExit(f"training: loss became {loss.item()} at epoch {epoch + 1}, step {t}; lower --lr or check the data")
-        chunk_loss = chunk_loss + loss
-        chunk_steps += 1
         greedy = logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
@@ -255,48 +446,70 @@ def run_epoch(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int) 
         k = cands.mask.shape[1]
         prev = torch.from_numpy(np.where(act >= k, 0.0, cands.heading[rows, np.minimum(act, k - 1)])).float()
         fresh, pending = pending, term | trunc
-        if (t + 1) % cfg.chunk == 0 or t + 1 == cfg.sizes.steps_per_epoch:
-            opt.zero_grad()
-            (chunk_loss / chunk_steps).backward()
-            torch.nn.utils.clip_grad_norm_(agent.params, 5.0)
-            opt.step()
-            losses.append(float(chunk_loss.item()))
-            chunk_loss, chunk_steps = 0.0, 0
+        if upd.add(loss, t):
             h = h.detach()
-    return {"loss": float(np.sum(losses) / cfg.sizes.steps_per_epoch), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
+    return {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
 
 
-def evaluate(cfg: TrainConfig, agent: Agent, split: str, episodes: int, text_feats) -> dict:
-    """Greedy rollouts on the first ``episodes`` of ``split``; the aggregated VLN-CE metrics."""
+def _run_epoch_low_level(cfg: TrainConfig, agent: LowLevelAgent, opt, env, text_feats, epoch: int, dist: Dist) -> dict:
     import torch
     from tqdm import tqdm
 
-    from tinav.agent.bgcma import propose, to_env_actions
+    from tinav.agent.cma import FollowerOracle, dagger_beta, inflection_weights
+
+    torch.manual_seed(cfg.seed * 1000 + epoch + 7919 * dist.rank)
+    rng = np.random.default_rng([cfg.seed, epoch] + ([dist.rank] if dist.rank else []))
+    n = env.num_envs
+    core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
+    obs, info = env.reset(seed=_epoch_seeds(cfg, epoch, n, dist.rank))
+    state = agent.policy.initial_state(n).to(agent.device)
+    prev = torch.zeros(n, dtype=torch.long)
+    pending = np.zeros(n, dtype=bool)
+    fresh = np.ones(n, dtype=bool)
+    prev_oracle = np.full(n, -1)
+    follow = FollowerOracle()
+    beta = dagger_beta(epoch)
+    agree = []
+    upd = _Updater(cfg, agent, opt, dist, epoch)
+    rows = np.arange(n)
+    quiet = cfg.preset == "quick" or not dist.main
+    c = ids = None
+    for t in tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=quiet):
+        # The instruction is encoded when a row's episode changes or the last update freed the
+        # graph, not at every step (VLN-CE encodes it once per rollout).
+        if c is None or not np.array_equal(ids, info["episode_id"]):
+            ids = np.array(info["episode_id"])
+            text, tmask = _batch_text(text_feats, ids)
+            c = agent.encode(text, tmask)
+        prev = torch.where(torch.from_numpy(fresh), torch.zeros_like(prev), prev)
+        prev_oracle = np.where(fresh, -1, prev_oracle)
+        logits, state, _ = agent.step(obs, c, tmask, prev, state, torch.from_numpy(~fresh).float())
+        target = follow(core, rows, fresh)
+        w = inflection_weights(target, prev_oracle) * ~pending
+        per_row = torch.nn.functional.cross_entropy(logits, torch.from_numpy(target), reduction="none")
+        wt = torch.from_numpy(w).float()
+        loss = (per_row * wt).sum() / wt.sum().clamp(min=1.0)
+        greedy = logits.argmax(-1).numpy()
+        agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
+        act = np.where(rng.random(n) < beta, target, greedy)
+        prev_oracle = target
+        obs, _, term, trunc, info = env.step(act)
+        prev = torch.from_numpy(act + 1)
+        fresh, pending = pending, term | trunc
+        if upd.add(loss, t):
+            state, c = state.detach(), None
+    return {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
+
+
+def evaluate(cfg: TrainConfig, agent, split: str, episodes: int, text_feats, num_envs: int = 8) -> dict:
+    """Greedy rollouts of the first ``episodes`` of ``split`` (batched); the aggregated VLN-CE metrics."""
+    from tinav.agent.actors import LowLevelPolicyActor, WaypointPolicyActor, rollout
     from tinav.metrics import aggregate
 
-    env = _make_env(cfg, split, 1)
-    core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
-    ids = [e.episode_id for e in core.source.episodes[:episodes]]
-    rows = []
-    with torch.no_grad():
-        for eid in tqdm(ids, desc=f"eval {split}", leave=False, disable=cfg.preset == "quick"):
-            obs, info = env.reset(seed=0, options={"episode_id": eid})
-            h, prev, nd = torch.zeros(1, agent.policy.hidden), torch.zeros(1), torch.zeros(1)
-            for _ in range(25):
-                cands = propose(agent.predictor, obs["depth"], cfg.max_candidates)
-                text, tmask = _batch_text(text_feats, info["episode_id"])
-                logits, h, _ = agent.step(obs, cands, text, tmask, prev, h, nd)
-                act = logits.argmax(-1).numpy()
-                obs, _, term, trunc, info = env.step(to_env_actions(cands, act))
-                nd = torch.ones(1)
-                k = cands.mask.shape[1]
-                prev = torch.tensor([0.0 if act[0] >= k else cands.heading[0, act[0]]]).float()
-                if term[0] or trunc[0]:
-                    rows.append(
-                        {key: float(info[key][0]) for key in ("trajectory_length", "navigation_error", "oracle_success", "success", "spl")}
-                    )
-                    break
-    return aggregate(rows)
+    env = _make_env(cfg, split, min(num_envs, episodes))
+    ids = [e.episode_id for e in env.core.source.episodes[:episodes]]
+    actor = WaypointPolicyActor(agent, text_feats, cfg.max_candidates) if cfg.model == "bg-cma" else LowLevelPolicyActor(agent, text_feats)
+    return aggregate(rollout(env, ids, actor, progress=cfg.preset != "quick", desc=f"eval {split}"))
 
 
 def train(cfg: TrainConfig) -> dict:
@@ -307,59 +520,79 @@ def train(cfg: TrainConfig) -> dict:
     from tinav.data import load_split
     from tinav.runtime import init_taichi
 
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("--device cuda: torch sees no CUDA device here")
+    dist = Dist(cfg.device)
     threads = init_taichi(cfg.threads)
     torch.set_num_threads(threads)
     cfg.out.mkdir(parents=True, exist_ok=True)
     # --- data and models --------------------------------------------------------------------
-    predictor = _load_predictor(cfg)
+    predictor = _load_predictor(cfg, dist)
     minilm = MiniLM()
     train_eps, _ = load_split(cfg.data / "train" / "train.json.gz")
     val_eps, _ = load_split(cfg.data / "val_unseen" / "val_unseen.json.gz")
     # Episode ids restart in every split: keep one feature table per split.
-    train_feats = _text_features(minilm, train_eps)
-    val_feats = _text_features(minilm, val_eps[: cfg.sizes.eval_episodes])
+    train_feats = _text_features(minilm, train_eps, progress=dist.main)
+    val_feats = _text_features(minilm, val_eps[: cfg.sizes.eval_episodes], progress=dist.main)
     torch.manual_seed(cfg.seed)
-    agent = Agent(cfg, predictor)
+    agent = make_agent(cfg, predictor)
+    dist.broadcast(agent.params)
     opt = torch.optim.Adam(agent.params, lr=cfg.lr)
     start, best = 0, -1.0
     last = cfg.out / "last.pt"
+    log_path = cfg.out / "log.jsonl"
     if cfg.resume:
         if not last.exists():
             raise SystemExit(f"--resume: {last} does not exist")
         try:
-            ck = torch.load(last, map_location="cpu", weights_only=False)
+            ck = torch.load(last, map_location=cfg.device, weights_only=False)
+            if ck["config"].get("model", "bg-cma") != cfg.model:
+                raise ValueError(f"field 'config.model' is {ck['config'].get('model')!r}, this run is --model {cfg.model}")
             agent.load_state_dict(ck["agent"])
             opt.load_state_dict(ck["optimizer"])
             start, best = ck["epoch"], ck["best_spl"]
-            # Log rows of an epoch whose checkpoint was never written are dropped (it is rerun).
-            log = cfg.out / "log.jsonl"
-            if log.exists():
-                from tinav.readme import atomic_write
-
-                kept = [line for line in log.read_text().splitlines() if line.strip() and json.loads(line)["epoch"] <= start]
-                atomic_write(log, "".join(f"{line}\n" for line in kept))
         except Exception as e:
             raise SystemExit(
                 f"{last}: cannot resume from this checkpoint ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})"
             ) from None
+        # Log rows of an epoch whose checkpoint was never written are dropped (it is rerun).
+        if log_path.exists() and dist.main:
+            from tinav.readme import atomic_write
+
+            kept = [line for line in log_path.read_text().splitlines() if line.strip() and json.loads(line)["epoch"] <= start]
+            atomic_write(log_path, "".join(f"{line}\n" for line in kept))
     env = _make_env(cfg, "train", cfg.sizes.num_envs)
-    log_path = cfg.out / "log.jsonl"
     row: dict = {}
     # --- epochs -------------------------------------------------------------------------------
     for epoch in range(start, cfg.sizes.epochs):
         t0 = time.time()
-        stats = run_epoch(cfg, agent, opt, env, train_feats, epoch)
-        val = evaluate(cfg, agent, "val_unseen", cfg.sizes.eval_episodes, val_feats)
-        row = {"epoch": epoch + 1, **stats, **{f"val_unseen_{k}": v for k, v in val.items()}, "seconds": round(time.time() - t0, 1)}
-        row = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
-        with log_path.open("a") as f:
-            f.write(json.dumps(row) + "\n")
-        ck = {"agent": agent.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch + 1, "best_spl": best, "config": _config_dict(cfg)}
-        if val.get("spl", -1.0) > best:
-            best = ck["best_spl"] = val["spl"]
-            _atomic_torch_save(ck, cfg.out / "best.pt")
-        _atomic_torch_save(ck, last)
-        _plot(log_path, cfg.out / "curve.png")
+        stats = run_epoch(cfg, agent, opt, env, train_feats, epoch, dist)
+        if dist.world > 1:
+            # Each rank learns from its own episodes; the averaged updates keep the weights equal.
+            stats["rank_losses"] = dist.gather(stats["loss"])
+            stats["rank_weight_spread"] = dist.spread(agent.params)
+            stats["world_size"] = dist.world
+        if dist.main:
+            val = evaluate(cfg, agent, "val_unseen", cfg.sizes.eval_episodes, val_feats)
+            row = {"epoch": epoch + 1, **stats, **{f"val_unseen_{k}": v for k, v in val.items()}, "seconds": round(time.time() - t0, 1)}
+            row = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
+            with log_path.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+            ck = {
+                "agent": agent.state_dict(),
+                "optimizer": opt.state_dict(),
+                "epoch": epoch + 1,
+                "best_spl": best,
+                "config": _config_dict(cfg),
+                "world_size": dist.world,
+            }
+            if val.get("spl", -1.0) > best:
+                best = ck["best_spl"] = val["spl"]
+                _atomic_torch_save(ck, cfg.out / "best.pt")
+            _atomic_torch_save(ck, last)
+            _plot(log_path, cfg.out / "curve.png")
+        dist.barrier()
+    dist.close()
     return row
 
 
@@ -392,4 +625,6 @@ def _plot(log_path: Path, out: Path) -> None:
 
 
 if __name__ == "__main__":
-    print(json.dumps(train(tyro.cli(TrainConfig))))
+    last_row = train(tyro.cli(TrainConfig))
+    if last_row:  # rank 0 (the other ranks of a torchrun job return nothing)
+        print(json.dumps(last_row))

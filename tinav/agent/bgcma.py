@@ -47,8 +47,9 @@ def propose(predictor: torch.nn.Module, depth: np.ndarray, k: int) -> Candidates
     The predictor runs on the whole batch; batched CPU convolutions may differ from one-row ones
     in the last bits, so a row's candidates are not guaranteed bit-identical across batch sizes.
     """
+    device = next(predictor.parameters()).device
     with torch.no_grad():
-        probs = torch.sigmoid(predictor(torch.as_tensor(depth, dtype=torch.float32))).numpy()
+        probs = torch.sigmoid(predictor(torch.as_tensor(depth, dtype=torch.float32, device=device))).cpu().numpy()
     n = len(depth)
     heading, distance = np.zeros((n, k)), np.zeros((n, k))
     mask = np.zeros((n, k), dtype=bool)

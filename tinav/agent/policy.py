@@ -169,7 +169,7 @@ class WaypointCMA(nn.Module):
         b = cand.shape[0]
         stop = self.stop.expand(b, 1, -1)
         cands = torch.cat([cand, stop], dim=1)
-        mask = torch.cat([cand_mask, torch.ones(b, 1, dtype=torch.bool)], dim=1)
+        mask = torch.cat([cand_mask, torch.ones(b, 1, dtype=torch.bool, device=cand.device)], dim=1)
         v_bar, _ = self.attn_v_hist(h, cands, mask)
         a = torch.relu(self.w_action(torch.stack([prev_heading.sin(), prev_heading.cos()], dim=-1)))
         h = self.gru(torch.cat([v_bar, a], dim=-1), h)

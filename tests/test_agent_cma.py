@@ -1,0 +1,103 @@
+"""The low-level CMA, its oracle and loss weights, the env's episode queue and batched rollouts."""
+
+import numpy as np
+import pytest
+import torch
+
+from tinav.agent.actors import LowLevelBaseline, rollout
+from tinav.agent.cma import INFLECTION_WEIGHT, CMAPolicy, FollowerOracle, dagger_beta, inflection_weights
+from tinav.envs.vlnce import VLNCEVectorEnv
+
+
+def test_inflection_weights_by_hand():
+    oracle = np.array([1, 1, 2, 0, 3])
+    previous = np.array([1, 2, 2, -1, 1])  # -1: the first step of an episode
+    np.testing.assert_array_equal(inflection_weights(oracle, previous), [1.0, INFLECTION_WEIGHT, 1.0, INFLECTION_WEIGHT, INFLECTION_WEIGHT])
+
+
+def test_dagger_beta_starts_with_teacher_forcing_and_decays():
+    assert dagger_beta(0) == 1.0
+    assert dagger_beta(1) == pytest.approx(0.75)
+    assert dagger_beta(4) == pytest.approx(0.75**4)
+
+
+def _inputs(b=3, m=7, p=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    text = torch.randn(b, m, 256, generator=g)
+    mask = torch.ones(b, m, dtype=torch.bool)
+    mask[0, 5:] = False
+    return text, mask, torch.randn(b, p, 128, generator=g), torch.randn(b, p, 128, generator=g), torch.tensor([0, 2, 4])
+
+
+def test_cma_shapes_state_reset_and_attention():
+    torch.manual_seed(0)
+    pol = CMAPolicy()
+    text, mask, rgb, depth, prev = _inputs()
+    state = torch.randn(3, 2, pol.hidden)
+    logits, new, attn = pol(text, mask, rgb, depth, prev, state, torch.ones(3))
+    assert logits.shape == (3, 4) and new.shape == (3, 2, pol.hidden)
+    assert attn["text"].shape == (3, 7) and attn["rgb"].shape == (3, 4) and attn["depth"].shape == (3, 4)
+    torch.testing.assert_close(attn["text"].sum(-1), torch.ones(3))
+    assert (attn["text"][0, 5:] == 0).all()  # padding gets no attention
+    # not_done = 0 is the same as a zero state.
+    a, _, _ = pol(text, mask, rgb, depth, prev, state, torch.zeros(3))
+    b, _, _ = pol(text, mask, rgb, depth, prev, pol.initial_state(3), torch.ones(3))
+    torch.testing.assert_close(a, b)
+    assert not torch.allclose(a, logits)
+
+
+@pytest.mark.parametrize("flag", ["ablate_instruction", "ablate_rgb", "ablate_depth"])
+def test_cma_ablations_remove_their_input(flag):
+    torch.manual_seed(0)
+    pol = CMAPolicy(**{flag: True})
+    text, mask, rgb, depth, prev = _inputs()
+    text2, _, rgb2, depth2, _ = _inputs(seed=1)
+    changed = {"ablate_instruction": (text2, rgb, depth), "ablate_rgb": (text, rgb2, depth), "ablate_depth": (text, rgb, depth2)}[flag]
+    s = pol.initial_state(3)
+    a, _, _ = pol(text, mask, rgb, depth, prev, s, torch.ones(3))
+    b, _, _ = pol(changed[0], mask, changed[1], changed[2], prev, s, torch.ones(3))
+    torch.testing.assert_close(a, b)
+    c, _, _ = CMAPolicy()(text2, mask, rgb2, depth2, prev, s, torch.ones(3))
+    assert c.shape == a.shape
+
+
+def _env(episodes, store, n):
+    return VLNCEVectorEnv(n, episodes=episodes, scenes=store, width=16, height=16, rgb=False)
+
+
+def test_episode_queue_plays_each_queued_episode_once_in_order(episodes, store):
+    env = _env(episodes, store, 2)
+    ids = [e.episode_id for e in episodes[:5]]
+    _, info = env.reset(seed=0, options={"episode_queue": ids})
+    started = list(info["episode_id"])
+    assert started == ids[:2] and env.from_queue.all()
+    stop = np.zeros(2, dtype=np.int64)
+    for _ in range(8):
+        _, _, term, _, info = env.step(stop)  # STOP at once: every other step starts a new episode
+        if not term.any():
+            started += [int(info["episode_id"][i]) for i in range(2) if env.from_queue[i]]
+    assert started[:5] == ids
+    assert not env.from_queue.any()  # the queue ran out: random episodes again
+    with pytest.raises(ValueError, match="episode_queue"):
+        env.reset(options={"episode_queue": [10_000]})
+
+
+def test_rollout_rows_do_not_depend_on_the_batch_size(episodes, store):
+    ids = [e.episode_id for e in episodes[:4]]
+    one = rollout(_env(episodes, store, 1), ids, LowLevelBaseline("expert", np.ones(4), 0))
+    three = rollout(_env(episodes, store, 3), ids, LowLevelBaseline("expert", np.ones(4), 0))
+    assert [r["episode_id"] for r in one] == ids
+    assert one == three
+    assert np.mean([r["success"] for r in one]) >= 0.75  # the follower reaches (almost) every goal
+
+
+def test_follower_oracle_renews_its_follower_at_episode_starts(episodes, store):
+    env = _env(episodes, store, 2)
+    env.reset(seed=0)
+    oracle = FollowerOracle()
+    rows = np.arange(2)
+    first = oracle(env.core, rows, np.ones(2, bool))
+    kept = dict(oracle.followers)
+    again = oracle(env.core, rows, np.array([True, False]))
+    assert oracle.followers[0] is not kept[0] and oracle.followers[1] is kept[1]
+    assert first.shape == again.shape == (2,) and set(first.tolist()) <= {0, 1, 2, 3}

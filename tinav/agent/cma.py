@@ -1,0 +1,158 @@
+"""VLN-CE's low-level CMA policy (Krantz et al. 2020), acting in ``tinav/VLNCE-v0``.
+
+Per step, with ``C`` the BiLSTM features of the instruction, ``R`` and ``D`` the spatial RGB and
+depth feature maps of the current view, and ``a_{t-1}`` the previous action:
+
+- ``s_t = GRU_1([mean(R) W_r; mean(D) W_d; a_{t-1} W_action], s_{t-1})``;
+- ``Ĉ_t = Attn(s_t, C)``, then ``R̂_t = Attn(Ĉ_t, R)`` and ``D̂_t = Attn(Ĉ_t, D)`` over the
+  cells of the feature maps;
+- ``h_t = GRU_2([s_t; Ĉ_t; R̂_t W_r'; D̂_t W_d'; a_{t-1} W_action], h_{t-1})``;
+- ``p_t = softmax(h_t W_out)`` over STOP, FORWARD, LEFT and RIGHT.
+
+VLN-CE uses an ImageNet ResNet50 for RGB and a DD-PPO ResNet for depth; neither can be had
+offline here, so RGB is a small CNN trained with the policy, and depth is the waypoint
+predictor's depth CNN (pretrained on tinav's own houses, frozen, like VLN-CE's depth encoder).
+
+Training (``python -m tinav.train --model cma``) is VLN-CE's imitation learning: the oracle is
+the shortest-path follower to the goal, the loss is inflection-weighted cross-entropy
+(coefficient 3.2: a step whose oracle action differs from the previous step's weighs 3.2, the
+first step of an episode counts as one), and the executed action is the oracle's with
+probability ``β = 0.75^epoch`` (epoch 0 is teacher forcing), else the policy's (DAgger).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from tinav.agent.policy import Attention, InstructionEncoder
+
+NUM_ACTIONS = 4
+INFLECTION_WEIGHT = 3.2
+
+
+def dagger_beta(epoch: int, p: float = 0.75) -> float:
+    """VLN-CE's DAgger mixture ``β = p^epoch``: the probability that the oracle acts."""
+    return p**epoch
+
+
+def inflection_weights(oracle: np.ndarray, previous: np.ndarray, coefficient: float = INFLECTION_WEIGHT) -> np.ndarray:
+    """Per-row loss weights: ``coefficient`` where the oracle action changed (or an episode starts, ``previous < 0``), else 1."""
+    return np.where((oracle != previous) | (previous < 0), coefficient, 1.0)
+
+
+def spatial(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``(B, C, h, w)`` feature map of a conv stack → ``(B, h*w, C)`` cells."""
+    f = net(x)
+    return f.flatten(2).transpose(1, 2)
+
+
+class CMAPolicy(nn.Module):
+    """The low-level CMA over spatial RGB and depth cells.
+
+    Args:
+        rgb_dim: channels of an RGB feature-map cell.
+        depth_dim: channels of a depth feature-map cell.
+        hidden: size of both GRUs (VLN-CE: 512).
+        ablate_instruction: zero the instruction features.
+        ablate_rgb: zero the RGB features.
+        ablate_depth: zero the depth features.
+    """
+
+    def __init__(
+        self,
+        rgb_dim: int = 128,
+        depth_dim: int = 128,
+        hidden: int = 512,
+        ablate_instruction: bool = False,
+        ablate_rgb: bool = False,
+        ablate_depth: bool = False,
+    ):
+        super().__init__()
+        self.ablate_instruction, self.ablate_rgb, self.ablate_depth = ablate_instruction, ablate_rgb, ablate_depth
+        self.text = InstructionEncoder()
+        c_dim = self.text.out_dim
+        self.w_r = nn.Linear(rgb_dim, 256)
+        self.w_d = nn.Linear(depth_dim, 128)
+        self.action = nn.Embedding(NUM_ACTIONS + 1, 32)  # index 0: no previous action
+        self.gru1 = nn.GRUCell(256 + 128 + 32, hidden)
+        self.attn_c = Attention(hidden, c_dim)
+        self.attn_r = Attention(c_dim, rgb_dim)
+        self.attn_d = Attention(c_dim, depth_dim)
+        self.w_r2 = nn.Linear(rgb_dim, 256)
+        self.w_d2 = nn.Linear(depth_dim, 128)
+        self.gru2 = nn.GRUCell(hidden + c_dim + 256 + 128 + 32, hidden)
+        self.out = nn.Linear(hidden, NUM_ACTIONS)
+        self.hidden = hidden
+
+    def initial_state(self, n: int) -> torch.Tensor:
+        """``(N, 2, hidden)`` zeros: the two GRUs' states."""
+        return torch.zeros(n, 2, self.hidden, device=self.out.weight.device)
+
+    def forward(
+        self,
+        text: torch.Tensor,
+        text_mask: torch.Tensor,
+        rgb: torch.Tensor,
+        depth: torch.Tensor,
+        prev_action: torch.Tensor,
+        state: torch.Tensor,
+        not_done: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """One step.
+
+        Args:
+            text: ``(B, M, 256)`` instruction features ``C`` (from :attr:`text`).
+            text_mask: ``(B, M)`` bool.
+            rgb: ``(B, P, rgb_dim)`` RGB feature-map cells.
+            depth: ``(B, P', depth_dim)`` depth feature-map cells.
+            prev_action: ``(B,)`` long, the previous action + 1 (0 at an episode's start).
+            state: ``(B, 2, hidden)`` the GRU states.
+            not_done: ``(B,)`` float, 0 where an episode starts (resets the state).
+
+        Returns:
+            ``(B, 4)`` logits, the new state, and the attention weights ``{"text", "rgb", "depth"}``.
+        """
+        if self.ablate_instruction:
+            text = torch.zeros_like(text)
+        if self.ablate_rgb:
+            rgb = torch.zeros_like(rgb)
+        if self.ablate_depth:
+            depth = torch.zeros_like(depth)
+        state = state * not_done[:, None, None]
+        a = self.action(prev_action)
+        s = self.gru1(torch.cat([torch.relu(self.w_r(rgb.mean(1))), torch.relu(self.w_d(depth.mean(1))), a], dim=-1), state[:, 0])
+        c_hat, w_text = self.attn_c(s, text, text_mask)
+        r_hat, w_rgb = self.attn_r(c_hat, rgb)
+        d_hat, w_depth = self.attn_d(c_hat, depth)
+        x = torch.cat([s, c_hat, torch.relu(self.w_r2(r_hat)), torch.relu(self.w_d2(d_hat)), a], dim=-1)
+        h = self.gru2(x, state[:, 1])
+        return self.out(h), torch.stack([s, h], dim=1), {"text": w_text, "rgb": w_rgb, "depth": w_depth}
+
+
+class FollowerOracle:
+    """VLN-CE's oracle for N rows: one shortest-path follower per row, renewed at each episode start.
+
+    Args:
+        goal_radius: the follower's STOP radius (VLN-CE: 0.5 m).
+    """
+
+    def __init__(self, goal_radius: float = 0.5):
+        self.goal_radius = goal_radius
+        self.followers: dict[int, object] = {}
+
+    def __call__(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+        """The oracle action of each row (STOP for rows without a goal)."""
+        from tinav.nav import ShortestPathFollower
+
+        out = np.zeros(len(rows), dtype=np.int64)
+        for i, r in enumerate(rows):
+            r = int(r)
+            ep = core.episode[r]
+            if ep is None or ep.goal_position is None:
+                continue
+            if fresh[i] or r not in self.followers or self.followers[r].scene is not core.scene[r]:
+                self.followers[r] = ShortestPathFollower(core.scene[r], goal_radius=self.goal_radius)
+            out[i] = self.followers[r].get_next_action(core.position[r], float(core.heading[r]), ep.goal_position)
+        return out
