@@ -4,6 +4,7 @@ Usage::
 
     python -m tinav.bench render --json
     python -m tinav.bench env --json
+    python -m tinav.bench train --data DATA --json
 """
 
 from __future__ import annotations
@@ -76,6 +77,36 @@ class Env:
 
 
 @dataclass
+class Train:
+    """Training speed of each model, and one default-preset epoch's wall time.
+
+    The rate is agent decision steps/s of the imitation loop (forward, oracle, env step, backward
+    every ``chunk`` steps), next to env-only steps/s with the same sizes in the same run.
+    """
+
+    data: Path = Path("DATA")
+    """Dataset folder (its train and val_unseen splits)."""
+    models: tuple[str, ...] = ("bg-cma", "cma")
+    """Models to measure."""
+    predictor: Path | None = None
+    """Waypoint predictor (default: an untrained one; speed does not depend on its weights)."""
+    chunks: int = 5
+    """Timed chunks per model; the median rate is reported."""
+    chunk_steps: int = 20
+    """Training steps per chunk."""
+    epoch: bool = True
+    """Also time one whole epoch of the default preset."""
+    seed: int = 0
+    """Seed of the training run."""
+    json: bool = False
+    """Print one JSON object instead of a table."""
+    out: Path | None = None
+    """Also write the JSON result to this file (atomically)."""
+    threads: int | None = None
+    """Taichi and torch threads (default: every core)."""
+
+
+@dataclass
 class Readme:
     """Rewrite the README's benchmark section from saved benchmark JSON files."""
 
@@ -85,7 +116,7 @@ class Readme:
     """The file whose section between the bench markers is replaced."""
 
 
-COMMANDS = {"render": Render, "env": Env, "readme": Readme}
+COMMANDS = {"render": Render, "env": Env, "train": Train, "readme": Readme}
 
 
 def _median_rate(fn, items: int, repeats: int) -> float:
@@ -206,6 +237,75 @@ def _env_row(env_id, n, size, sensors, native, sync) -> dict:
     }
 
 
+def bench_train(cfg: Train) -> dict:
+    """Measure training steps/s of each model and one default epoch's wall time, in one run."""
+    import dataclasses
+
+    import torch
+
+    from tinav.agent.models import WaypointPredictor
+    from tinav.agent.text import MiniLM
+    from tinav.data import load_split
+    from tinav.train import PRESETS, Preset, TrainConfig, _make_env, _text_features, evaluate, make_agent, run_epoch
+
+    machine = _machine(cfg.threads)
+    torch.set_num_threads(machine["threads"])
+    if not (cfg.data / "train" / "train.json.gz").is_file():
+        raise SystemExit(f"{cfg.data}: no train split (python -m tinav.data generate --out {cfg.data})")
+    minilm = MiniLM()
+    train_eps, _ = load_split(cfg.data / "train" / "train.json.gz")
+    val_eps, _ = load_split(cfg.data / "val_unseen" / "val_unseen.json.gz")
+    rows = []
+    for model in cfg.models:
+        tc = TrainConfig(data=cfg.data, out=Path(os.devnull), model=model, preset="default", seed=cfg.seed, threads=cfg.threads)
+        default = PRESETS[model]["default"]
+        predictor = WaypointPredictor()
+        if cfg.predictor is not None:
+            predictor.load_state_dict(torch.load(cfg.predictor, map_location="cpu", weights_only=True)["model"])
+        torch.manual_seed(cfg.seed)
+        agent = make_agent(tc, predictor)
+        opt = torch.optim.Adam(agent.params, lr=tc.lr)
+        feats = _text_features(minilm, train_eps, progress=False)
+        env = _make_env(tc, "train", default.num_envs)
+        n = default.num_envs
+
+        def train_chunk(tc=tc, agent=agent, opt=opt, env=env, feats=feats, n=n):
+            short = dataclasses.replace(tc)
+            short.sizes = Preset(1, cfg.chunk_steps, n, 0)
+            short.preset = "quick"  # no progress bar
+            run_epoch(short, agent, opt, env, feats, 0)
+
+        train_rate = _median_rate(train_chunk, cfg.chunk_steps * n, cfg.chunks)
+        if model == "bg-cma":  # turn 0.5 rad, then up to 1 m forward
+            act = {"stop": np.zeros(n, np.int64), "heading": np.full(n, 0.5, np.float32), "distance": np.full(n, 1.0, np.float32)}
+        else:
+            act = np.ones(n, dtype=np.int64)
+        env.reset(seed=cfg.seed)
+        env_rate = _chunk_rate(lambda env=env, act=act: env.step(act), n, cfg.chunks, cfg.chunk_steps)
+        row = {
+            "model": model,
+            "num_envs": n,
+            "view": tc.view_size,
+            "train_steps_per_s": round(train_rate, 1),
+            "env_steps_per_s": round(env_rate, 1),
+            "sim_share": round(train_rate / env_rate, 3),
+        }
+        if cfg.epoch:
+            val_feats = _text_features(minilm, val_eps[: default.eval_episodes], progress=False)
+            full = dataclasses.replace(tc)
+            full.sizes, full.preset = default, "quick"
+            t = time.perf_counter()
+            run_epoch(full, agent, opt, env, feats, 0)
+            row["epoch_train_s"] = round(time.perf_counter() - t, 1)
+            t = time.perf_counter()
+            evaluate(full, agent, "val_unseen", default.eval_episodes, val_feats)
+            row["epoch_eval_s"] = round(time.perf_counter() - t, 1)
+            row["default_epochs"] = default.epochs
+            row["steps_per_epoch"] = default.steps_per_epoch
+        rows.append(row)
+    return {"train": rows, "machine": machine, "data": str(cfg.data), "predictor": str(cfg.predictor or "untrained")}
+
+
 def _machine(threads: int | None) -> dict:
     from tinav.runtime import init_taichi
 
@@ -241,12 +341,12 @@ def update_readme(cfg: Readme) -> None:
     replace_section(cfg.readme, "bench", "\n".join(parts))
 
 
-def main(cmd: Render | Env | Readme) -> dict | None:
+def main(cmd: Render | Env | Train | Readme) -> dict | None:
     """Run the chosen benchmark and print its result."""
     if isinstance(cmd, Readme):
         update_readme(cmd)
         return None
-    result = bench_render(cmd) if isinstance(cmd, Render) else bench_env(cmd)
+    result = {Render: bench_render, Env: bench_env, Train: bench_train}[type(cmd)](cmd)
     if cmd.out is not None:
         atomic_write(cmd.out, json.dumps(result, indent=1) + "\n")
     print(json.dumps(result, indent=1) if cmd.json else _table(result))
