@@ -135,7 +135,7 @@ def make_actor(cfg: EvalConfig, episodes, progress: bool):
         from tinav.train import _text_features
 
         feats = _text_features(MiniLM(), episodes, progress)
-        if tcfg.model == "bg-cma":
+        if tcfg.model in ("bg-cma", "graph-cma"):
             return actors.WaypointPolicyActor(agent, feats, tcfg.max_candidates), "tinav/VLNCE-Waypoint-v0", tcfg.view_size
         return actors.LowLevelPolicyActor(agent, feats), "tinav/VLNCE-v0", tcfg.view_size
     if cfg.level == "waypoint":
@@ -176,6 +176,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         split=cfg.split,
         width=view_size,
         height=view_size,
+        semantic=hasattr(getattr(actor, "agent", None), "nodes"),  # Graph-CMA detects objects in it
     )
     rows = rollout(env, [e.episode_id for e in episodes], actor, seed=cfg.seed, progress=progress, desc=f"{cfg.agent} on {cfg.split}")
     summary = aggregate(rows)

@@ -50,6 +50,10 @@ PRESETS = {
         "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
         "default": Preset(epochs=15, steps_per_epoch=400, num_envs=8, eval_episodes=200),
     },
+    "graph-cma": {
+        "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
+        "default": Preset(epochs=15, steps_per_epoch=400, num_envs=8, eval_episodes=200),
+    },
     # Low-level episodes are ~10x longer in steps than waypoint ones.
     "cma": {
         "quick": Preset(epochs=2, steps_per_epoch=12, num_envs=2, eval_episodes=2),
@@ -66,8 +70,8 @@ class TrainConfig:
     """Dataset folder (``python -m tinav.data generate``)."""
     out: Path
     """Run folder: checkpoints, ``log.jsonl``, ``curve.png``."""
-    model: Literal["cma", "bg-cma"] = "bg-cma"
-    """Which agent: VLN-CE's low-level CMA, or BG-CMA over predicted waypoints."""
+    model: Literal["cma", "bg-cma", "graph-cma"] = "bg-cma"
+    """Which agent: VLN-CE's low-level CMA, BG-CMA over predicted waypoints, or Graph-CMA (BG-CMA + ERG)."""
     preset: Literal["default", "quick"] = "default"
     """Run size (``quick`` is a smoke run of seconds)."""
     seed: int = 0
@@ -90,6 +94,14 @@ class TrainConfig:
     """Train without RGB."""
     ablate_depth: bool = False
     """Train without depth features in the policy."""
+    detector: Literal["semantic", "oracle"] = "semantic"
+    """Graph-CMA's detector: the noisy one built from the semantic sensor, or the noiseless oracle."""
+    lambda_g: float = 1.0
+    """Weight of Graph-CMA's consistency loss L_G (0: without L_G)."""
+    tau: float = 0.1
+    """Temperature of L_G."""
+    label_embedding: bool = True
+    """Graph-CMA's ``O = ReLU(Z · D_lab)`` with MiniLM label embeddings (False: one-hot ``D_lab``)."""
     resume: bool = False
     """Continue from ``out/last.pt``."""
     epochs: int | None = None
@@ -102,7 +114,7 @@ class TrainConfig:
         """Derive the run sizes from the preset."""
         self.sizes = PRESETS[self.model][self.preset]
         if self.chunk is None:
-            self.chunk = 10 if self.model == "bg-cma" else 25
+            self.chunk = 25 if self.model == "cma" else 10
         if self.epochs is not None:
             if self.epochs < 1:
                 raise ValueError(f"--epochs must be >= 1, got {self.epochs}")
@@ -302,8 +314,84 @@ class LowLevelAgent:
         return logits.cpu(), state, attn
 
 
+class GraphAgent(Agent):
+    """Graph-CMA: BG-CMA's agent plus the detector and the ERG (trainable GCN, frozen label embeddings)."""
+
+    def __init__(self, cfg: TrainConfig, predictor, labels: np.ndarray | None = None):
+        from tinav.agent.detect import Detector, DetectorConfig
+        from tinav.agent.erg import ERG
+        from tinav.agent.models import RGBEncoder
+        from tinav.agent.policy import GraphCMA
+
+        super().__init__(cfg, predictor)
+        if labels is None and cfg.label_embedding:
+            from tinav.agent.erg import label_embeddings
+            from tinav.agent.text import MiniLM
+
+            labels = label_embeddings(MiniLM())
+        self.erg = ERG(labels if cfg.label_embedding else None).to(self.device)
+        self.rgb = RGBEncoder(256).to(self.device)
+        self.policy = GraphCMA(
+            object_dim=self.erg.out_dim, ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth
+        ).to(self.device)
+        self.params = list(self.rgb.parameters()) + list(self.policy.parameters()) + list(self.erg.parameters())
+        self.detector = Detector(DetectorConfig(kind=cfg.detector, seed=cfg.seed))
+        self._categories: dict[int, dict[int, int]] = {}
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "erg": self.erg.state_dict()}
+
+    def load_state_dict(self, d: dict) -> None:
+        super().load_state_dict(d)
+        self.erg.load_state_dict(d["erg"])
+
+    def nodes(self, core, rows: np.ndarray, obs, cands) -> np.ndarray:
+        """Algorithm 1's node matrices ``(N, U, D)`` from the detections in each row's candidate views."""
+        from tinav.agent.detect import scene_categories
+        from tinav.agent.erg import erg_nodes
+
+        out = []
+        for i, r in enumerate(rows):
+            scene = core.scene[r]
+            cats = self._categories.setdefault(id(scene), scene_categories(scene))
+            valid = np.flatnonzero(cands.mask[i])
+            views = cands.view[i, valid]
+            depth = obs["depth"][i, views, ..., 0] * (core.cfg.max_depth if core.cfg.normalize_depth else 1.0)
+            key = (core.episode[r].episode_id, core.steps[r])
+            dets = self.detector.detect(obs["semantic"][i, views], depth, cands.heading[i, valid], cats, key)
+            out.append(erg_nodes(dets))
+        return np.stack(out)
+
+    def step(self, obs, cands, text, text_mask, prev_heading, h, not_done, nodes=None):
+        """As :meth:`Agent.step` with the ERG; the attention weights add ``"erg"`` (``O``, ``Z``, ``H``)."""
+        torch, dev = self.torch, self.device
+        self._erg = self.erg(torch.from_numpy(nodes).to(dev))
+        n, k = cands.mask.shape
+        idx = torch.from_numpy(cands.view)
+        rgb_views = torch.from_numpy(obs["rgb"])[torch.arange(n)[:, None], idx].to(dev)
+        depth_views = torch.from_numpy(obs["depth"])[torch.arange(n)[:, None], idx].float().to(dev)
+        rgb_f = self.rgb(rgb_views.reshape(n * k, *rgb_views.shape[2:])).reshape(n, k, -1)
+        with torch.no_grad():
+            depth_f = self.predictor.depth(depth_views.reshape(n * k, *depth_views.shape[2:])).reshape(n, k, -1)
+        v = self.policy.candidates(rgb_f, depth_f, torch.from_numpy(cands.heading).float().to(dev))
+        c = self.policy.text(text.to(dev), text_mask.to(dev))
+        logits, h, attn = self.policy(
+            c,
+            text_mask.to(dev),
+            v,
+            torch.from_numpy(cands.mask).to(dev),
+            prev_heading.to(dev),
+            h.to(dev),
+            not_done.to(dev),
+            self._erg["O"],
+        )
+        return logits.cpu(), h, {**attn, "erg": self._erg}
+
+
 def make_agent(cfg: TrainConfig, predictor):
     """The agent of ``cfg.model``."""
+    if cfg.model == "graph-cma":
+        return GraphAgent(cfg, predictor)
     return Agent(cfg, predictor) if cfg.model == "bg-cma" else LowLevelAgent(cfg, predictor)
 
 
@@ -312,7 +400,7 @@ def _make_env(cfg: TrainConfig, split: str, n: int):
 
     import tinav.envs  # noqa: F401
 
-    env_id = "tinav/VLNCE-Waypoint-v0" if cfg.model == "bg-cma" else "tinav/VLNCE-v0"
+    env_id = "tinav/VLNCE-v0" if cfg.model == "cma" else "tinav/VLNCE-Waypoint-v0"
     return gym.make_vec(
         env_id,
         num_envs=n,
@@ -322,6 +410,7 @@ def _make_env(cfg: TrainConfig, split: str, n: int):
         width=cfg.view_size,
         height=cfg.view_size,
         threads=cfg.threads,
+        semantic=cfg.model == "graph-cma",
     )
 
 
@@ -403,7 +492,7 @@ class _Updater:
 def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: Dist | None = None) -> dict:
     """One epoch of imitation; returns the mean loss, the oracle agreement and β."""
     dist = dist or Dist(cfg.device)
-    if cfg.model == "bg-cma":
+    if cfg.model in ("bg-cma", "graph-cma"):
         return _run_epoch_waypoints(cfg, agent, opt, env, text_feats, epoch, dist)
     return _run_epoch_low_level(cfg, agent, opt, env, text_feats, epoch, dist)
 
@@ -430,15 +519,38 @@ def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, e
     upd = _Updater(cfg, agent, opt, dist, epoch)
     rows = np.arange(n)
     quiet = cfg.preset == "quick" or not dist.main
+    graph = cfg.model == "graph-cma"
+    last_nodes = last_hidden = None
+    graph_losses: list[float] = []
+    if graph:
+        from tinav.agent.erg import detected_pairs, edge_features, info_nce
     for t in tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=quiet):
         cands = propose(agent.predictor, obs["depth"], cfg.max_candidates)
         text, tmask = _batch_text(text_feats, info["episode_id"])
         prev = torch.where(torch.from_numpy(fresh), torch.zeros(n), prev)
-        logits, h, _ = agent.step(obs, cands, text, tmask, prev, h, torch.from_numpy(~fresh).float())
+        if graph:
+            nodes = agent.nodes(core, rows, obs, cands)
+            logits, h, attn = agent.step(obs, cands, text, tmask, prev, h, torch.from_numpy(~fresh).float(), nodes)
+        else:
+            logits, h, _ = agent.step(obs, cands, text, tmask, prev, h, torch.from_numpy(~fresh).float())
         target = oracle(core, rows, cands)
         valid = torch.from_numpy(~pending).float()
         per_row = torch.nn.functional.cross_entropy(logits, torch.from_numpy(target), reduction="none")
         loss = (per_row * valid).sum() / valid.sum().clamp(min=1.0)
+        if graph:
+            # L_G between this step and the row's previous one, where both are of the same episode.
+            hidden = attn["erg"]["H"]
+            if last_nodes is not None and cfg.lambda_g > 0:
+                lg = [
+                    info_nce(edge_features(last_hidden[i], p), edge_features(hidden[i], p), cfg.tau)
+                    for i in np.flatnonzero(~fresh & ~pending)
+                    if len(p := torch.from_numpy(detected_pairs(last_nodes[i], nodes[i], rng=rng))) >= 2
+                ]
+                if lg:
+                    l_g = torch.stack(lg).mean()
+                    loss = loss + cfg.lambda_g * l_g
+                    graph_losses.append(float(l_g.item()))
+            last_nodes, last_hidden = nodes, hidden
         greedy = logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
@@ -448,7 +560,12 @@ def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, e
         fresh, pending = pending, term | trunc
         if upd.add(loss, t):
             h = h.detach()
-    return {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
+            if last_hidden is not None:
+                last_hidden = last_hidden.detach()
+    out = {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
+    if graph:
+        out["loss_g"] = float(np.mean(graph_losses)) if graph_losses else None
+    return out
 
 
 def _run_epoch_low_level(cfg: TrainConfig, agent: LowLevelAgent, opt, env, text_feats, epoch: int, dist: Dist) -> dict:
@@ -508,7 +625,7 @@ def evaluate(cfg: TrainConfig, agent, split: str, episodes: int, text_feats, num
 
     env = _make_env(cfg, split, min(num_envs, episodes))
     ids = [e.episode_id for e in env.core.source.episodes[:episodes]]
-    actor = WaypointPolicyActor(agent, text_feats, cfg.max_candidates) if cfg.model == "bg-cma" else LowLevelPolicyActor(agent, text_feats)
+    actor = LowLevelPolicyActor(agent, text_feats) if cfg.model == "cma" else WaypointPolicyActor(agent, text_feats, cfg.max_candidates)
     return aggregate(rollout(env, ids, actor, progress=cfg.preset != "quick", desc=f"eval {split}"))
 
 

@@ -63,12 +63,19 @@ class WaypointPolicyActor:
         text, tmask = batch_text(self.text_feats, info["episode_id"])
         f = torch.from_numpy(fresh)
         self.prev = torch.where(f, torch.zeros(n), self.prev)
+        extra = {}
+        if hasattr(self.agent, "nodes"):  # Graph-CMA: the ERG of this step's detections
+            extra["nodes"] = self.agent.nodes(env.core, np.arange(n), obs, cands)
         with torch.no_grad():
-            logits, self.h, attn = self.agent.step(obs, cands, text, tmask, self.prev, self.h, (~f).float())
+            logits, self.h, attn = self.agent.step(obs, cands, text, tmask, self.prev, self.h, (~f).float(), **extra)
         choice = logits.argmax(-1).numpy()
         k = cands.mask.shape[1]
         self.prev = torch.from_numpy(np.where(choice >= k, 0.0, cands.heading[np.arange(n), np.minimum(choice, k - 1)])).float()
         self.last = {"candidates": cands, "choice": choice, "attention": attn}
+        if "objects" in attn:
+            from tinav.scene.categories import CATEGORY_NAMES
+
+            self.last["erg"] = {"labels": list(CATEGORY_NAMES), "beta": attn["objects"].cpu().numpy(), "nodes": extra["nodes"]}
         return to_env_actions(cands, choice)
 
     @staticmethod

@@ -178,3 +178,58 @@ class WaypointCMA(nn.Module):
         q = self.w_a(torch.cat([h, c_hat, v_hat], dim=-1))
         logits = torch.einsum("bh,bkh->bk", q, self.w_v(cands))
         return logits.masked_fill(~mask, float("-inf")), h, {"text": w_text, "vision": w_vis}
+
+
+class GraphCMA(WaypointCMA):
+    """Graph-CMA's policy (§3.3): BG-CMA's with the ERG's object features ``O`` (``(B, U, m)``).
+
+    - ``Ō_t = Attn(h_{t-1}, O)`` (weights ``β``) and ``V̄_t = Attn(h_{t-1}, V)``;
+    - ``h_t = GRU([Ō_t, V̄_t, a_{t-1} W_action], h_{t-1})``;
+    - ``Ĉ_t = Attn(h_t, C)``, ``V̂_t = Attn(Ĉ_t, V)`` and ``Ô_t = Attn(Ĉ_t, O)``;
+    - ``p_{t,j} = softmax_j([h_t, Ĉ_t, V̂_t, Ô_t] W_a (V_j W_v)^T)`` over the candidates and STOP.
+
+    Args:
+        object_dim: ``m``, the size of an ERG object feature (384 with label embeddings, U one-hot).
+        **kwargs: :class:`WaypointCMA`'s.
+    """
+
+    def __init__(self, object_dim: int = 384, **kwargs):
+        super().__init__(**kwargs)
+        hidden, c_dim = self.hidden, self.text.out_dim
+        self.attn_o_hist = Attention(hidden, object_dim)
+        self.attn_o = Attention(c_dim, object_dim)
+        self.gru = nn.GRUCell(object_dim + hidden + 32, hidden)
+        self.w_a = nn.Linear(hidden + c_dim + hidden + object_dim, hidden)
+
+    def forward(
+        self,
+        text: torch.Tensor,
+        text_mask: torch.Tensor,
+        cand: torch.Tensor,
+        cand_mask: torch.Tensor,
+        prev_heading: torch.Tensor,
+        h: torch.Tensor,
+        not_done: torch.Tensor,
+        objects: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """One decision step; as :meth:`WaypointCMA.forward`, with ``objects`` ``(B, U, m)`` the ERG's ``O``.
+
+        The attention weights add ``"objects"`` (``β`` of ``Ō``, ``(B, U)``) and ``"objects_text"`` (of ``Ô``).
+        """
+        if self.ablate_instruction:
+            text = torch.zeros_like(text)
+        h = h * not_done[:, None]
+        b = cand.shape[0]
+        cands = torch.cat([cand, self.stop.expand(b, 1, -1)], dim=1)
+        mask = torch.cat([cand_mask, torch.ones(b, 1, dtype=torch.bool, device=cand.device)], dim=1)
+        v_bar, _ = self.attn_v_hist(h, cands, mask)
+        o_bar, beta = self.attn_o_hist(h, objects)
+        a = torch.relu(self.w_action(torch.stack([prev_heading.sin(), prev_heading.cos()], dim=-1)))
+        h = self.gru(torch.cat([o_bar, v_bar, a], dim=-1), h)
+        c_hat, w_text = self.attn_c(h, text, text_mask)
+        v_hat, w_vis = self.attn_v(c_hat, cands, mask)
+        o_hat, w_obj = self.attn_o(c_hat, objects)
+        q = self.w_a(torch.cat([h, c_hat, v_hat, o_hat], dim=-1))
+        logits = torch.einsum("bh,bkh->bk", q, self.w_v(cands))
+        attn = {"text": w_text, "vision": w_vis, "objects": beta, "objects_text": w_obj}
+        return logits.masked_fill(~mask, float("-inf")), h, attn

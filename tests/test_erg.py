@@ -1,0 +1,163 @@
+"""Graph-CMA's parts: the detector, Algorithm 1's ERG nodes, the GCN, L_G and the policy's tensors."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from tinav.agent.detect import NUM_CATEGORIES, Detection, Detector, DetectorConfig
+from tinav.agent.erg import ERG, GCN, NODE_DIM, detected_pairs, edge_features, erg_nodes, info_nce
+from tinav.agent.policy import GraphCMA
+from tinav.scene.categories import CATEGORY_INDEX, look_alikes
+
+
+def _det(cat, q, heading, view=0):
+    return Detection(cat, q, heading, (0, 0, 1, 1), view)
+
+
+def test_erg_nodes_by_hand_keep_the_most_confident_detection_first_view_on_ties():
+    dets = [
+        _det(3, 0.4, 0.0, 0),
+        _det(7, 0.9, math.pi / 2, 0),
+        _det(3, 0.8, -math.pi / 2, 1),  # more confident: replaces the first
+        _det(7, 0.9, math.pi, 1),  # a tie: the first view's detection stays
+        _det(3, 0.5, math.pi, 2),  # less confident: ignored
+    ]
+    x = erg_nodes(dets)
+    assert x.shape == (NUM_CATEGORIES, 3 + NUM_CATEGORIES) == (NUM_CATEGORIES, NODE_DIM)
+    expect = np.zeros_like(x)
+    expect[3, :3] = (math.sin(-math.pi / 2), math.cos(-math.pi / 2), 0.8)
+    expect[3, 3 + 3] = 1.0
+    expect[7, :3] = (1.0, 0.0, 0.9)
+    expect[7, 3 + 7] = 1.0
+    np.testing.assert_allclose(x, expect, atol=1e-6)
+    assert not x[[u for u in range(NUM_CATEGORIES) if u not in (3, 7)]].any()  # undetected nodes are zero
+
+
+def test_gcn_stacks_five_layers_with_a_shared_adjacency_and_outputs_u_by_u():
+    torch.manual_seed(0)
+    gcn = GCN(hidden=16)
+    assert len(gcn.weights) == 5
+    x = torch.randn(2, NUM_CATEGORIES, NODE_DIM)
+    z, hidden = gcn(x)
+    assert z.shape == (2, NUM_CATEGORIES, NUM_CATEGORIES) and hidden.shape == (2, NUM_CATEGORIES, 16)
+    # Against a direct computation of ReLU(E · H · W) layer by layer.
+    e = gcn.adjacency.detach()
+    h = x
+    for k, w in enumerate(gcn.weights):
+        if k == 4:
+            torch.testing.assert_close(hidden, h)
+        h = torch.relu(e @ (h @ w.weight.detach().T))
+    torch.testing.assert_close(z, h)
+
+
+def test_label_attention_has_no_parameters_and_one_hot_o_is_relu_z():
+    torch.manual_seed(0)
+    labels = np.random.default_rng(0).normal(size=(NUM_CATEGORIES, 8)).astype(np.float32)
+    erg = ERG(labels, hidden=16)
+    assert sum(p.numel() for n, p in erg.named_parameters() if not n.startswith("gcn.")) == 0
+    x = torch.randn(1, NUM_CATEGORIES, NODE_DIM)
+    out = erg(x)
+    torch.testing.assert_close(out["O"], torch.relu(out["Z"] @ torch.from_numpy(labels)))
+    one_hot = ERG(None, hidden=16)
+    one_hot.gcn.load_state_dict(erg.gcn.state_dict())
+    torch.testing.assert_close(one_hot(x)["O"], torch.relu(out["Z"]))
+
+
+def _numpy_info_nce(a, b, tau):
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=1, keepdims=True)
+    logits = a @ b.T / tau
+    out = []
+    for p in range(len(a)):
+        m = logits[p].max()
+        out.append(-(logits[p, p] - m - np.log(np.exp(logits[p] - m).sum())))
+    return float(np.mean(out))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_l_g_matches_a_direct_numpy_computation(seed):
+    rng = np.random.default_rng(seed)
+    p, h = int(rng.integers(2, 30)), int(rng.integers(2, 64))
+    a, b = rng.normal(size=(p, h)), rng.normal(size=(p, h))
+    tau = float(rng.uniform(0.05, 1.0))
+    got = info_nce(torch.from_numpy(a), torch.from_numpy(b), tau)
+    assert float(got) == pytest.approx(_numpy_info_nce(a, b, tau), rel=1e-9, abs=1e-9)
+    # Positives identical to their anchors and far from the rest: the loss goes to 0.
+    eye = np.eye(p, h) * 10 if p <= h else None
+    if eye is not None:
+        assert float(info_nce(torch.from_numpy(eye), torch.from_numpy(eye), 0.01)) < 1e-6
+
+
+def test_edge_features_and_pairs_detected_at_both_steps():
+    now, nxt = np.zeros((NUM_CATEGORIES, NODE_DIM)), np.zeros((NUM_CATEGORIES, NODE_DIM))
+    now[[2, 5, 9], 2] = 0.5
+    nxt[[5, 9, 11, 2], 2] = 0.7
+    pairs = detected_pairs(now, nxt)
+    assert pairs.tolist() == [[2, 5], [2, 9], [5, 9]]
+    hidden = torch.randn(NUM_CATEGORIES, 4)
+    e = edge_features(hidden, torch.from_numpy(pairs))
+    torch.testing.assert_close(e[1], hidden[2] * hidden[9])
+    assert len(detected_pairs(now, np.zeros_like(nxt))) == 0
+
+
+def test_graph_cma_tensor_shapes():
+    torch.manual_seed(0)
+    pol = GraphCMA(object_dim=384)
+    b, m, k = 3, 9, 5
+    text = pol.text(torch.randn(b, m, 384), torch.ones(b, m, dtype=torch.bool))
+    cand = pol.candidates(torch.randn(b, k, 256), torch.randn(b, k, 128), torch.randn(b, k))
+    assert text.shape == (b, m, 256) and cand.shape == (b, k, pol.hidden)
+    mask = torch.ones(b, k, dtype=torch.bool)
+    mask[0, 3:] = False
+    objects = torch.relu(torch.randn(b, NUM_CATEGORIES, 384))
+    logits, h, attn = pol(
+        text, torch.ones(b, m, dtype=torch.bool), cand, mask, torch.zeros(b), torch.zeros(b, pol.hidden), torch.ones(b), objects
+    )
+    assert logits.shape == (b, k + 1) and h.shape == (b, pol.hidden)
+    assert torch.isinf(logits[0, 3:5]).all() and torch.isfinite(logits[0, 5])  # masked candidates, STOP kept
+    assert attn["objects"].shape == (b, NUM_CATEGORIES) and attn["objects_text"].shape == (b, NUM_CATEGORIES)
+    torch.testing.assert_close(attn["objects"].sum(-1), torch.ones(b))
+    # The objects matter: other O, other logits.
+    other, _, _ = pol(
+        text, torch.ones(b, m, dtype=torch.bool), cand, mask, torch.zeros(b), torch.zeros(b, pol.hidden), torch.ones(b), objects * 3
+    )
+    assert not torch.allclose(other, logits)
+
+
+def _semantic_scene():
+    sem = np.zeros((1, 40, 40), np.int32)
+    sem[0, 5:25, 5:25] = 1  # big and near
+    sem[0, 30:33, 30:34] = 2  # 12 pixels, far
+    sem[0, 0:2, 38:40] = 3  # 4 pixels: too small
+    depth = np.full((1, 40, 40), 2.0)
+    depth[0, 30:33, 30:34] = 8.0
+    cats = {1: CATEGORY_INDEX["sofa"], 2: CATEGORY_INDEX["table"], 3: CATEGORY_INDEX["bed"]}
+    return sem, depth, cats
+
+
+def test_oracle_detector_thresholds_pixels_and_confidence_grows_with_area_falls_with_distance():
+    sem, depth, cats = _semantic_scene()
+    dets = Detector(DetectorConfig(kind="oracle")).detect(sem, depth, np.array([0.3]), cats)
+    by_cat = {d.category: d for d in dets}
+    assert set(by_cat) == {CATEGORY_INDEX["sofa"], CATEGORY_INDEX["table"]}
+    sofa, table = by_cat[CATEGORY_INDEX["sofa"]], by_cat[CATEGORY_INDEX["table"]]
+    assert sofa.bbox == (5, 5, 24, 24) and table.bbox == (30, 30, 33, 32)
+    assert sofa.heading == pytest.approx(0.3) and 0 < table.confidence < sofa.confidence <= 1
+    near = Detector(DetectorConfig(kind="oracle")).detect(sem, np.full_like(depth, 2.0), np.array([0.3]), cats)
+    assert {d.category: d for d in near}[CATEGORY_INDEX["table"]].confidence > table.confidence
+
+
+def test_noisy_detector_confuses_only_look_alikes_and_is_deterministic_per_key():
+    sem, depth, cats = _semantic_scene()
+    det = Detector(DetectorConfig(kind="semantic", confuse=1.0, miss=0.0, false_positives=0.0))
+    dets = det.detect(sem, depth, np.array([0.0]), cats, key=(4, 2))
+    sofa_like = {CATEGORY_INDEX[n] for n in look_alikes("sofa")}
+    assert any(d.category in sofa_like for d in dets)
+    noisy = Detector(DetectorConfig(kind="semantic", false_positives=3.0))
+    a = noisy.detect(sem, depth, np.array([0.0]), cats, key=(1, 5))
+    assert a == noisy.detect(sem, depth, np.array([0.0]), cats, key=(1, 5))
+    runs = [noisy.detect(sem, depth, np.array([0.0]), cats, key=(1, s)) for s in range(20)]
+    assert any(len(r) > 2 for r in runs)  # false positives appear
+    assert len({len(r) for r in runs}) > 1  # and vary with the step

@@ -1,0 +1,135 @@
+"""The Environment Representation Graph (Graph-CMA §3.2, Algorithm 1), its GCN and the loss L_G (§3.4).
+
+**Nodes** (Algorithm 1, lines 3–11): one node per category, ``U = 100``. Over the ``k`` candidate views
+of a step, a category keeps its highest-confidence detection (a strictly higher ``q`` replaces the
+kept one, so of equal confidences the first view wins); its node is ``X_u = [sin φ, cos φ, q,
+one-hot(u)]`` with ``φ`` the heading of the view it was seen in. Categories never detected are zero
+rows. ``D = 3 + U``.
+
+**GCN** (line 12, equation 1): ``Z = ReLU(E · X · W_g)`` with a learned adjacency ``E`` (``U × U``)
+and node embedding ``W_g``. The paper's GCN has 5 hidden layers; they stack as
+``H_0 = X``, ``H_{l+1} = ReLU(E · H_l · W_l)`` for ``l = 0..4`` with ``W_0: D × h``, ``W_1..W_3:
+h × h`` and ``W_4: h × U``, so ``Z = H_5`` is ``U × U`` as in the paper. One adjacency ``E`` (the
+relations between categories) is shared by the layers; it starts as the identity plus noise.
+
+**Label attention** (lines 13–14, equation 2): ``O = ReLU(Z · D_lab)`` with ``D_lab`` (``U × 384``)
+the frozen MiniLM embeddings of the category words: no parameters. The ``one-hot O`` ablation
+replaces ``D_lab`` by the identity.
+
+**Edge features and L_G**: the relation of objects ``u`` and ``v`` at a step is
+``e_uv = H_4[u] ⊙ H_4[v]``, the element-wise product of their states in the GCN's last hidden layer
+(``h``-dimensional; it sees both nodes after four rounds of message passing over ``E``). L_G is an
+InfoNCE over the pairs detected at two adjacent steps ``t`` and ``t+1`` of an episode: for each
+such pair ``p``, the anchor ``e_p(t)``, the positive ``e_p(t+1)`` and, as negatives, the other
+pairs' ``e_p'(t+1)``: ``L_G = mean_p -log softmax_p'(cos(e_p(t), e_p'(t+1)) / τ)[p]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from tinav.agent.detect import NUM_CATEGORIES, Detection
+
+NODE_DIM = 3 + NUM_CATEGORIES
+
+
+def erg_nodes(detections: list[Detection], num_categories: int = NUM_CATEGORIES) -> np.ndarray:
+    """Algorithm 1's node matrix ``X`` ``(U, 3 + U)`` from one step's detections over the candidate views."""
+    x = np.zeros((num_categories, 3 + num_categories), np.float32)
+    best = np.zeros(num_categories)
+    for d in detections:
+        if d.confidence > best[d.category]:
+            best[d.category] = d.confidence
+            x[d.category, :3] = (np.sin(d.heading), np.cos(d.heading), d.confidence)
+            x[d.category, 3 + d.category] = 1.0
+    return x
+
+
+class GCN(nn.Module):
+    """``Z = ReLU(E · H · W)`` stacked over 5 layers with a shared learned adjacency ``E``.
+
+    Args:
+        num_nodes: ``U``.
+        in_dim: ``D``.
+        hidden: ``h``.
+        layers: number of layers (the paper's 5).
+    """
+
+    def __init__(self, num_nodes: int = NUM_CATEGORIES, in_dim: int = NODE_DIM, hidden: int = 128, layers: int = 5):
+        super().__init__()
+        self.adjacency = nn.Parameter(torch.eye(num_nodes) + 0.01 * torch.randn(num_nodes, num_nodes))
+        dims = [in_dim] + [hidden] * (layers - 1) + [num_nodes]
+        self.weights = nn.ModuleList(nn.Linear(a, b, bias=False) for a, b in zip(dims[:-1], dims[1:]))
+        self.hidden = hidden
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, U, D)`` nodes → ``Z`` ``(B, U, U)`` and the last hidden layer ``H_4`` ``(B, U, h)``."""
+        h = x
+        hidden = x
+        for k, w in enumerate(self.weights):
+            if k == len(self.weights) - 1:
+                hidden = h
+            h = torch.relu(torch.einsum("uv,bvd->bud", self.adjacency, w(h)))
+        return h, hidden
+
+
+class ERG(nn.Module):
+    """Nodes → ``O = ReLU(Z · D_lab)`` with the GCN's ``Z``.
+
+    Args:
+        label_embeddings: ``(U, m)`` frozen category embeddings ``D_lab``; None: the identity (one-hot O).
+        hidden: GCN hidden size.
+    """
+
+    def __init__(self, label_embeddings: np.ndarray | None, hidden: int = 128):
+        super().__init__()
+        self.gcn = GCN(hidden=hidden)
+        lab = np.eye(NUM_CATEGORIES, dtype=np.float32) if label_embeddings is None else np.asarray(label_embeddings, np.float32)
+        self.register_buffer("labels", torch.from_numpy(lab))
+        self.out_dim = lab.shape[1]
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``(B, U, D)`` nodes → ``{"O": (B, U, m), "Z": (B, U, U), "H": (B, U, h)}``."""
+        z, hidden = self.gcn(x)
+        return {"O": torch.relu(z @ self.labels), "Z": z, "H": hidden}
+
+
+def label_embeddings(minilm) -> np.ndarray:
+    """``D_lab`` ``(U, 384)``: the frozen MiniLM sentence embeddings of the category names."""
+    from tinav.scene.categories import CATEGORY_NAMES
+
+    return np.stack([minilm.sentence(name) for name in CATEGORY_NAMES]).astype(np.float32)
+
+
+def edge_features(hidden: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+    """``e_uv = H[u] ⊙ H[v]`` for ``pairs`` ``(P, 2)`` of one graph's hidden states ``(U, h)``."""
+    return hidden[pairs[:, 0]] * hidden[pairs[:, 1]]
+
+
+def detected_pairs(x_now: np.ndarray, x_next: np.ndarray, max_pairs: int = 64, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Pairs ``(u, v)``, ``u < v``, of categories detected in both node matrices (at most ``max_pairs``)."""
+    both = np.flatnonzero((x_now[:, 2] > 0) & (x_next[:, 2] > 0))
+    if len(both) < 2:
+        return np.zeros((0, 2), np.int64)
+    iu, iv = np.triu_indices(len(both), k=1)
+    pairs = np.stack([both[iu], both[iv]], axis=1)
+    if len(pairs) > max_pairs:
+        rng = rng or np.random.default_rng(0)
+        pairs = pairs[np.sort(rng.choice(len(pairs), max_pairs, replace=False))]
+    return pairs
+
+
+def info_nce(anchor: torch.Tensor, positive: torch.Tensor, tau: float = 0.1) -> torch.Tensor:
+    """L_G for one pair set: ``(P, h)`` anchors at ``t`` and ``(P, h)`` the same pairs at ``t+1``.
+
+    Row ``p``'s positive is ``positive[p]``; every other row of ``positive`` is a negative.
+    Returns the mean over ``p`` (0 with fewer than 2 pairs: no negative).
+    """
+    if len(anchor) < 2:
+        return anchor.sum() * 0.0
+    a = nn.functional.normalize(anchor, dim=-1, eps=1e-8)
+    b = nn.functional.normalize(positive, dim=-1, eps=1e-8)
+    logits = a @ b.T / tau
+    return nn.functional.cross_entropy(logits, torch.arange(len(a)))
