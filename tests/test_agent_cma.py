@@ -101,3 +101,24 @@ def test_follower_oracle_renews_its_follower_at_episode_starts(episodes, store):
     again = oracle(env.core, rows, np.array([True, False]))
     assert oracle.followers[0] is not kept[0] and oracle.followers[1] is kept[1]
     assert first.shape == again.shape == (2,) and set(first.tolist()) <= {0, 1, 2, 3}
+
+
+def test_law_oracle_follows_the_reference_path_node_by_node(episodes, store):
+    from tinav.envs.core import STOP
+
+    env = _env(episodes[:1], store, 1)
+    env.reset(seed=0, options={"episode_id": episodes[0].episode_id})
+    oracle = FollowerOracle(along_path=True)
+    nodes = np.asarray(episodes[0].reference_path)
+    fresh = np.ones(1, bool)
+    nearest = np.full(len(nodes), np.inf)
+    for _ in range(400):
+        act = oracle(env.core, np.arange(1), fresh)
+        fresh[:] = False
+        p = env.core.position[0]
+        nearest = np.minimum(nearest, np.hypot(nodes[:, 0] - p[0], nodes[:, 2] - p[2]))
+        if act[0] == STOP:
+            break
+        env.step(act)
+    assert act[0] == STOP
+    assert (nearest < 0.6).all(), nearest  # every node visited, in the real physics

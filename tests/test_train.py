@@ -17,7 +17,7 @@ def tiny(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("model", ["bg-cma", "cma"])
+@pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma", "law+erg"])
 def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, tmp_path, model):
     run = tmp_path / "run"
     r = subprocess.run(
@@ -34,7 +34,7 @@ def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, tmp_path, model)
     assert not list(run.glob(".*tmp*"))
 
 
-@pytest.mark.parametrize("model", ["bg-cma", "cma"])
+@pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma"])
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, tmp_path, model):
     from tinav.train import TrainConfig, train
 
@@ -49,7 +49,7 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, tmp_path, m
     train(TrainConfig(data=tiny, out=tmp_path / "half", model=model, preset="quick", epochs=2, chunk=4, resume=True))
     ck_a = torch.load(full.out / "last.pt", weights_only=False)
     ck_b = torch.load(tmp_path / "half" / "last.pt", weights_only=False)
-    for part in ("policy", "rgb"):
+    for part in ck_a["agent"]:
         a, b = ck_a["agent"][part], ck_b["agent"][part]
         assert a.keys() == b.keys()
         for k in a:

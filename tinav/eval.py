@@ -176,7 +176,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         split=cfg.split,
         width=view_size,
         height=view_size,
-        semantic=hasattr(getattr(actor, "agent", None), "nodes"),  # Graph-CMA detects objects in it
+        semantic=hasattr(getattr(actor, "agent", None), "erg"),  # the +ERG agents detect objects in it
     )
     rows = rollout(env, [e.episode_id for e in episodes], actor, seed=cfg.seed, progress=progress, desc=f"{cfg.agent} on {cfg.split}")
     summary = aggregate(rows)

@@ -70,8 +70,9 @@ class TrainConfig:
     """Dataset folder (``python -m tinav.data generate``)."""
     out: Path
     """Run folder: checkpoints, ``log.jsonl``, ``curve.png``."""
-    model: Literal["cma", "bg-cma", "graph-cma"] = "bg-cma"
-    """Which agent: VLN-CE's low-level CMA, BG-CMA over predicted waypoints, or Graph-CMA (BG-CMA + ERG)."""
+    model: Literal["cma", "law", "cma+erg", "law+erg", "bg-cma", "graph-cma"] = "bg-cma"
+    """Which agent: VLN-CE's low-level CMA, LAW (CMA with a reference-path oracle), either with the ERG,
+    BG-CMA over predicted waypoints, or Graph-CMA (BG-CMA with the ERG)."""
     preset: Literal["default", "quick"] = "default"
     """Run size (``quick`` is a smoke run of seconds)."""
     seed: int = 0
@@ -112,9 +113,9 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         """Derive the run sizes from the preset."""
-        self.sizes = PRESETS[self.model][self.preset]
+        self.sizes = PRESETS["cma" if self.model in LOW_LEVEL else self.model][self.preset]
         if self.chunk is None:
-            self.chunk = 25 if self.model == "cma" else 10
+            self.chunk = 25 if self.model in LOW_LEVEL else 10
         if self.epochs is not None:
             if self.epochs < 1:
                 raise ValueError(f"--epochs must be >= 1, got {self.epochs}")
@@ -124,6 +125,10 @@ class TrainConfig:
 # ---------------------------------------------------------------------------------------------
 # Plumbing
 # ---------------------------------------------------------------------------------------------
+LOW_LEVEL = ("cma", "law", "cma+erg", "law+erg")
+WITH_ERG = ("cma+erg", "law+erg", "graph-cma")
+
+
 def _atomic_torch_save(obj, path: Path) -> None:
     import torch
 
@@ -272,10 +277,40 @@ class Agent:
         return logits.cpu(), h, attn
 
 
-class LowLevelAgent:
-    """The low-level CMA agent: the predictor's frozen depth CNN, a trainable RGB CNN and the policy."""
+class _WithERG:
+    """The detector and the ERG (trainable GCN, frozen label embeddings) of the ``+erg`` agents."""
 
-    def __init__(self, cfg: TrainConfig, predictor):
+    def _init_erg(self, cfg: TrainConfig, labels: np.ndarray | None) -> None:
+        from tinav.agent.detect import Detector, DetectorConfig
+        from tinav.agent.erg import ERG
+
+        if labels is None and cfg.label_embedding:
+            from tinav.agent.erg import label_embeddings
+            from tinav.agent.text import MiniLM
+
+            labels = label_embeddings(MiniLM())
+        self.erg = ERG(labels if cfg.label_embedding else None).to(self.device)
+        self.detector = Detector(DetectorConfig(kind=cfg.detector, seed=cfg.seed))
+        self._categories: dict[int, dict[int, int]] = {}
+
+    def _nodes(self, core, rows: np.ndarray, views) -> np.ndarray:
+        """Node matrices ``(N, U, D)``; ``views(i)`` gives row ``i``'s ``(semantic, depth in metres, headings)``."""
+        from tinav.agent.detect import scene_categories
+        from tinav.agent.erg import erg_nodes
+
+        out = []
+        for i, r in enumerate(rows):
+            scene = core.scene[r]
+            cats = self._categories.setdefault(id(scene), scene_categories(scene))
+            sem, depth, headings = views(i)
+            out.append(erg_nodes(self.detector.detect(sem, depth, headings, cats, (core.episode[r].episode_id, core.steps[r]))))
+        return np.stack(out)
+
+
+class LowLevelAgent(_WithERG):
+    """The low-level CMA agent: the predictor's frozen depth CNN, a trainable RGB CNN and the policy (and the ERG for ``+erg``)."""
+
+    def __init__(self, cfg: TrainConfig, predictor, labels: np.ndarray | None = None):
         import torch
 
         from tinav.agent.cma import CMAPolicy
@@ -285,22 +320,41 @@ class LowLevelAgent:
         self.device = torch.device(cfg.device)
         self.predictor = _frozen(predictor).to(self.device)
         self.rgb = RGBEncoder(256).to(self.device)
-        self.policy = CMAPolicy(ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth)
+        self.with_erg = cfg.model in WITH_ERG
+        if self.with_erg:
+            self._init_erg(cfg, labels)
+        self.policy = CMAPolicy(
+            ablate_instruction=cfg.ablate_instruction,
+            ablate_rgb=cfg.ablate_rgb,
+            ablate_depth=cfg.ablate_depth,
+            object_dim=self.erg.out_dim if self.with_erg else None,
+        )
         self.policy.to(self.device)
-        self.params = list(self.rgb.parameters()) + list(self.policy.parameters())
+        self.params = list(self.rgb.parameters()) + list(self.policy.parameters()) + (list(self.erg.parameters()) if self.with_erg else [])
         self.torch = torch
 
-    state_dict = Agent.state_dict
-    load_state_dict = Agent.load_state_dict
+    def state_dict(self) -> dict:
+        d = Agent.state_dict(self)
+        return {**d, "erg": self.erg.state_dict()} if self.with_erg else d
+
+    def load_state_dict(self, d: dict) -> None:
+        Agent.load_state_dict(self, d)
+        if self.with_erg:
+            self.erg.load_state_dict(d["erg"])
+
+    def nodes(self, core, rows: np.ndarray, obs) -> np.ndarray:
+        """The ERG nodes of each row's current view (heading 0)."""
+        scale = core.cfg.max_depth if core.cfg.normalize_depth else 1.0
+        return self._nodes(core, rows, lambda i: (obs["semantic"][i][None], obs["depth"][i, ..., 0][None] * scale, np.zeros(1)))
 
     def encode(self, text, text_mask):
         """Instruction features ``C`` ``(N, M, 256)``: encode once per episode, reuse every step."""
         return self.policy.text(text.to(self.device), text_mask.to(self.device))
 
-    def step(self, obs, c, text_mask, prev_action, state, not_done):
+    def step(self, obs, c, text_mask, prev_action, state, not_done, nodes=None):
         """Logits ``(N, 4)``, the new state and the attention weights for one step of N agents.
 
-        ``c`` is :meth:`encode`'s output for the rows' instructions.
+        ``c`` is :meth:`encode`'s output for the rows' instructions; ``nodes`` (``+erg``) :meth:`nodes`'.
         """
         from tinav.agent.cma import spatial
 
@@ -310,33 +364,28 @@ class LowLevelAgent:
         r = spatial(self.rgb.net, rgb)
         with torch.no_grad():
             d = spatial(self.predictor.depth.net, depth)
-        logits, state, attn = self.policy(c, text_mask.to(dev), r, d, prev_action.to(dev), state.to(dev), not_done.to(dev))
+        erg = self.erg(torch.from_numpy(nodes).to(dev)) if self.with_erg else None
+        objects = erg["O"] if erg is not None else None
+        logits, state, attn = self.policy(c, text_mask.to(dev), r, d, prev_action.to(dev), state.to(dev), not_done.to(dev), objects)
+        if erg is not None:
+            attn["erg"] = erg
         return logits.cpu(), state, attn
 
 
-class GraphAgent(Agent):
+class GraphAgent(Agent, _WithERG):
     """Graph-CMA: BG-CMA's agent plus the detector and the ERG (trainable GCN, frozen label embeddings)."""
 
     def __init__(self, cfg: TrainConfig, predictor, labels: np.ndarray | None = None):
-        from tinav.agent.detect import Detector, DetectorConfig
-        from tinav.agent.erg import ERG
         from tinav.agent.models import RGBEncoder
         from tinav.agent.policy import GraphCMA
 
         super().__init__(cfg, predictor)
-        if labels is None and cfg.label_embedding:
-            from tinav.agent.erg import label_embeddings
-            from tinav.agent.text import MiniLM
-
-            labels = label_embeddings(MiniLM())
-        self.erg = ERG(labels if cfg.label_embedding else None).to(self.device)
+        self._init_erg(cfg, labels)
         self.rgb = RGBEncoder(256).to(self.device)
         self.policy = GraphCMA(
             object_dim=self.erg.out_dim, ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth
         ).to(self.device)
         self.params = list(self.rgb.parameters()) + list(self.policy.parameters()) + list(self.erg.parameters())
-        self.detector = Detector(DetectorConfig(kind=cfg.detector, seed=cfg.seed))
-        self._categories: dict[int, dict[int, int]] = {}
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "erg": self.erg.state_dict()}
@@ -347,20 +396,14 @@ class GraphAgent(Agent):
 
     def nodes(self, core, rows: np.ndarray, obs, cands) -> np.ndarray:
         """Algorithm 1's node matrices ``(N, U, D)`` from the detections in each row's candidate views."""
-        from tinav.agent.detect import scene_categories
-        from tinav.agent.erg import erg_nodes
+        scale = core.cfg.max_depth if core.cfg.normalize_depth else 1.0
 
-        out = []
-        for i, r in enumerate(rows):
-            scene = core.scene[r]
-            cats = self._categories.setdefault(id(scene), scene_categories(scene))
+        def views(i):
             valid = np.flatnonzero(cands.mask[i])
-            views = cands.view[i, valid]
-            depth = obs["depth"][i, views, ..., 0] * (core.cfg.max_depth if core.cfg.normalize_depth else 1.0)
-            key = (core.episode[r].episode_id, core.steps[r])
-            dets = self.detector.detect(obs["semantic"][i, views], depth, cands.heading[i, valid], cats, key)
-            out.append(erg_nodes(dets))
-        return np.stack(out)
+            v = cands.view[i, valid]
+            return obs["semantic"][i, v], obs["depth"][i, v, ..., 0] * scale, cands.heading[i, valid]
+
+        return self._nodes(core, rows, views)
 
     def step(self, obs, cands, text, text_mask, prev_heading, h, not_done, nodes=None):
         """As :meth:`Agent.step` with the ERG; the attention weights add ``"erg"`` (``O``, ``Z``, ``H``)."""
@@ -392,7 +435,7 @@ def make_agent(cfg: TrainConfig, predictor):
     """The agent of ``cfg.model``."""
     if cfg.model == "graph-cma":
         return GraphAgent(cfg, predictor)
-    return Agent(cfg, predictor) if cfg.model == "bg-cma" else LowLevelAgent(cfg, predictor)
+    return LowLevelAgent(cfg, predictor) if cfg.model in LOW_LEVEL else Agent(cfg, predictor)
 
 
 def _make_env(cfg: TrainConfig, split: str, n: int):
@@ -400,7 +443,7 @@ def _make_env(cfg: TrainConfig, split: str, n: int):
 
     import tinav.envs  # noqa: F401
 
-    env_id = "tinav/VLNCE-v0" if cfg.model == "cma" else "tinav/VLNCE-Waypoint-v0"
+    env_id = "tinav/VLNCE-v0" if cfg.model in LOW_LEVEL else "tinav/VLNCE-Waypoint-v0"
     return gym.make_vec(
         env_id,
         num_envs=n,
@@ -410,7 +453,7 @@ def _make_env(cfg: TrainConfig, split: str, n: int):
         width=cfg.view_size,
         height=cfg.view_size,
         threads=cfg.threads,
-        semantic=cfg.model == "graph-cma",
+        semantic=cfg.model in WITH_ERG,
     )
 
 
@@ -492,9 +535,25 @@ class _Updater:
 def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: Dist | None = None) -> dict:
     """One epoch of imitation; returns the mean loss, the oracle agreement and β."""
     dist = dist or Dist(cfg.device)
-    if cfg.model in ("bg-cma", "graph-cma"):
+    if cfg.model not in LOW_LEVEL:
         return _run_epoch_waypoints(cfg, agent, opt, env, text_feats, epoch, dist)
     return _run_epoch_low_level(cfg, agent, opt, env, text_feats, epoch, dist)
+
+
+def _graph_loss(cfg: TrainConfig, last_nodes, last_hidden, nodes, hidden, same_episode: np.ndarray, rng):
+    """L_G between each row's ERG now and at its previous step, over the rows still in the same episode (None: no pairs)."""
+    import torch
+
+    from tinav.agent.erg import detected_pairs, edge_features, info_nce
+
+    if last_nodes is None or cfg.lambda_g <= 0:
+        return None
+    terms = []
+    for i in np.flatnonzero(same_episode):
+        pairs = torch.from_numpy(detected_pairs(last_nodes[i], nodes[i], rng=rng))
+        if len(pairs) >= 2:
+            terms.append(info_nce(edge_features(last_hidden[i], pairs), edge_features(hidden[i], pairs), cfg.tau))
+    return torch.stack(terms).mean() if terms else None
 
 
 def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int, dist: Dist) -> dict:
@@ -522,8 +581,6 @@ def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, e
     graph = cfg.model == "graph-cma"
     last_nodes = last_hidden = None
     graph_losses: list[float] = []
-    if graph:
-        from tinav.agent.erg import detected_pairs, edge_features, info_nce
     for t in tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=quiet):
         cands = propose(agent.predictor, obs["depth"], cfg.max_candidates)
         text, tmask = _batch_text(text_feats, info["episode_id"])
@@ -538,18 +595,11 @@ def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, e
         per_row = torch.nn.functional.cross_entropy(logits, torch.from_numpy(target), reduction="none")
         loss = (per_row * valid).sum() / valid.sum().clamp(min=1.0)
         if graph:
-            # L_G between this step and the row's previous one, where both are of the same episode.
             hidden = attn["erg"]["H"]
-            if last_nodes is not None and cfg.lambda_g > 0:
-                lg = [
-                    info_nce(edge_features(last_hidden[i], p), edge_features(hidden[i], p), cfg.tau)
-                    for i in np.flatnonzero(~fresh & ~pending)
-                    if len(p := torch.from_numpy(detected_pairs(last_nodes[i], nodes[i], rng=rng))) >= 2
-                ]
-                if lg:
-                    l_g = torch.stack(lg).mean()
-                    loss = loss + cfg.lambda_g * l_g
-                    graph_losses.append(float(l_g.item()))
+            l_g = _graph_loss(cfg, last_nodes, last_hidden, nodes, hidden, ~fresh & ~pending, rng)
+            if l_g is not None:
+                loss = loss + cfg.lambda_g * l_g
+                graph_losses.append(float(l_g.item()))
             last_nodes, last_hidden = nodes, hidden
         greedy = logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
@@ -584,8 +634,11 @@ def _run_epoch_low_level(cfg: TrainConfig, agent: LowLevelAgent, opt, env, text_
     pending = np.zeros(n, dtype=bool)
     fresh = np.ones(n, dtype=bool)
     prev_oracle = np.full(n, -1)
-    follow = FollowerOracle()
+    follow = FollowerOracle(along_path=cfg.model.startswith("law"))
     beta = dagger_beta(epoch)
+    graph = agent.with_erg
+    last_nodes = last_hidden = None
+    graph_losses: list[float] = []
     agree = []
     upd = _Updater(cfg, agent, opt, dist, epoch)
     rows = np.arange(n)
@@ -600,12 +653,20 @@ def _run_epoch_low_level(cfg: TrainConfig, agent: LowLevelAgent, opt, env, text_
             c = agent.encode(text, tmask)
         prev = torch.where(torch.from_numpy(fresh), torch.zeros_like(prev), prev)
         prev_oracle = np.where(fresh, -1, prev_oracle)
-        logits, state, _ = agent.step(obs, c, tmask, prev, state, torch.from_numpy(~fresh).float())
+        nodes = agent.nodes(core, rows, obs) if graph else None
+        logits, state, attn = agent.step(obs, c, tmask, prev, state, torch.from_numpy(~fresh).float(), nodes)
         target = follow(core, rows, fresh)
         w = inflection_weights(target, prev_oracle) * ~pending
         per_row = torch.nn.functional.cross_entropy(logits, torch.from_numpy(target), reduction="none")
         wt = torch.from_numpy(w).float()
         loss = (per_row * wt).sum() / wt.sum().clamp(min=1.0)
+        if graph:
+            hidden = attn["erg"]["H"]
+            l_g = _graph_loss(cfg, last_nodes, last_hidden, nodes, hidden, ~fresh & ~pending, rng)
+            if l_g is not None:
+                loss = loss + cfg.lambda_g * l_g
+                graph_losses.append(float(l_g.item()))
+            last_nodes, last_hidden = nodes, hidden
         greedy = logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
@@ -615,7 +676,12 @@ def _run_epoch_low_level(cfg: TrainConfig, agent: LowLevelAgent, opt, env, text_
         fresh, pending = pending, term | trunc
         if upd.add(loss, t):
             state, c = state.detach(), None
-    return {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
+            if last_hidden is not None:
+                last_hidden = last_hidden.detach()
+    out = {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
+    if graph:
+        out["loss_g"] = float(np.mean(graph_losses)) if graph_losses else None
+    return out
 
 
 def evaluate(cfg: TrainConfig, agent, split: str, episodes: int, text_feats, num_envs: int = 8) -> dict:
@@ -625,7 +691,7 @@ def evaluate(cfg: TrainConfig, agent, split: str, episodes: int, text_feats, num
 
     env = _make_env(cfg, split, min(num_envs, episodes))
     ids = [e.episode_id for e in env.core.source.episodes[:episodes]]
-    actor = LowLevelPolicyActor(agent, text_feats) if cfg.model == "cma" else WaypointPolicyActor(agent, text_feats, cfg.max_candidates)
+    actor = LowLevelPolicyActor(agent, text_feats) if cfg.model in LOW_LEVEL else WaypointPolicyActor(agent, text_feats, cfg.max_candidates)
     return aggregate(rollout(env, ids, actor, progress=cfg.preset != "quick", desc=f"eval {split}"))
 
 

@@ -134,7 +134,8 @@ class LowLevelPolicyActor:
             if self.ids is None or not np.array_equal(self.ids, ids):  # encode each instruction once
                 text, self.tmask = batch_text(self.text_feats, ids)
                 self.c, self.ids = self.agent.encode(text, self.tmask), ids
-            logits, self.state, attn = self.agent.step(obs, self.c, self.tmask, self.prev, self.state, (~f).float())
+            nodes = self.agent.nodes(env.core, np.arange(n), obs) if getattr(self.agent, "with_erg", False) else None
+            logits, self.state, attn = self.agent.step(obs, self.c, self.tmask, self.prev, self.state, (~f).float(), nodes)
         act = logits.argmax(-1)
         self.prev = act + 1
         self.last = {"attention": attn}

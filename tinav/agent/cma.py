@@ -18,6 +18,12 @@ the shortest-path follower to the goal, the loss is inflection-weighted cross-en
 (coefficient 3.2: a step whose oracle action differs from the previous step's weighs 3.2, the
 first step of an episode counts as one), and the executed action is the oracle's with
 probability ``β = 0.75^epoch`` (epoch 0 is teacher forcing), else the policy's (DAgger).
+
+LAW (Raychaudhuri et al. 2021) is the same CMA trained with language-aligned supervision: its
+oracle follows the next node of the reference path instead of the geodesic to the goal
+(``FollowerOracle(along_path=True)``). ``cma+erg`` and ``law+erg`` add the Graph-CMA ERG of the
+current view (``object_dim``): ``Ō_t = Attn(s_{t-1}, O)`` joins the first GRU's input and
+``Ô_t = Attn(Ĉ_t, O)`` the second's.
 """
 
 from __future__ import annotations
@@ -58,6 +64,7 @@ class CMAPolicy(nn.Module):
         ablate_instruction: zero the instruction features.
         ablate_rgb: zero the RGB features.
         ablate_depth: zero the depth features.
+        object_dim: size of an ERG object feature; None: no ERG (plain CMA).
     """
 
     def __init__(
@@ -68,6 +75,7 @@ class CMAPolicy(nn.Module):
         ablate_instruction: bool = False,
         ablate_rgb: bool = False,
         ablate_depth: bool = False,
+        object_dim: int | None = None,
     ):
         super().__init__()
         self.ablate_instruction, self.ablate_rgb, self.ablate_depth = ablate_instruction, ablate_rgb, ablate_depth
@@ -76,13 +84,18 @@ class CMAPolicy(nn.Module):
         self.w_r = nn.Linear(rgb_dim, 256)
         self.w_d = nn.Linear(depth_dim, 128)
         self.action = nn.Embedding(NUM_ACTIONS + 1, 32)  # index 0: no previous action
-        self.gru1 = nn.GRUCell(256 + 128 + 32, hidden)
+        o = object_dim or 0
+        self.gru1 = nn.GRUCell(256 + 128 + 32 + o, hidden)
         self.attn_c = Attention(hidden, c_dim)
         self.attn_r = Attention(c_dim, rgb_dim)
         self.attn_d = Attention(c_dim, depth_dim)
         self.w_r2 = nn.Linear(rgb_dim, 256)
         self.w_d2 = nn.Linear(depth_dim, 128)
-        self.gru2 = nn.GRUCell(hidden + c_dim + 256 + 128 + 32, hidden)
+        self.gru2 = nn.GRUCell(hidden + c_dim + 256 + 128 + 32 + o, hidden)
+        if object_dim:
+            self.attn_o_hist = Attention(hidden, object_dim)
+            self.attn_o = Attention(c_dim, object_dim)
+        self.object_dim = object_dim
         self.out = nn.Linear(hidden, NUM_ACTIONS)
         self.hidden = hidden
 
@@ -99,6 +112,7 @@ class CMAPolicy(nn.Module):
         prev_action: torch.Tensor,
         state: torch.Tensor,
         not_done: torch.Tensor,
+        objects: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
         """One step.
 
@@ -110,6 +124,7 @@ class CMAPolicy(nn.Module):
             prev_action: ``(B,)`` long, the previous action + 1 (0 at an episode's start).
             state: ``(B, 2, hidden)`` the GRU states.
             not_done: ``(B,)`` float, 0 where an episode starts (resets the state).
+            objects: ``(B, U, object_dim)`` the ERG's ``O`` (with ``object_dim``).
 
         Returns:
             ``(B, 4)`` logits, the new state, and the attention weights ``{"text", "rgb", "depth"}``.
@@ -122,13 +137,21 @@ class CMAPolicy(nn.Module):
             depth = torch.zeros_like(depth)
         state = state * not_done[:, None, None]
         a = self.action(prev_action)
-        s = self.gru1(torch.cat([torch.relu(self.w_r(rgb.mean(1))), torch.relu(self.w_d(depth.mean(1))), a], dim=-1), state[:, 0])
+        first = [torch.relu(self.w_r(rgb.mean(1))), torch.relu(self.w_d(depth.mean(1))), a]
+        extra: dict[str, torch.Tensor] = {}
+        if self.object_dim:
+            o_bar, extra["objects"] = self.attn_o_hist(state[:, 0], objects)
+            first.append(o_bar)
+        s = self.gru1(torch.cat(first, dim=-1), state[:, 0])
         c_hat, w_text = self.attn_c(s, text, text_mask)
         r_hat, w_rgb = self.attn_r(c_hat, rgb)
         d_hat, w_depth = self.attn_d(c_hat, depth)
-        x = torch.cat([s, c_hat, torch.relu(self.w_r2(r_hat)), torch.relu(self.w_d2(d_hat)), a], dim=-1)
-        h = self.gru2(x, state[:, 1])
-        return self.out(h), torch.stack([s, h], dim=1), {"text": w_text, "rgb": w_rgb, "depth": w_depth}
+        second = [s, c_hat, torch.relu(self.w_r2(r_hat)), torch.relu(self.w_d2(d_hat)), a]
+        if self.object_dim:
+            o_hat, extra["objects_text"] = self.attn_o(c_hat, objects)
+            second.append(o_hat)
+        h = self.gru2(torch.cat(second, dim=-1), state[:, 1])
+        return self.out(h), torch.stack([s, h], dim=1), {"text": w_text, "rgb": w_rgb, "depth": w_depth, **extra}
 
 
 class FollowerOracle:
@@ -136,11 +159,14 @@ class FollowerOracle:
 
     Args:
         goal_radius: the follower's STOP radius (VLN-CE: 0.5 m).
+        along_path: LAW's oracle: follow the reference path's nodes in order (STOP only at the last).
     """
 
-    def __init__(self, goal_radius: float = 0.5):
+    def __init__(self, goal_radius: float = 0.5, along_path: bool = False):
         self.goal_radius = goal_radius
+        self.along_path = along_path
         self.followers: dict[int, object] = {}
+        self.node: dict[int, int] = {}
 
     def __call__(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
         """The oracle action of each row (STOP for rows without a goal)."""
@@ -154,5 +180,10 @@ class FollowerOracle:
                 continue
             if fresh[i] or r not in self.followers or self.followers[r].scene is not core.scene[r]:
                 self.followers[r] = ShortestPathFollower(core.scene[r], goal_radius=self.goal_radius)
-            out[i] = self.followers[r].get_next_action(core.position[r], float(core.heading[r]), ep.goal_position)
+                self.node[r] = 0
+            f = self.followers[r]
+            if self.along_path and ep.reference_path is not None and len(ep.reference_path):
+                out[i], self.node[r] = f.get_next_action_path(core.position[r], float(core.heading[r]), ep.reference_path, self.node[r])
+            else:
+                out[i] = f.get_next_action(core.position[r], float(core.heading[r]), ep.goal_position)
         return out
