@@ -435,8 +435,9 @@ def test_path_following_edge_cases(houses):
 def test_follower_plans_its_way_into_a_passage_one_cell_wide():
     # Found by the success-rate runs: the way to the goal squeezes between furniture and a wall
     # through free cells one cell wide, which no 15 deg heading from this start lines up with.
-    scene = generate_scene(14)
-    start, goal, heading = np.array([6.675, 0.0, 2.925]), np.array([2.225, 0.0, 4.075]), -0.40887971251946853
+    # (Re-found by scanning seeds after the grid's clearance became exact near obstacles.)
+    scene = generate_scene(1)
+    start, goal, heading = np.array([1.675, 0.0, 0.425]), np.array([5.775, 0.0, 6.175]), -1.3797324654074306
     follower = ShortestPathFollower(scene)
     searches = []
     search = follower._search
