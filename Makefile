@@ -1,5 +1,6 @@
 # tinav: two commands from a fresh clone.
-#   make demo   - create .venv, install, generate the small dataset, replay its expert, render views
+#   make demo   - create .venv, install, generate the small dataset, replay its expert, render views,
+#                 train a quick BG-CMA and render its demo video (demo.mp4)
 #   make test   - create .venv if missing, install, run the default test suite
 PYTHON ?= python3
 VENV   := .venv
@@ -22,6 +23,9 @@ demo: $(STAMP)
 	test -f $(DATA)/val_unseen/val_unseen.json.gz || $(PY) -m tinav.data generate --out $(DATA) --preset small
 	$(PY) -m tinav.data replay $(DATA) --split val_unseen
 	$(PY) -m tinav.views --out $(OUT)
+	test -f runs/demo/last.pt || $(PY) -m tinav.train --model bg-cma --data $(DATA) --out runs/demo --preset demo
+	$(PY) -m tinav.demo --data $(DATA) --split val_unseen --agent checkpoint --checkpoint runs/demo/last.pt --out demo.mp4
+	@echo "demo video: $(CURDIR)/demo.mp4"
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -806,7 +806,7 @@ def make_actor(cfg: DemoConfig, episode) -> tuple[Any, str, int, bool, Any, bool
         agent, tcfg = load_checkpoint(cfg.checkpoint)
         minilm = MiniLM()
         feats = _text_features(minilm, [episode], False)
-        semantic = hasattr(agent, "nodes")  # Graph-CMA detects objects in the semantic sensor
+        semantic = hasattr(agent, "erg")  # the +ERG agents detect objects in the semantic sensor (as tinav.eval)
         if tcfg.model in ("bg-cma", "graph-cma"):
             actor = actors.WaypointPolicyActor(agent, feats, tcfg.max_candidates)
             return actor, "tinav/VLNCE-Waypoint-v0", tcfg.view_size, True, minilm.tokenizer, semantic

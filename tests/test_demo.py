@@ -1,0 +1,249 @@
+"""``python -m tinav.demo`` and ``demos/house_tour.py``: headless videos, their layout, encoding and errors."""
+
+import json
+import math
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from tinav import demo
+
+REPO = Path(__file__).resolve().parents[1]
+W, H = 320, 180
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    from tinav.data.generate import generate_dataset
+
+    out = tmp_path_factory.mktemp("tiny_demo")
+    generate_dataset(out, "tiny", workers=1, progress=False)
+    return out
+
+
+def run(*args, script=None):
+    cmd = [sys.executable, str(script)] if script else [sys.executable, "-m", "tinav.demo"]
+    return subprocess.run([*cmd, *map(str, args)], capture_output=True, text=True, cwd=REPO, timeout=300)
+
+
+def read_video(path: Path) -> tuple[list[np.ndarray], str]:
+    cap = cv2.VideoCapture(str(path))
+    fourcc = struct.pack("<I", int(cap.get(cv2.CAP_PROP_FOURCC))).decode("ascii", "replace").lower()
+    frames = []
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        frames.append(f[:, :, ::-1])
+    cap.release()
+    return frames, fourcc
+
+
+@pytest.fixture(scope="module")
+def expert_video(tiny, tmp_path_factory):
+    out = tmp_path_factory.mktemp("video") / "expert.mp4"
+    # fmt: off
+    r = run("--data", tiny, "--split", "val_unseen", "--agent", "expert", "--out", out, "--fps", 10, "--max-frames", 30,
+            "--size", f"{W}x{H}", "--threads", 1, "--png-every", 15)
+    # fmt: on
+    assert r.returncode == 0, r.stderr
+    return out, r
+
+
+def test_expert_video_is_30_h264_frames_with_every_panel_drawn(expert_video):
+    out, r = expert_video
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["out"] == str(out) and summary["frames"] == 30 and summary["seconds"] == 3.0
+    frames, fourcc = read_video(out)
+    assert len(frames) == 30
+    assert frames[0].shape == (H, W, 3)
+    mid = frames[15].astype(np.float64)
+    regions = demo.layout(W, H)
+    assert {"rgb", "depth", "map", "text"} <= set(regions)
+    for name, (x0, y0, x1, y1) in regions.items():
+        assert 0 <= x0 < x1 <= W and 0 <= y0 < y1 <= H, name
+        assert mid[y0:y1, x0:x1].std() > 0, f"region {name} is constant"
+    assert fourcc in ("avc1", "h264"), fourcc
+    import imageio_ffmpeg
+
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(out)], capture_output=True, text=True)
+    assert "h264" in probe.stderr.lower()
+    assert not [p for p in out.parent.iterdir() if ".tmp" in p.name], "a temporary file was left behind"
+    assert sorted(p.name for p in (out.parent / "expert_frames").iterdir()) == ["frame_00000.png", "frame_00015.png"]
+
+
+def test_gif_and_png_frames_and_determinism(tiny, expert_video, tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "clip.mp4"  # the suffix decides nothing: --gif writes a GIF
+    r = run("--data", tiny, "--agent", "expert", "--out", out, "--size", f"{W}x{H}", "--max-frames", 16, "--gif", "--png-every", 15,
+            "--threads", 1)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert out.read_bytes()[:6] == b"GIF89a"
+    with Image.open(out) as im:
+        assert im.size == (W, H) and im.n_frames == 16
+    pngs = sorted((tmp_path / "clip_frames").iterdir())
+    assert [p.name for p in pngs] == ["frame_00000.png", "frame_00015.png"]
+    # The same arguments give the same frames: those of the MP4 run.
+    for p in pngs:
+        a = cv2.imread(str(p))
+        b = cv2.imread(str(expert_video[0].parent / "expert_frames" / p.name))
+        assert a.shape == (H, W, 3) and np.array_equal(a, b)
+
+
+@pytest.mark.parametrize(
+    "case, args, message",
+    [
+        ("checkpoint", ["--agent", "checkpoint", "--checkpoint", "/nonexistent/ckpt.pt"], "/nonexistent/ckpt.pt: no such checkpoint file"),
+        ("episode", ["--episode", "987654"], "episode 987654 is not in split val_unseen"),
+        ("output", ["--out", "/nonexistent_dir/x.mp4"], "/nonexistent_dir"),
+        ("size", ["--size", "321x180"], "--size 321x180"),
+    ],
+)
+def test_one_line_errors(tiny, tmp_path, case, args, message):
+    out = tmp_path / "x.mp4"
+    r = run("--data", tiny, "--out", out, "--threads", 1, *args)
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr
+    assert message in r.stderr.strip().splitlines()[-1]
+    assert not out.exists() and not Path("/nonexistent_dir/x.mp4").exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_house_tour_smoke(tmp_path):
+    out = tmp_path / "tour.mp4"
+    tour = REPO / "demos" / "house_tour.py"
+    r = run("--seed", 1, "--out", out, "--size", f"{W}x{H}", "--fps", 10, "--seconds", 1.5, "--threads", 1, script=tour)
+    assert r.returncode == 0, r.stderr
+    frames, fourcc = read_video(out)
+    assert len(frames) == 15 and frames[0].shape == (H, W, 3) and fourcc in ("avc1", "h264")
+    assert json.loads(r.stdout.strip().splitlines()[-1])["frames"] == 15
+
+
+# ---------------------------------------------------------------------------------------------
+# In-process pieces (no rendering)
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("size", [(320, 180), (1280, 720), (640, 640), (128, 72)])
+@pytest.mark.parametrize("erg", [False, True])
+def test_layout_regions_are_inside_and_disjoint(size, erg):
+    w, h = size
+    regions = demo.layout(w, h, erg)
+    assert ("erg" in regions) == erg
+    mask = np.zeros((h, w), int)
+    for x0, y0, x1, y1 in regions.values():
+        assert 0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h
+        mask[y0:y1, x0:x1] += 1
+    assert mask.max() == 1
+    assert demo.region_size(regions["rgb"]) == demo.region_size(regions["depth"])
+
+
+def test_parse_size():
+    assert demo.parse_size("1280x720") == (1280, 720)
+    for bad in ["1280", "12x8", "1281x720", "1280x721", "axb"]:
+        with pytest.raises(SystemExit):
+            demo.parse_size(bad)
+
+
+def test_video_output_falls_back_to_opencv_and_is_atomic(tmp_path, monkeypatch, capsys):
+    import imageio_ffmpeg
+
+    def broken(*a, **k):
+        raise RuntimeError("no ffmpeg here")
+
+    monkeypatch.setattr(imageio_ffmpeg, "write_frames", broken)
+    out = tmp_path / "fallback.mp4"
+    frame = np.zeros((72, 128, 3), np.uint8)
+    with demo.VideoOutput(out, (128, 72), 10) as v:
+        for k in range(3):
+            frame[:, :] = 40 * k
+            v.write(frame)
+        assert not out.exists()  # written to a temporary file until closed
+    assert v.encoder == "mp4v" and out.is_file()
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert len(read_video(out)[0]) == 3
+    failed = tmp_path / "failed.mp4"
+    with pytest.raises(KeyError):
+        with demo.VideoOutput(failed, (128, 72), 10) as v:
+            v.write(frame)
+            raise KeyError("boom")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fallback.mp4"]
+
+
+def test_snapshot_places_waypoints_in_the_world_frame():
+    from tinav.agent.bgcma import Candidates
+
+    # Heading 0 looks along -z; a waypoint 90 degrees to the left at 2 m lies at -x.
+    mask = np.array([[True, True, False]])
+    cands = Candidates(np.array([[0.0, math.pi / 2, 0.0]]), np.array([[1.0, 2.0, 0.0]]), np.zeros((1, 3), int), mask)
+    snap = demo.snapshot({"candidates": cands, "choice": np.array([1])}, np.array([5.0, 0.0, 5.0]), 0.0)
+    np.testing.assert_allclose(snap["waypoints"], [[5.0, 0.0, 4.0], [3.0, 0.0, 5.0]], atol=1e-9)
+    assert snap["chosen"] == 1 and not snap["stop"]
+    assert demo.snapshot({"candidates": cands, "choice": np.array([3])}, np.zeros(3), 0.0)["stop"]
+
+
+def test_token_words_and_panels_draw():
+    text = "Walk past the sofa and stop at the door."
+    tw = demo.token_words(text, 18)  # no tokenizer: spread proportionally over 9 words
+    assert tw[0] == 0 and tw[-1] == 8 and np.all(np.diff(tw) >= 0)
+    weights = demo.word_weights(np.linspace(0, 1, 18), tw, 9)
+    assert weights.shape == (9,) and weights.argmax() == 8
+    panel = demo.TextPanel(300, 120, "header", text, 360)
+    img = panel.draw(weights, "step 3", ["SUCCESS", "SR 1", "SPL 1.00"])
+    assert img.shape == (120, 300, 3) and img.std() > 0
+    strip = demo.erg_panel(200, 80, ["sofa", "door", "bed"], np.array([[0.2, 0.7, 0.1]]), 360)
+    assert strip.shape == (80, 200, 3) and strip.std() > 0
+
+
+class _FakeCore:
+    def __init__(self):
+        self.position = np.array([[1.0, 0.0, 1.0]])
+        self.heading = np.array([0.0])
+        self.path = [[self.position[0].copy()]]
+        self.steps = np.zeros(1, int)
+        self.distance = np.array([5.0])
+        self.fields = [None]
+
+
+class _FakeWaypointEnv:
+    """A decision turns 90 degrees left and walks 4 steps of 0.25 m, then STOP."""
+
+    def __init__(self):
+        self.core = _FakeCore()
+
+    def reset(self, seed, options):
+        return {}, {}
+
+    def step(self, action):
+        c = self.core
+        if action == "stop":
+            return {}, 0.0, np.array([True]), np.array([False]), {"success": np.array([1.0])}
+        c.heading[0] += math.pi / 2
+        for _ in range(4):
+            c.position[0] += 0.25 * np.array([-math.sin(c.heading[0]), 0.0, -math.cos(c.heading[0])])
+            c.path[0].append(c.position[0].copy())
+        c.steps[0] += 1
+        return {}, 0.0, np.array([False]), np.array([False]), {}
+
+
+class _FakeActor:
+    def __init__(self):
+        self.n, self.last = 0, {}
+
+    def act(self, env, obs, info, fresh):
+        self.n += 1
+        return "go" if self.n == 1 else "stop"
+
+
+def test_episode_moments_interpolate_turns_and_steps():
+    moments = list(demo.episode_moments(_FakeWaypointEnv(), _FakeActor(), 1, 0, waypoint=True))
+    # start, 5 turn frames (90 degrees at 15 per frame, the 6th is the first step), 4 steps, the final one.
+    assert len(moments) == 1 + 5 + 4 + 1
+    heads = [m.heading for m in moments]
+    assert np.all(np.diff(heads[:7]) <= math.radians(15) + 1e-9) and math.isclose(heads[6], math.pi / 2)
+    assert [len(m.trajectory) for m in moments[6:10]] == [2, 3, 4, 5]
+    assert moments[-1].metrics["success"] == 1.0 and moments[-1].metrics["stopped"] == 1.0
