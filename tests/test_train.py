@@ -174,3 +174,21 @@ def test_eval_refuses_a_bad_checkpoint(tiny, tmp_path):
     )
     assert r.returncode != 0 and "x.pt" in r.stderr.strip().splitlines()[-1] and "Traceback" not in r.stderr
     assert not (tmp_path / "o.json").exists()
+
+
+def test_results_table_groups_seeds_and_the_erg_table_gives_the_gains(tmp_path):
+    from tinav.results import erg_table, load_results, table
+
+    def doc(name, seed, sr, spl):
+        m = {"TL": 10.0, "NE": 5.0, "nDTW": 0.5, "SDTW": 0.3, "OSR": 0.5, "SR": sr, "SPL": spl}
+        return {"name": name, "split": "val_unseen", "metrics": m, "episodes": [{}] * 4, "train_seed": seed}
+
+    docs = [doc("bg-cma", 0, 0.30, 0.25), doc("bg-cma", 1, 0.40, 0.35), doc("graph-cma", 0, 0.36, 0.30)]
+    for k, d in enumerate(docs):
+        (tmp_path / f"{k}.json").write_text(json.dumps(d))
+    res = load_results(tmp_path)
+    md = table(res)
+    row = next(line for line in md.splitlines() if line.startswith("| bg-cma |"))
+    assert "35.0 ± 5.0" in row and "| 2 |" in row  # SR mean and half range over 2 seeds
+    erg = erg_table(res)
+    assert "| bg-cma |" in erg and "+1.0 | +0.0 |" in erg  # 36 - 35 SR, 30 - 30 SPL

@@ -195,7 +195,14 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         "commit": _commit(),
         "config": {key: (str(v) if isinstance(v, Path) else v) for key, v in asdict(cfg).items()},
         "seed": cfg.seed,
+        **_training(actor),
     }
+
+
+def _training(actor) -> dict:
+    """The model and training seed of a checkpoint agent (for grouping seeds in the results table)."""
+    tcfg = getattr(getattr(actor, "agent", None), "cfg", None)
+    return {} if tcfg is None else {"model": tcfg.model, "train_seed": tcfg.seed}
 
 
 def _clean(x):

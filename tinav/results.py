@@ -41,22 +41,71 @@ def load_results(folder: Path) -> list[dict]:
     return out
 
 
+def _groups(results: list[dict], split: str) -> dict[str, list[dict]]:
+    """Results of ``split`` by name: the runs of one agent with different training seeds share a name."""
+    out: dict[str, list[dict]] = {}
+    for r in results:
+        if r["split"] == split:
+            out.setdefault(r["name"], []).append(r)
+    return out
+
+
+def _cell(docs: list[dict], column: str) -> str:
+    vals = [d["metrics"].get(column) for d in docs]
+    vals = [v for v in vals if v is not None]
+    if not vals:
+        return "–"
+    scale = 100.0 if column in PERCENT else 1.0
+    mean = scale * sum(vals) / len(vals)
+    text = f"{mean:.1f}" if column in PERCENT else f"{mean:.2f}"
+    if len(vals) > 1:
+        spread = scale * (max(vals) - min(vals)) / 2
+        text += f" ± {spread:.1f}" if column in PERCENT else f" ± {spread:.2f}"
+    return text
+
+
 def table(results: list[dict]) -> str:
-    """One Markdown table per split; rates in percent, lengths in metres."""
+    """One Markdown table per split; rates in percent, lengths in metres.
+
+    Runs of one agent with several training seeds (the same name) are one row: the mean, ± half
+    the range over the seeds, and the number of seeds.
+    """
     lines = []
     for split in sorted({r["split"] for r in results}):
-        rows = [r for r in results if r["split"] == split]
         lines.append(f"**{split}**\n")
-        lines.append("| agent | " + " | ".join(COLUMNS) + " | episodes | file |")
-        lines.append("|---|" + "---|" * (len(COLUMNS) + 2))
-        for r in sorted(rows, key=lambda r: r["name"]):
-            cells = []
-            for c in COLUMNS:
-                v = r["metrics"].get(c)
-                cells.append("–" if v is None else (f"{100 * v:.1f}" if c in PERCENT else f"{v:.2f}"))
-            lines.append(f"| {r['name']} | " + " | ".join(cells) + f" | {len(r.get('episodes', []))} | `{r['_path']}` |")
+        lines.append("| agent | " + " | ".join(COLUMNS) + " | seeds | episodes | files |")
+        lines.append("|---|" + "---|" * (len(COLUMNS) + 3))
+        for name, docs in sorted(_groups(results, split).items()):
+            files = ", ".join(f"`{d['_path']}`" for d in docs)
+            episodes = "/".join(sorted({str(len(d.get("episodes", []))) for d in docs}))
+            cells = " | ".join(_cell(docs, c) for c in COLUMNS)
+            lines.append(f"| {name} | {cells} | {len(docs)} | {episodes} | {files} |")
         lines.append("")
     return "\n".join(lines)
+
+
+ERG_PAIRS = (("cma", "cma+erg"), ("law", "law+erg"), ("bg-cma", "graph-cma"))
+
+
+def erg_table(results: list[dict], split: str = "val_unseen") -> str:
+    """The paper's Table 3: SR and SPL of each agent without and with the ERG, and the gains (points)."""
+    groups = _groups(results, split)
+    lines = ["| agent | SR | SPL | + ERG | SR | SPL | ΔSR | ΔSPL |", "|---|---|---|---|---|---|---|---|"]
+    found = False
+    for base, erg in ERG_PAIRS:
+        if base not in groups or erg not in groups:
+            continue
+        found = True
+
+        def mean(docs, c):
+            return 100.0 * sum(d["metrics"][c] for d in docs) / len(docs)
+
+        b, e = groups[base], groups[erg]
+        d_sr, d_spl = mean(e, "SR") - mean(b, "SR"), mean(e, "SPL") - mean(b, "SPL")
+        lines.append(
+            f"| {base} | {_cell(b, 'SR')} | {_cell(b, 'SPL')} | {erg} | {_cell(e, 'SR')} | {_cell(e, 'SPL')} | {d_sr:+.1f} | {d_spl:+.1f} |"
+        )
+    return "\n".join(lines) + "\n" if found else ""
 
 
 def main(args: Args) -> str:
@@ -65,6 +114,9 @@ def main(args: Args) -> str:
     if not results:
         raise SystemExit(f"{args.folder}: no eval JSON files (write them with python -m tinav.eval)")
     text = table(results)
+    erg = erg_table(results)
+    if erg:
+        text += f"\n**With and without the ERG (val_unseen; the paper's Table 3)**\n\n{erg}"
     print(text)
     if args.readme is not None:
         from tinav.readme import replace_section

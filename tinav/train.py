@@ -48,15 +48,18 @@ class Preset:
 PRESETS = {
     "bg-cma": {
         "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
+        "demo": Preset(epochs=3, steps_per_epoch=150, num_envs=8, eval_episodes=24),
         "default": Preset(epochs=15, steps_per_epoch=400, num_envs=8, eval_episodes=200),
     },
     "graph-cma": {
         "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
+        "demo": Preset(epochs=3, steps_per_epoch=150, num_envs=8, eval_episodes=24),
         "default": Preset(epochs=15, steps_per_epoch=400, num_envs=8, eval_episodes=200),
     },
     # Low-level episodes are ~10x longer in steps than waypoint ones.
     "cma": {
         "quick": Preset(epochs=2, steps_per_epoch=12, num_envs=2, eval_episodes=2),
+        "demo": Preset(epochs=2, steps_per_epoch=400, num_envs=8, eval_episodes=12),
         "default": Preset(epochs=10, steps_per_epoch=2500, num_envs=8, eval_episodes=100),
     },
 }
@@ -73,8 +76,8 @@ class TrainConfig:
     model: Literal["cma", "law", "cma+erg", "law+erg", "bg-cma", "graph-cma"] = "bg-cma"
     """Which agent: VLN-CE's low-level CMA, LAW (CMA with a reference-path oracle), either with the ERG,
     BG-CMA over predicted waypoints, or Graph-CMA (BG-CMA with the ERG)."""
-    preset: Literal["default", "quick"] = "default"
-    """Run size (``quick`` is a smoke run of seconds)."""
+    preset: Literal["default", "demo", "quick"] = "default"
+    """Run size (``demo``: a few minutes, for ``make demo``; ``quick``: a smoke run of seconds)."""
     seed: int = 0
     """Seed of everything."""
     device: Literal["cpu", "cuda"] = "cpu"
@@ -467,7 +470,7 @@ def _load_predictor(cfg: TrainConfig, dist: Dist | None = None):
     if path is None:
         path = cfg.out / "predictor" / "waypoint_predictor.pt"
         if not path.exists() and (dist is None or dist.main):
-            quick = cfg.preset == "quick"
+            quick, demo = cfg.preset == "quick", cfg.preset == "demo"
             pretrain(
                 PretrainConfig(
                     data=cfg.data,
@@ -475,7 +478,7 @@ def _load_predictor(cfg: TrainConfig, dist: Dist | None = None):
                     poses_per_house=4 if quick else 40,
                     eval_poses_per_house=2 if quick else 20,
                     view_size=cfg.view_size,
-                    epochs=1 if quick else 8,
+                    epochs=1 if quick else 4 if demo else 8,
                     seed=cfg.seed,
                     threads=cfg.threads,
                 ),
