@@ -178,3 +178,17 @@ def test_every_start_and_goal_fits_the_agent_by_the_exact_collider(tiny):
             slot = collider.slot(store.get(e.scene_id))
             clearance, _ = collider.query(np.full(len(pts), slot, np.int32), pts)
             assert (clearance >= collider.radius - 1e-4).all(), (split, e.episode_id, clearance)
+
+
+def test_chance_success_is_the_share_of_reachable_floor_near_the_goal(tiny):
+    from tinav.data import SceneStore
+    from tinav.nav import distance_field
+
+    root = tiny[0]
+    row = split_stats(root, "val_unseen", check_visibility=False)
+    assert 0.0 < row["chance_success_mean"] < 1.0 and row["reachable_area_mean"] > 1.0
+    # By hand for the first trajectory: cells within 3 m over reachable cells.
+    e = load_split(root / "val_unseen" / "val_unseen.json.gz")[0][0]
+    d = distance_field(SceneStore(root / "scenes").get(e.scene_id), e.goal_position).values
+    share = np.isfinite(d) & (d < 3.0)
+    assert 0.0 < share.sum() / np.isfinite(d).sum() < 1.0

@@ -10,6 +10,7 @@ from tinav.data.episodes import SceneStore, load_split, tokenize
 
 VIEW_SIZE = 64
 MIN_PIXELS = 40
+SUCCESS_DISTANCE = 3.0  # VLN-CE's
 
 
 def _words(text: str) -> int:
@@ -81,6 +82,23 @@ def split_stats(data: Path, split: str, check_visibility: bool = True) -> dict:
             geodesic_mean=float(geo.mean()),
             geodesic_std=float(geo.std()),
         )
+    if with_path:
+        # How much of the house a blind agent covers by stopping anywhere: the share of the
+        # reachable floor within the success distance of the goal (geodesic), i.e. the SR of
+        # stopping at a uniformly random reachable point, and the reachable floor area.
+        from tinav.nav import distance_field
+
+        store = SceneStore(Path(data) / "scenes")
+        chance, area = {}, {}
+        for e in with_path:
+            if e.trajectory_id not in chance:
+                scene = store.get(e.scene_id)
+                d = distance_field(scene, e.goal_position).values
+                reach = np.isfinite(d)
+                chance[e.trajectory_id] = float((d[reach] < SUCCESS_DISTANCE).mean())
+                area[e.trajectory_id] = float(reach.sum() * scene.navigability().resolution ** 2)
+        row["chance_success_mean"] = float(np.mean([chance[e.trajectory_id] for e in with_path]))
+        row["reachable_area_mean"] = float(np.mean([area[e.trajectory_id] for e in with_path]))
     if check_visibility and with_path:
         scenes = SceneStore(Path(data) / "scenes")
         vis = _Visibility()
