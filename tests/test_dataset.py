@@ -187,8 +187,9 @@ def test_chance_success_is_the_share_of_reachable_floor_near_the_goal(tiny):
     root = tiny[0]
     row = split_stats(root, "val_unseen", check_visibility=False)
     assert 0.0 < row["chance_success_mean"] < 1.0 and row["reachable_area_mean"] > 1.0
-    # By hand for the first trajectory: cells within 3 m over reachable cells.
-    e = load_split(root / "val_unseen" / "val_unseen.json.gz")[0][0]
-    d = distance_field(SceneStore(root / "scenes").get(e.scene_id), e.goal_position).values
-    share = np.isfinite(d) & (d < 3.0)
-    assert 0.0 < share.sum() / np.isfinite(d).sum() < 1.0
+    # By hand, per episode: reachable cells within 3 m of the goal over reachable cells.
+    store, shares = SceneStore(root / "scenes"), []
+    for e in load_split(root / "val_unseen" / "val_unseen.json.gz")[0]:
+        d = distance_field(store.get(e.scene_id), e.goal_position).values
+        shares.append((np.isfinite(d) & (d < 3.0)).sum() / np.isfinite(d).sum())
+    assert row["chance_success_mean"] == pytest.approx(np.mean(shares))
