@@ -122,3 +122,8 @@ def test_law_oracle_follows_the_reference_path_node_by_node(episodes, store):
         env.step(act)
     assert act[0] == STOP
     assert (nearest < 0.6).all(), nearest  # every node visited, in the real physics
+
+
+def test_rollout_refuses_duplicate_episodes(episodes, store):
+    with pytest.raises(ValueError, match="duplicates"):
+        rollout(_env(episodes, store, 1), [episodes[0].episode_id] * 2, LowLevelBaseline("expert", np.ones(4), 0))

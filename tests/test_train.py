@@ -192,3 +192,25 @@ def test_results_table_groups_seeds_and_the_erg_table_gives_the_gains(tmp_path):
     assert "35.0 ± 5.0" in row and "| 2 |" in row  # SR mean and half range over 2 seeds
     erg = erg_table(res)
     assert "| bg-cma |" in erg and "+1.0 | +0.0 |" in erg  # 36 - 35 SR, 30 - 30 SPL
+
+
+def test_results_refuse_two_files_of_the_same_agent_and_seed(tmp_path):
+    from tinav.results import load_results, table
+
+    doc = {"name": "bg-cma", "split": "val_unseen", "metrics": {"SR": 0.3}, "episodes": [], "train_seed": 0}
+    for k in range(2):
+        (tmp_path / f"{k}.json").write_text(json.dumps(doc))
+    with pytest.raises(SystemExit, match="same name, split and training seed"):
+        table(load_results(tmp_path))
+
+
+def test_resume_refuses_a_run_with_other_settings(tiny, quick_run, tmp_path):
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "last.pt").write_bytes((quick_run[0] / "last.pt").read_bytes())
+    (run / "predictor").mkdir()
+    (run / "predictor" / "waypoint_predictor.pt").write_bytes((quick_run[0] / "predictor" / "waypoint_predictor.pt").read_bytes())
+    args = ["--data", str(tiny), "--out", str(run), "--preset", "quick", "--resume", "--lr", "0.001", "--epochs", "3"]
+    r = subprocess.run([sys.executable, "-m", "tinav.train", *args], capture_output=True, text=True)
+    assert r.returncode != 0 and "Traceback" not in r.stderr
+    assert "config.lr" in r.stderr.strip().splitlines()[-1]

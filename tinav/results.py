@@ -46,7 +46,13 @@ def _groups(results: list[dict], split: str) -> dict[str, list[dict]]:
     out: dict[str, list[dict]] = {}
     for r in results:
         if r["split"] == split:
-            out.setdefault(r["name"], []).append(r)
+            group = out.setdefault(r["name"], [])
+            twin = next((g for g in group if g.get("train_seed") == r.get("train_seed")), None)
+            if twin is not None:
+                raise SystemExit(
+                    f"{r['_path']}: same name, split and training seed as {twin['_path']} ({r['name']!r}); give one --name or remove one"
+                )
+            group.append(r)
     return out
 
 
@@ -98,7 +104,8 @@ def erg_table(results: list[dict], split: str = "val_unseen") -> str:
         found = True
 
         def mean(docs, c):
-            return 100.0 * sum(d["metrics"][c] for d in docs) / len(docs)
+            vals = [d["metrics"].get(c) for d in docs if d["metrics"].get(c) is not None]
+            return 100.0 * sum(vals) / len(vals) if vals else float("nan")
 
         b, e = groups[base], groups[erg]
         d_sr, d_spl = mean(e, "SR") - mean(b, "SR"), mean(e, "SPL") - mean(b, "SPL")

@@ -129,6 +129,11 @@ class TrainConfig:
 # Plumbing
 # ---------------------------------------------------------------------------------------------
 LOW_LEVEL = ("cma", "law", "cma+erg", "law+erg")
+# What a resumed run must share with its checkpoint to continue it exactly.
+RESUME_KEYS = (
+    "model", "preset", "seed", "view_size", "max_candidates", "lr", "chunk", "ablate_instruction", "ablate_rgb", "ablate_depth",
+    "detector", "lambda_g", "tau", "label_embedding",
+)  # fmt: skip
 WITH_ERG = ("cma+erg", "law+erg", "graph-cma")
 
 
@@ -168,8 +173,15 @@ class Dist:
         self.rank = int(os.environ.get("RANK", "0"))
         self.dist = dist
         self.device = device
+        if device == "cuda" and "LOCAL_RANK" in os.environ:
+            import torch
+
+            torch.cuda.set_device(int(os.environ["LOCAL_RANK"]))  # one GPU per rank
         if self.world > 1 and not dist.is_initialized():
-            dist.init_process_group("nccl" if device == "cuda" else "gloo")
+            from datetime import timedelta
+
+            # Long: the other ranks wait while rank 0 pretrains the predictor or evaluates.
+            dist.init_process_group("nccl" if device == "cuda" else "gloo", timeout=timedelta(hours=6))
 
     @property
     def main(self) -> bool:
@@ -294,7 +306,7 @@ class _WithERG:
             labels = label_embeddings(MiniLM())
         self.erg = ERG(labels if cfg.label_embedding else None).to(self.device)
         self.detector = Detector(DetectorConfig(kind=cfg.detector, seed=cfg.seed))
-        self._categories: dict[int, dict[int, int]] = {}
+        self._categories: dict[str, dict[int, int]] = {}  # by scene id (eval envs load their own scene objects)
 
     def _nodes(self, core, rows: np.ndarray, views) -> np.ndarray:
         """Node matrices ``(N, U, D)``; ``views(i)`` gives row ``i``'s ``(semantic, depth in metres, headings)``."""
@@ -304,7 +316,9 @@ class _WithERG:
         out = []
         for i, r in enumerate(rows):
             scene = core.scene[r]
-            cats = self._categories.setdefault(id(scene), scene_categories(scene))
+            cats = self._categories.get(scene.scene_id)
+            if cats is None:
+                cats = self._categories[scene.scene_id] = scene_categories(scene)
             sem, depth, headings = views(i)
             out.append(erg_nodes(self.detector.detect(sem, depth, headings, cats, (core.episode[r].episode_id, core.steps[r]))))
         return np.stack(out)
@@ -511,16 +525,32 @@ class _Updater:
     def __init__(self, cfg: TrainConfig, agent, opt, dist: Dist, epoch: int):
         self.cfg, self.agent, self.opt, self.dist, self.epoch = cfg, agent, opt, dist, epoch
         self.loss, self.steps, self.losses = 0.0, 0, []
+        self.bad: tuple[int, float] | None = None
+
+    def _stop(self):
+        where = f"at epoch {self.epoch + 1}, step {self.bad[0]}" if self.bad else "on another rank"
+        value = f"{self.bad[1]}" if self.bad else "non-finite"
+        raise SystemExit(f"training: loss became {value} {where}; lower --lr or check the data")
 
     def add(self, loss, t: int) -> bool:
         """Add step ``t``'s loss; True when an update was made (detach the recurrent state then)."""
         import torch
 
-        if not torch.isfinite(loss):
-            raise SystemExit(f"training: loss became {loss.item()} at epoch {self.epoch + 1}, step {t}; lower --lr or check the data")
-        self.loss = self.loss + loss
-        self.steps += 1
+        if not torch.isfinite(loss) and self.bad is None:
+            self.bad = (t, loss.item())
+            if self.dist.world == 1:
+                self._stop()
+        if self.bad is None:
+            self.loss = self.loss + loss
+            self.steps += 1
         if (t + 1) % self.cfg.chunk and t + 1 != self.cfg.sizes.steps_per_epoch:
+            return False
+        if self.dist.world > 1:  # every rank stops together (one rank alone would leave the others in all_reduce)
+            flag = torch.tensor([0.0 if self.bad is None else 1.0], device=self.dist.device)
+            self.dist.dist.all_reduce(flag, op=self.dist.dist.ReduceOp.MAX)
+            if flag.item() > 0:
+                self._stop()
+        if self.steps == 0:
             return False
         self.opt.zero_grad()
         (self.loss / self.steps).backward()
@@ -732,8 +762,10 @@ def train(cfg: TrainConfig) -> dict:
             raise SystemExit(f"--resume: {last} does not exist")
         try:
             ck = torch.load(last, map_location=cfg.device, weights_only=False)
-            if ck["config"].get("model", "bg-cma") != cfg.model:
-                raise ValueError(f"field 'config.model' is {ck['config'].get('model')!r}, this run is --model {cfg.model}")
+            mine = _config_dict(cfg)
+            for key in RESUME_KEYS:
+                if key in ck["config"] and ck["config"][key] != mine[key]:
+                    raise ValueError(f"field 'config.{key}' is {ck['config'][key]!r}, this run has {mine[key]!r}")
             agent.load_state_dict(ck["agent"])
             opt.load_state_dict(ck["optimizer"])
             start, best = ck["epoch"], ck["best_spl"]

@@ -188,6 +188,8 @@ def rollout(env, episode_ids: list[int], actor, seed: int = 0, progress: bool = 
     from tqdm import tqdm
 
     n = env.num_envs
+    if len(set(episode_ids)) != len(episode_ids):
+        raise ValueError("rollout: episode_ids holds duplicates")
     obs, info = env.reset(seed=seed, options={"episode_queue": list(episode_ids)})
     fresh = np.ones(n, dtype=bool)
     pending = np.zeros(n, dtype=bool)

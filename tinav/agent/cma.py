@@ -15,8 +15,8 @@ predictor's depth CNN (pretrained on tinav's own houses, frozen, like VLN-CE's d
 
 Training (``python -m tinav.train --model cma``) is VLN-CE's imitation learning: the oracle is
 the shortest-path follower to the goal, the loss is inflection-weighted cross-entropy
-(coefficient 3.2: a step whose oracle action differs from the previous step's weighs 3.2, the
-first step of an episode counts as one), and the executed action is the oracle's with
+(coefficient 3.2: a step whose oracle action differs from the previous step's weighs 3.2, and so
+does the first step of an episode, as in VLN-CE), and the executed action is the oracle's with
 probability ``β = 0.75^epoch`` (epoch 0 is teacher forcing), else the policy's (DAgger).
 
 LAW (Raychaudhuri et al. 2021) is the same CMA trained with language-aligned supervision: its

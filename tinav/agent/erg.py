@@ -132,4 +132,4 @@ def info_nce(anchor: torch.Tensor, positive: torch.Tensor, tau: float = 0.1) -> 
     a = nn.functional.normalize(anchor, dim=-1, eps=1e-8)
     b = nn.functional.normalize(positive, dim=-1, eps=1e-8)
     logits = a @ b.T / tau
-    return nn.functional.cross_entropy(logits, torch.arange(len(a)))
+    return nn.functional.cross_entropy(logits, torch.arange(len(a), device=a.device))
