@@ -177,7 +177,7 @@ class BatchCore:
         self.path[row] = [start.copy()]
         if field is not None:
             self.fields[row] = field
-            m = EpisodeMetrics(lambda a, b, f=field: float(f.distance(a)), self.cfg.success_distance)
+            m = EpisodeMetrics(lambda a, b, f=field: float(f.distance_snapped(a)), self.cfg.success_distance)
             m.reset(start, goal, episode.gt_locations)
             self.metrics[row] = m
             self.distance[row] = float(field.distance(start))

@@ -497,3 +497,24 @@ def test_grid_sees_a_box_thinner_than_a_cell_between_cell_centres():
     assert free == [True, False, False, False, False, True]
     assert not segments_free(grid, np.array([1.5, 2.0]), np.array([[2.5, 2.0]]))[0]
     assert segments_free(grid, np.array([1.5, 1.0]), np.array([[2.5, 1.0]]))[0]  # past the panel's end
+
+
+def test_distance_snapped_moves_unreachable_points_to_the_nearest_reachable_cell(houses):
+    scene = houses[0]
+    grid = scene.navigability()
+    rng = np.random.default_rng(3)
+    goal = scene.sample_navigable(rng)
+    field = distance_field(scene, goal)
+    reach = np.isfinite(field.values)
+    # A point outside the house, farther than the snap distance from any free cell, is
+    # unreachable; snapped it gets the nearest reachable cell's value plus the offset (by brute
+    # force over the reachable cells).
+    p = np.array([-0.45, 0.0, scene.depth / 2])
+    cells = np.argwhere(reach)
+    centres = np.stack([grid.origin[0] + (cells[:, 1] + 0.5) * grid.resolution, grid.origin[1] + (cells[:, 0] + 0.5) * grid.resolution], 1)
+    off = np.hypot(centres[:, 0] - p[0], centres[:, 1] - p[2])
+    k = np.argmin(off)
+    assert field.distance(p) == np.inf
+    assert field.distance_snapped(p) == pytest.approx(field.values[tuple(cells[k])] + off[k])
+    q = scene.sample_navigable(rng)
+    assert field.distance_snapped(q) == field.distance(q)  # reachable points are unchanged

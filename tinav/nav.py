@@ -274,6 +274,28 @@ class DistanceField:
         out[cells[:, 0], cells[:, 1]] = self._dist
         return out
 
+    def distance_snapped(self, points: npt.ArrayLike) -> float | np.ndarray:
+        """:meth:`distance`, but a point the goal cannot be reached from is first moved to the nearest reachable cell.
+
+        It gets ``field(c) + |p - centre(c)|`` of the nearest cell ``c`` connected to the goal, as
+        Habitat snaps a point to the navmesh island nearest it. The episode metrics use this: the
+        physics (exact shapes) can squeeze an agent into a pocket that the 5 cm grid does not
+        connect to the goal, and its navigation error is then finite, not ``inf``.
+        """
+        p = np.asarray(points, dtype=np.float64)
+        out = np.atleast_1d(np.asarray(self.distance(p), dtype=np.float64)).copy()
+        lost = ~np.isfinite(out)
+        reachable = np.flatnonzero(np.isfinite(self._dist))
+        if lost.any() and len(reachable):
+            from scipy.spatial import cKDTree
+
+            if not hasattr(self, "_reach_tree"):
+                self._reach_tree = cKDTree(self._tables.centers(reachable))
+            xz = p.reshape(-1, 3)[lost][:, [0, 2]]
+            off, k = self._reach_tree.query(xz)
+            out[lost] = self._dist[reachable[k]] + off
+        return float(out[0]) if p.ndim == 1 else out.reshape(p.shape[:-1])
+
     def distance(self, points: npt.ArrayLike) -> float | np.ndarray:
         """Return the geodesic distance from points to the goal in metres.
 
