@@ -193,3 +193,32 @@ def test_oracle_over_ground_truth_candidates_reaches_goals(tmp_path):
             break
     assert len(results) >= 6
     assert np.mean(results) >= 0.8, results
+
+
+def test_average_precision_by_hand():
+    from tinav.agent.pretrain_rgb import average_precision
+
+    scores = np.array([[0.9, 0.1], [0.8, 0.7], [0.3, 0.6], [0.1, 0.2]])
+    labels = np.array([[1, 0], [0, 1], [1, 0], [0, 0]], dtype=float)
+    # Category 0: hits at ranks 1 and 3 -> (1/1 + 2/3) / 2; category 1: hit at rank 1 -> 1.
+    assert average_precision(scores, labels) == pytest.approx(((1 + 2 / 3) / 2 + 1.0) / 2)
+
+
+def test_rgb_pretraining_learns_room_and_categories_and_train_loads_it(tmp_path):
+    import subprocess
+    import sys
+
+    from tinav.agent.pretrain_rgb import RGBPretrainConfig, pretrain_rgb
+    from tinav.data.generate import generate_dataset
+
+    data = tmp_path / "tiny"
+    generate_dataset(data, "tiny", workers=1, progress=False)
+    res = pretrain_rgb(RGBPretrainConfig(data=data, out=tmp_path / "rgb", poses_per_house=40, eval_poses_per_house=20, epochs=3), False)
+    m = res["val_unseen"]
+    assert m["category_map"] > m["category_map_chance"]  # it learnt something about what is in view
+    assert (tmp_path / "rgb" / "rgb_encoder.pt").exists() and (tmp_path / "rgb" / "metrics.json").exists()
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"junk")
+    args = ["--data", str(data), "--out", str(tmp_path / "run"), "--preset", "quick", "--rgb-init", str(bad)]
+    r = subprocess.run([sys.executable, "-m", "tinav.train", *args], capture_output=True, text=True)
+    assert r.returncode != 0 and "bad.pt" in r.stderr.strip().splitlines()[-1] and "Traceback" not in r.stderr

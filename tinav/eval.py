@@ -77,7 +77,7 @@ def load_checkpoint(path: Path):
     try:
         ck = torch.load(path, map_location="cpu", weights_only=False)
         tc = {k: v for k, v in ck["config"].items() if k != "sizes"}
-        tcfg = TrainConfig(**{**tc, "data": Path(tc["data"]), "out": Path(tc["out"]), "predictor": None, "device": "cpu"})
+        tcfg = TrainConfig(**{**tc, "data": Path(tc["data"]), "out": Path(tc["out"]), "predictor": None, "rgb_init": None, "device": "cpu"})
         agent = make_agent(tcfg, WaypointPredictor())
         agent.load_state_dict(ck["agent"])
     except Exception as e:

@@ -92,6 +92,8 @@ class TrainConfig:
     """Steps per update (truncated backpropagation through time); default 10 (bg-cma), 25 (cma)."""
     predictor: Path | None = None
     """Pretrained waypoint predictor (``python -m tinav.agent.pretrain``); None: pretrain it first."""
+    rgb_init: Path | None = None
+    """RGB encoder from ``python -m tinav.agent.pretrain_rgb``, fine-tuned with the policy; None: trained from scratch."""
     ablate_instruction: bool = False
     """Train without the instruction."""
     ablate_rgb: bool = False
@@ -752,6 +754,11 @@ def train(cfg: TrainConfig) -> dict:
     val_feats = _text_features(minilm, val_eps[: cfg.sizes.eval_episodes], progress=dist.main)
     torch.manual_seed(cfg.seed)
     agent = make_agent(cfg, predictor)
+    if cfg.rgb_init is not None:
+        try:
+            agent.rgb.load_state_dict(torch.load(cfg.rgb_init, map_location=cfg.device, weights_only=True)["model"])
+        except Exception as e:
+            raise SystemExit(f"{cfg.rgb_init}: not an RGB encoder checkpoint ({type(e).__name__})") from None
     dist.broadcast(agent.params)
     opt = torch.optim.Adam(agent.params, lr=cfg.lr)
     start, best = 0, -1.0
