@@ -214,3 +214,18 @@ def test_resume_refuses_a_run_with_other_settings(tiny, quick_run, tmp_path):
     r = subprocess.run([sys.executable, "-m", "tinav.train", *args], capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "config.lr" in r.stderr.strip().splitlines()[-1]
+
+
+def test_a_non_finite_loss_stops_training_with_a_message(tmp_path):
+    from tinav.train import Dist, TrainConfig, _Updater
+
+    cfg = TrainConfig(data=tmp_path, out=tmp_path, preset="quick")
+    w = torch.nn.Parameter(torch.ones(2))
+
+    class _Agent:
+        params = [w]
+
+    upd = _Updater(cfg, _Agent(), torch.optim.SGD([w], lr=0.1), Dist("cpu"), epoch=3)
+    assert upd.add((w * 2).sum(), 0) is False  # finite: accumulated
+    with pytest.raises(SystemExit, match=r"loss became nan at epoch 4, step 1; lower --lr"):
+        upd.add(w.sum() * float("nan"), 1)
