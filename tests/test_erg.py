@@ -161,3 +161,24 @@ def test_noisy_detector_confuses_only_look_alikes_and_is_deterministic_per_key()
     runs = [noisy.detect(sem, depth, np.array([0.0]), cats, key=(1, s)) for s in range(20)]
     assert any(len(r) > 2 for r in runs)  # false positives appear
     assert len({len(r) for r in runs}) > 1  # and vary with the step
+
+
+def test_explain_dumps_the_erg_and_attention_of_every_decision(tmp_path):
+    import json
+
+    from tinav.agent.explain import ExplainConfig, explain
+    from tinav.data.generate import generate_dataset
+    from tinav.train import TrainConfig, train
+
+    data = tmp_path / "tiny"
+    generate_dataset(data, "tiny", workers=1, progress=False)
+    train(TrainConfig(data=data, out=tmp_path / "run", model="graph-cma", preset="quick", epochs=1))
+    doc = explain(ExplainConfig(checkpoint=tmp_path / "run" / "last.pt", data=data, out=tmp_path / "x"))
+    n = len(doc["decisions"])
+    assert n >= 1 and len(list((tmp_path / "x").glob("decision_*.png"))) == n
+    z = np.load(tmp_path / "x" / "erg.npz")
+    assert z["Z"].shape == (n, NUM_CATEGORIES, NUM_CATEGORIES) and z["beta"].shape == (n, 2, NUM_CATEGORIES)
+    np.testing.assert_allclose(z["beta"].sum(-1), 1.0, rtol=1e-5)
+    d0 = json.loads((tmp_path / "x" / "erg.json").read_text())["decisions"][0]
+    assert len(d0["text_attention"]) == len(doc["instruction"].split())
+    assert all(0 < d["confidence"] <= 1 for d in d0["detected"])
