@@ -222,3 +222,18 @@ def test_rgb_pretraining_learns_room_and_categories_and_train_loads_it(tmp_path)
     args = ["--data", str(data), "--out", str(tmp_path / "run"), "--preset", "quick", "--rgb-init", str(bad)]
     r = subprocess.run([sys.executable, "-m", "tinav.train", *args], capture_output=True, text=True)
     assert r.returncode != 0 and "bad.pt" in r.stderr.strip().splitlines()[-1] and "Traceback" not in r.stderr
+
+
+def test_minilm_batched_features_match_one_by_one(tmp_path):
+    from tinav.agent.text import MiniLM
+
+    texts = ["go left", "walk past the grey sofa and stop by the bed", "go left", "turn around and leave the kitchen"]
+    batched = MiniLM(cache_dir=None).tokens_many(texts, batch_size=3)
+    single = MiniLM(cache_dir=None)
+    for t, b in zip(texts, batched):
+        np.testing.assert_allclose(b, single.tokens(t), atol=2e-5)
+    cached = MiniLM(cache_dir=tmp_path)
+    first = cached.tokens_many(texts)
+    assert len(list(tmp_path.glob("*.npy"))) == 3  # one file per distinct text
+    for a, b in zip(first, cached.tokens_many(texts)):
+        np.testing.assert_array_equal(a, b)

@@ -148,9 +148,8 @@ def _atomic_torch_save(obj, path: Path) -> None:
 
 
 def _text_features(minilm, episodes, progress: bool = True) -> dict[int, np.ndarray]:
-    from tqdm import tqdm
-
-    return {e.episode_id: minilm.tokens(e.instruction_text) for e in tqdm(episodes, desc="instruction features", disable=not progress)}
+    feats = minilm.tokens_many([e.instruction_text for e in episodes], progress=progress)
+    return {e.episode_id: f for e, f in zip(episodes, feats)}
 
 
 def _batch_text(feats: dict[int, np.ndarray], ids) -> tuple:

@@ -83,6 +83,36 @@ class MiniLM:
             os.replace(tmp, self.cache_dir / f"{self.key(text)}.npy")
         return out
 
+    def tokens_many(self, texts: list[str], batch_size: int = 32, progress: bool = False) -> list[np.ndarray]:
+        """:meth:`tokens` of many texts: cached ones are read, the others encoded in padded batches.
+
+        Padding is masked out, so a text's features match :meth:`tokens`' up to float rounding.
+        """
+        import torch
+        from tqdm import tqdm
+
+        out: dict[str, np.ndarray] = {}
+        todo = []
+        for t in dict.fromkeys(texts):
+            f = self.cache_dir / f"{self.key(t)}.npy" if self.cache_dir is not None else None
+            if f is not None and f.exists():
+                out[t] = np.load(f)
+            else:
+                todo.append(t)
+        for b in tqdm(range(0, len(todo), batch_size), desc="instruction features", disable=not progress or not todo):
+            chunk = todo[b : b + batch_size]
+            with torch.no_grad():
+                enc = self.tokenizer(chunk, return_tensors="pt", padding=True, truncation=True, max_length=self.max_tokens + 2)
+                hidden = self.model(**enc).last_hidden_state.numpy().astype(np.float32)
+            for t, h, n in zip(chunk, hidden, enc["attention_mask"].sum(1).tolist()):
+                out[t] = h[1 : n - 1].copy()
+                if self.cache_dir is not None:
+                    self.cache_dir.mkdir(parents=True, exist_ok=True)
+                    tmp = self.cache_dir / f".{self.key(t)}.{os.getpid()}.npy"
+                    np.save(tmp, out[t])
+                    os.replace(tmp, self.cache_dir / f"{self.key(t)}.npy")
+        return [out[t] for t in texts]
+
     def sentence(self, text: str) -> np.ndarray:
         """Float32 ``(384,)`` mean-pooled, L2-normalised embedding (the label embeddings D_lab)."""
         t = self.tokens(text)
