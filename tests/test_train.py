@@ -17,11 +17,23 @@ def tiny(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def predictor(tiny, tmp_path_factory):
+    """One quick waypoint predictor shared by the tests (pretraining itself is tested by the bg-cma smoke run)."""
+    from tinav.agent.pretrain import PretrainConfig, pretrain
+
+    out = tmp_path_factory.mktemp("predictor")
+    pretrain(PretrainConfig(data=tiny, out=out, poses_per_house=4, eval_poses_per_house=2, epochs=1), progress=False)
+    return out / "waypoint_predictor.pt"
+
+
 @pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma", "law+erg"])
-def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, tmp_path, model):
+def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, predictor, tmp_path, model):
     run = tmp_path / "run"
+    # bg-cma pretrains its own predictor (the default path); the others share one.
+    extra = [] if model == "bg-cma" else ["--predictor", str(predictor)]
     r = subprocess.run(
-        [sys.executable, "-m", "tinav.train", "--model", model, "--data", str(tiny), "--out", str(run), "--preset", "quick"],
+        [sys.executable, "-m", "tinav.train", "--model", model, "--data", str(tiny), "--out", str(run), "--preset", "quick", *extra],
         capture_output=True,
         text=True,
     )
@@ -29,24 +41,24 @@ def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, tmp_path, model)
     rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     assert [x["epoch"] for x in rows] == [1, 2]
     assert all(x["loss"] > 0 for x in rows) and "val_unseen_spl" in rows[-1]
-    for f in ("last.pt", "curve.png", "predictor/waypoint_predictor.pt"):
+    for f in ("last.pt", "curve.png") + (("predictor/waypoint_predictor.pt",) if model == "bg-cma" else ()):
         assert (run / f).exists(), f
     assert not list(run.glob(".*tmp*"))
 
 
 @pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma"])
-def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, tmp_path, model):
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, predictor, tmp_path, model):
     from tinav.train import TrainConfig, train
 
-    full = TrainConfig(data=tiny, out=tmp_path / "full", model=model, preset="quick", epochs=2, chunk=4, predictor=None)
+    def run(out, **kw):
+        return TrainConfig(data=tiny, out=out, model=model, preset="quick", chunk=4, predictor=predictor, **kw)
+
+    full = run(tmp_path / "full", epochs=2)
     full.out.mkdir()
     train(full)
-    # Share the pretrained predictor, so both runs start from the same one.
-    (tmp_path / "half" / "predictor").mkdir(parents=True)
-    (tmp_path / "half" / "predictor" / "waypoint_predictor.pt").write_bytes((full.out / "predictor" / "waypoint_predictor.pt").read_bytes())
     # The first run is "killed" after epoch 1: only its epoch-1 checkpoint survives.
-    train(TrainConfig(data=tiny, out=tmp_path / "half", model=model, preset="quick", epochs=1, chunk=4))
-    train(TrainConfig(data=tiny, out=tmp_path / "half", model=model, preset="quick", epochs=2, chunk=4, resume=True))
+    train(run(tmp_path / "half", epochs=1))
+    train(run(tmp_path / "half", epochs=2, resume=True))
     ck_a = torch.load(full.out / "last.pt", weights_only=False)
     ck_b = torch.load(tmp_path / "half" / "last.pt", weights_only=False)
     for part in ck_a["agent"]:
@@ -65,14 +77,14 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, tmp_path, m
     assert any(not torch.equal(fresh[k], ck_a["agent"]["policy"][k]) for k in fresh)
 
 
-def test_two_rank_ddp_keeps_the_weights_identical(tiny, tmp_path):
+def test_two_rank_ddp_keeps_the_weights_identical(tiny, predictor, tmp_path):
     import os
 
     run = tmp_path / "ddp"
     torchrun = Path(sys.executable).with_name("torchrun")
     r = subprocess.run(
         [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "tinav.train", "--model", "cma", "--data", str(tiny)]
-        + ["--out", str(run), "--preset", "quick", "--chunk", "4", "--threads", "1"],
+        + ["--out", str(run), "--preset", "quick", "--chunk", "4", "--threads", "1", "--predictor", str(predictor)],
         capture_output=True,
         text=True,
         env={**os.environ, "OMP_NUM_THREADS": "1"},
@@ -115,16 +127,17 @@ def test_bad_checkpoint_is_a_one_line_error(tiny, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def quick_run(tiny, tmp_path_factory):
+def quick_run(tiny, predictor, tmp_path_factory):
     from tinav.train import TrainConfig, train
 
-    out = tmp_path_factory.mktemp("quick")
-    train(TrainConfig(data=tiny, out=out, preset="quick"))
-    cma = tmp_path_factory.mktemp("quick_cma")
-    (cma / "predictor").mkdir()
-    (cma / "predictor" / "waypoint_predictor.pt").write_bytes((out / "predictor" / "waypoint_predictor.pt").read_bytes())
-    train(TrainConfig(data=tiny, out=cma, model="cma", preset="quick"))
-    return out, cma
+    runs = []
+    for model in ("bg-cma", "cma"):
+        out = tmp_path_factory.mktemp(f"quick_{model}")
+        (out / "predictor").mkdir()
+        (out / "predictor" / "waypoint_predictor.pt").write_bytes(predictor.read_bytes())  # found there, not pretrained again
+        train(TrainConfig(data=tiny, out=out, model=model, preset="quick"))
+        runs.append(out)
+    return tuple(runs)
 
 
 def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny, quick_run, tmp_path):
