@@ -574,20 +574,40 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
     return _run_epoch_low_level(cfg, agent, opt, env, text_feats, epoch, dist)
 
 
-def _graph_loss(cfg: TrainConfig, last_nodes, last_hidden, nodes, hidden, same_episode: np.ndarray, rng):
-    """L_G between each row's ERG now and at its previous step, over the rows still in the same episode (None: no pairs)."""
-    import torch
+class _GraphLoss:
+    """λ·L_G between each row's ERG now and at its previous step, over the rows still in the same episode."""
 
-    from tinav.agent.erg import detected_pairs, edge_features, info_nce
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        self.last_nodes = self.last_hidden = None
+        self.values: list[float] = []
 
-    if last_nodes is None or cfg.lambda_g <= 0:
-        return None
-    terms = []
-    for i in np.flatnonzero(same_episode):
-        pairs = torch.from_numpy(detected_pairs(last_nodes[i], nodes[i], rng=rng))
-        if len(pairs) >= 2:
-            terms.append(info_nce(edge_features(last_hidden[i], pairs), edge_features(hidden[i], pairs), cfg.tau))
-    return torch.stack(terms).mean() if terms else None
+    def step(self, nodes: np.ndarray, hidden, same_episode: np.ndarray, rng):
+        """The weighted loss of this step (0.0 without pairs); remembers this step for the next."""
+        import torch
+
+        from tinav.agent.erg import detected_pairs, edge_features, info_nce
+
+        terms = []
+        if self.last_nodes is not None and self.cfg.lambda_g > 0:
+            for i in np.flatnonzero(same_episode):
+                pairs = torch.from_numpy(detected_pairs(self.last_nodes[i], nodes[i], rng=rng))
+                if len(pairs) >= 2:
+                    terms.append(info_nce(edge_features(self.last_hidden[i], pairs), edge_features(hidden[i], pairs), self.cfg.tau))
+        self.last_nodes, self.last_hidden = nodes, hidden
+        if not terms:
+            return 0.0
+        l_g = torch.stack(terms).mean()
+        self.values.append(float(l_g.item()))
+        return self.cfg.lambda_g * l_g
+
+    def detach(self) -> None:
+        """After an update the graph is freed: keep the previous step's states as constants."""
+        if self.last_hidden is not None:
+            self.last_hidden = self.last_hidden.detach()
+
+    def mean(self) -> float | None:
+        return float(np.mean(self.values)) if self.values else None
 
 
 def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, epoch: int, dist: Dist) -> dict:
@@ -613,8 +633,7 @@ def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, e
     rows = np.arange(n)
     quiet = cfg.preset == "quick" or not dist.main
     graph = cfg.model == "graph-cma"
-    last_nodes = last_hidden = None
-    graph_losses: list[float] = []
+    lg = _GraphLoss(cfg)
     for t in tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=quiet):
         cands = propose(agent.predictor, obs["depth"], cfg.max_candidates)
         text, tmask = _batch_text(text_feats, info["episode_id"])
@@ -629,12 +648,7 @@ def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, e
         per_row = torch.nn.functional.cross_entropy(logits, torch.from_numpy(target), reduction="none")
         loss = (per_row * valid).sum() / valid.sum().clamp(min=1.0)
         if graph:
-            hidden = attn["erg"]["H"]
-            l_g = _graph_loss(cfg, last_nodes, last_hidden, nodes, hidden, ~fresh & ~pending, rng)
-            if l_g is not None:
-                loss = loss + cfg.lambda_g * l_g
-                graph_losses.append(float(l_g.item()))
-            last_nodes, last_hidden = nodes, hidden
+            loss = loss + lg.step(nodes, attn["erg"]["H"], ~fresh & ~pending, rng)
         greedy = logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
@@ -644,11 +658,10 @@ def _run_epoch_waypoints(cfg: TrainConfig, agent: Agent, opt, env, text_feats, e
         fresh, pending = pending, term | trunc
         if upd.add(loss, t):
             h = h.detach()
-            if last_hidden is not None:
-                last_hidden = last_hidden.detach()
+            lg.detach()
     out = {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
     if graph:
-        out["loss_g"] = float(np.mean(graph_losses)) if graph_losses else None
+        out["loss_g"] = lg.mean()
     return out
 
 
@@ -671,8 +684,7 @@ def _run_epoch_low_level(cfg: TrainConfig, agent: LowLevelAgent, opt, env, text_
     follow = FollowerOracle(along_path=cfg.model.startswith("law"))
     beta = dagger_beta(epoch)
     graph = agent.with_erg
-    last_nodes = last_hidden = None
-    graph_losses: list[float] = []
+    lg = _GraphLoss(cfg)
     agree = []
     upd = _Updater(cfg, agent, opt, dist, epoch)
     rows = np.arange(n)
@@ -695,12 +707,7 @@ def _run_epoch_low_level(cfg: TrainConfig, agent: LowLevelAgent, opt, env, text_
         wt = torch.from_numpy(w).float()
         loss = (per_row * wt).sum() / wt.sum().clamp(min=1.0)
         if graph:
-            hidden = attn["erg"]["H"]
-            l_g = _graph_loss(cfg, last_nodes, last_hidden, nodes, hidden, ~fresh & ~pending, rng)
-            if l_g is not None:
-                loss = loss + cfg.lambda_g * l_g
-                graph_losses.append(float(l_g.item()))
-            last_nodes, last_hidden = nodes, hidden
+            loss = loss + lg.step(nodes, attn["erg"]["H"], ~fresh & ~pending, rng)
         greedy = logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
@@ -710,11 +717,10 @@ def _run_epoch_low_level(cfg: TrainConfig, agent: LowLevelAgent, opt, env, text_
         fresh, pending = pending, term | trunc
         if upd.add(loss, t):
             state, c = state.detach(), None
-            if last_hidden is not None:
-                last_hidden = last_hidden.detach()
+            lg.detach()
     out = {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
     if graph:
-        out["loss_g"] = float(np.mean(graph_losses)) if graph_losses else None
+        out["loss_g"] = lg.mean()
     return out
 
 
