@@ -275,8 +275,8 @@ class Agent:
         self.policy.load_state_dict(d["policy"])
         self.predictor.load_state_dict(d["predictor"])
 
-    def step(self, obs, cands, text, text_mask, prev_heading, h, not_done):
-        """Logits ``(N, K + 1)`` and the new state for one decision of N agents."""
+    def _inputs(self, obs, cands, text, text_mask):
+        """The policy's first inputs: ``C``, its mask, the fused candidates ``V`` and their mask."""
         torch, dev = self.torch, self.device
         n, k = cands.mask.shape
         idx = torch.from_numpy(cands.view)
@@ -287,9 +287,12 @@ class Agent:
             depth_f = self.predictor.depth(depth_views.reshape(n * k, *depth_views.shape[2:])).reshape(n, k, -1)
         v = self.policy.candidates(rgb_f, depth_f, torch.from_numpy(cands.heading).float().to(dev))
         c = self.policy.text(text.to(dev), text_mask.to(dev))
-        logits, h, attn = self.policy(
-            c, text_mask.to(dev), v, torch.from_numpy(cands.mask).to(dev), prev_heading.to(dev), h.to(dev), not_done.to(dev)
-        )
+        return c, text_mask.to(dev), v, torch.from_numpy(cands.mask).to(dev)
+
+    def step(self, obs, cands, text, text_mask, prev_heading, h, not_done):
+        """Logits ``(N, K + 1)`` and the new state for one decision of N agents."""
+        dev = self.device
+        logits, h, attn = self.policy(*self._inputs(obs, cands, text, text_mask), prev_heading.to(dev), h.to(dev), not_done.to(dev))
         return logits.cpu(), h, attn
 
 
@@ -427,25 +430,8 @@ class GraphAgent(Agent, _WithERG):
         """As :meth:`Agent.step` with the ERG; the attention weights add ``"erg"`` (``O``, ``Z``, ``H``)."""
         torch, dev = self.torch, self.device
         self._erg = self.erg(torch.from_numpy(nodes).to(dev))
-        n, k = cands.mask.shape
-        idx = torch.from_numpy(cands.view)
-        rgb_views = torch.from_numpy(obs["rgb"])[torch.arange(n)[:, None], idx].to(dev)
-        depth_views = torch.from_numpy(obs["depth"])[torch.arange(n)[:, None], idx].float().to(dev)
-        rgb_f = self.rgb(rgb_views.reshape(n * k, *rgb_views.shape[2:])).reshape(n, k, -1)
-        with torch.no_grad():
-            depth_f = self.predictor.depth(depth_views.reshape(n * k, *depth_views.shape[2:])).reshape(n, k, -1)
-        v = self.policy.candidates(rgb_f, depth_f, torch.from_numpy(cands.heading).float().to(dev))
-        c = self.policy.text(text.to(dev), text_mask.to(dev))
-        logits, h, attn = self.policy(
-            c,
-            text_mask.to(dev),
-            v,
-            torch.from_numpy(cands.mask).to(dev),
-            prev_heading.to(dev),
-            h.to(dev),
-            not_done.to(dev),
-            self._erg["O"],
-        )
+        inputs = self._inputs(obs, cands, text, text_mask)
+        logits, h, attn = self.policy(*inputs, prev_heading.to(dev), h.to(dev), not_done.to(dev), self._erg["O"])
         return logits.cpu(), h, {**attn, "erg": self._erg}
 
 
