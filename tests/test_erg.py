@@ -52,6 +52,35 @@ def test_gcn_stacks_five_layers_with_a_shared_adjacency_and_outputs_u_by_u():
     torch.testing.assert_close(z, h)
 
 
+def _sparse_nodes(rng, batch=16, detected=13):
+    """Node matrices like a step's: ``detected`` categories seen, the others zero rows."""
+    x = np.zeros((batch, NUM_CATEGORIES, NODE_DIM), np.float32)
+    for b in range(batch):
+        for u in rng.choice(NUM_CATEGORIES, detected, replace=False):
+            phi = rng.uniform(-math.pi, math.pi)
+            x[b, u, :3] = (math.sin(phi), math.cos(phi), rng.uniform(0.2, 1.0))
+            x[b, u, 3 + u] = 1.0
+    return torch.from_numpy(x)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_gcn_keeps_the_signal_through_its_five_layers_at_initialisation(seed):
+    # With PyTorch's default Linear init the output Z was ~50x smaller than the first layer's output,
+    # so O was ~0 and the object attention exactly uniform: the ERG told the policy nothing.
+    torch.manual_seed(seed)
+    gcn = GCN()
+    x = _sparse_nodes(np.random.default_rng(seed))
+    with torch.no_grad():
+        first = torch.relu(torch.einsum("uv,bvd->bud", gcn.adjacency, gcn.weights[0](x)))
+        z, _ = gcn(x)
+    detected = x[..., 2] > 0
+    rms = lambda t: t[detected].pow(2).mean().sqrt().item()  # noqa: E731
+    assert rms(z) > 0.3 * rms(first)
+    # and the nodes differ, so attention over O = ReLU(Z · D_lab) can prefer some of them
+    o = ERG(np.random.default_rng(seed).normal(0, 0.05, (NUM_CATEGORIES, 384)).astype(np.float32))(x)["O"]
+    assert o[detected].std(0).mean().item() > 1e-2
+
+
 def test_label_attention_has_no_parameters_and_one_hot_o_is_relu_z():
     torch.manual_seed(0)
     labels = np.random.default_rng(0).normal(size=(NUM_CATEGORIES, 8)).astype(np.float32)

@@ -11,6 +11,10 @@ and node embedding ``W_g``. The paper's GCN has 5 hidden layers; they stack as
 ``H_0 = X``, ``H_{l+1} = ReLU(E · H_l · W_l)`` for ``l = 0..4`` with ``W_0: D × h``, ``W_1..W_3:
 h × h`` and ``W_4: h × U``, so ``Z = H_5`` is ``U × U`` as in the paper. One adjacency ``E`` (the
 relations between categories) is shared by the layers; it starts as the identity plus noise.
+The weights start with He (Kaiming) initialisation for ReLU: with PyTorch's default ``nn.Linear``
+initialisation each of the 5 layers shrank the signal about 2.5×, so ``Z`` and ``O`` started about
+50× smaller than the first layer's output, the object attention over ``O`` was exactly uniform and
+the ERG carried no information to the policy (measured on a trained checkpoint; see the test).
 
 **Label attention** (lines 13–14, equation 2): ``O = ReLU(Z · D_lab)`` with ``D_lab`` (``U × 384``)
 the frozen MiniLM embeddings of the category words: no parameters. The ``one-hot O`` ablation
@@ -62,6 +66,8 @@ class GCN(nn.Module):
         self.adjacency = nn.Parameter(torch.eye(num_nodes) + 0.01 * torch.randn(num_nodes, num_nodes))
         dims = [in_dim] + [hidden] * (layers - 1) + [num_nodes]
         self.weights = nn.ModuleList(nn.Linear(a, b, bias=False) for a, b in zip(dims[:-1], dims[1:]))
+        for w in self.weights:  # keeps the signal's scale through the ReLU layers (see the module docstring)
+            nn.init.kaiming_normal_(w.weight, nonlinearity="relu")
         self.hidden = hidden
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
