@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The r2r experiments behind the README's results tables, in order. Each line can be run on its own;
 # on this 2-core machine the training lines were run two or three at a time with --threads 1.
-# Usage: bash scripts/r2r_experiments.sh [step...]   (steps: data train-baselines eval-baselines train-graph eval-graph table)
+# Usage: bash scripts/r2r_experiments.sh [step...]   (steps: data train-baselines eval-baselines train-graph eval-graph analysis table)
 # The committed results/r2r files were written with these commands (eval file names: NAME.json, or NAME_s0.json for
 # the trained agents).
 set -euo pipefail
@@ -38,23 +38,47 @@ step_eval_baselines() {
 }
 
 step_train_graph() {
-  $PY -m tinav.train --model graph-cma --data "$DATA" --out runs/graphcma_default --preset default --predictor $P $T
-  # Still to run: the second seeds, Table 3 and the ablations.
+  # graph-cma runs after the GCN init fix (commit "ERG: He initialisation ..."); runs/graphcma_inert_s0 is the
+  # seed-0 run before it, whose ERG output was ~0 (kept as an ablation row).
   $PY -m tinav.train --model bg-cma --seed 1 --data "$DATA" --out runs/bgcma_default_s1 --preset default --predictor $P $T
+  $PY -m tinav.train --model graph-cma --data "$DATA" --out runs/graphcma_default --preset default --predictor $P $T
   $PY -m tinav.train --model graph-cma --seed 1 --data "$DATA" --out runs/graphcma_default_s1 --preset default --predictor $P $T
-  for m in law cma+erg law+erg; do
+  for m in cma+erg law law+erg; do
     $PY -m tinav.train --model "$m" --data "$DATA" --out "runs/${m}_default" --preset default --predictor $P $T
   done
   $PY -m tinav.train --model graph-cma --lambda-g 0 --data "$DATA" --out runs/graphcma_no_lg --preset default --predictor $P $T
-  $PY -m tinav.train --model graph-cma --no-label-embedding --data "$DATA" --out runs/graphcma_onehot --preset default --predictor $P $T
   $PY -m tinav.train --model graph-cma --detector oracle --data "$DATA" --out runs/graphcma_oracle --preset default --predictor $P $T
+  $PY -m tinav.train --model graph-cma --no-label-embedding --data "$DATA" --out runs/graphcma_onehot --preset default --predictor $P $T
   $PY -m tinav.train --model graph-cma --ablate-instruction --data "$DATA" --out runs/graphcma_noinstr --preset default --predictor $P $T
 }
 
 step_eval_graph() {
   for split in val_unseen val_seen; do
+    ev bg-cma "$split" bg-cma_s1 --checkpoint runs/bgcma_default_s1/best.pt
     ev graph-cma "$split" graph-cma_s0 --checkpoint runs/graphcma_default/best.pt
+    ev graph-cma "$split" graph-cma_s1 --checkpoint runs/graphcma_default_s1/best.pt
+    ev law "$split" law --checkpoint runs/law_default/best.pt --num-envs 32
   done
+  ev "graph-cma, inert ERG (before the init fix)" val_unseen "graph-cma, inert ERG" --checkpoint runs/graphcma_inert_s0/best.pt
+  for m in cma+erg law+erg; do
+    ev "$m" val_unseen "$m" --checkpoint "runs/${m}_default/best.pt" --num-envs 32
+  done
+  ev "graph-cma, no L_G" val_unseen "graph-cma, no L_G" --checkpoint runs/graphcma_no_lg/best.pt
+  ev "graph-cma, oracle detector" val_unseen "graph-cma, oracle detector" --checkpoint runs/graphcma_oracle/best.pt
+  ev "graph-cma, one-hot O" val_unseen "graph-cma, one-hot O" --checkpoint runs/graphcma_onehot/best.pt
+  ev "graph-cma, no instruction" val_unseen "graph-cma, no instruction" --checkpoint runs/graphcma_noinstr/best.pt
+}
+
+step_analysis() {
+  A=results/analysis
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base bg-cma --other graph-cma --data "$DATA" --out $A/graph-cma_vs_bg-cma.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base bg-cma --other "graph-cma, inert ERG (before the init fix)" --data "$DATA" --out $A/inert_vs_bg-cma.json
+  for s in 0 1; do
+    ck=runs/graphcma_default/best.pt; [ $s = 1 ] && ck=runs/graphcma_default_s1/best.pt
+    $PY -m tinav.analysis attention --checkpoint $ck --name "graph-cma (seed $s)" --data "$DATA" --episodes 100 --out $A/attention_graph-cma_s$s.json $T
+  done
+  $PY -m tinav.analysis attention --checkpoint runs/graphcma_inert_s0/best.pt --name "graph-cma, inert ERG" --data "$DATA" --episodes 100 --out $A/attention_inert.json $T
+  $PY -m tinav.analysis readme $A --readme README.md
 }
 
 step_table() { $PY -m tinav.results results/r2r --readme README.md; }

@@ -242,3 +242,18 @@ def test_a_non_finite_loss_stops_training_with_a_message(tmp_path):
     assert upd.add((w * 2).sum(), 0) is False  # finite: accumulated
     with pytest.raises(SystemExit, match=r"loss became nan at epoch 4, step 1; lower --lr"):
         upd.add(w.sum() * float("nan"), 1)
+
+
+def test_results_put_table1_rows_in_the_papers_order_and_the_rest_after(tmp_path):
+    from tinav.results import TABLE1, load_results, table
+
+    def doc(name):
+        return {"name": name, "split": "val_unseen", "metrics": {"SR": 0.1}, "episodes": [{}], "train_seed": 0}
+
+    for k, name in enumerate(["graph-cma", "random", "graph-cma, no L_G", "cma", "expert"]):
+        (tmp_path / f"{k}.json").write_text(json.dumps(doc(name)))
+    res = load_results(tmp_path)
+    rows = [line.split(" | ")[0][2:] for line in table(res, names=TABLE1).splitlines() if line.startswith("| ") and "---" not in line]
+    assert rows == ["agent", "random", "cma", "graph-cma", "expert"]
+    rest = table(res, exclude=TABLE1)
+    assert "graph-cma, no L_G" in rest and "| random |" not in rest

@@ -70,18 +70,27 @@ def _cell(docs: list[dict], column: str) -> str:
     return text
 
 
-def table(results: list[dict]) -> str:
+# The paper's Table 1 rows, in its order (the waypoint baselines and the expert bound it).
+TABLE1 = ("random", "forward", "cma", "law", "bg-cma", "graph-cma", "expert")
+
+
+def table(results: list[dict], names=None, exclude=(), title: str = "") -> str:
     """One Markdown table per split; rates in percent, lengths in metres.
 
     Runs of one agent with several training seeds (the same name) are one row: the mean, ± half
-    the range over the seeds, and the number of seeds.
+    the range over the seeds, and the number of seeds. ``names`` picks the rows and their order
+    (default: every name, sorted); ``exclude`` drops rows.
     """
     lines = []
     for split in sorted({r["split"] for r in results}):
-        lines.append(f"**{split}**\n")
+        groups = _groups(results, split)
+        order = [n for n in (names if names is not None else sorted(groups)) if n in groups and n not in exclude]
+        if not order:
+            continue
+        lines.append(f"**{title}{split}**\n")
         lines.append("| agent | " + " | ".join(COLUMNS) + " | seeds | episodes | files |")
         lines.append("|---|" + "---|" * (len(COLUMNS) + 3))
-        for name, docs in sorted(_groups(results, split).items()):
+        for name, docs in ((n, groups[n]) for n in order):
             files = ", ".join(f"`{d['_path']}`" for d in docs)
             episodes = "/".join(sorted({str(len(d.get("episodes", []))) for d in docs}))
             cells = " | ".join(_cell(docs, c) for c in COLUMNS)
@@ -120,10 +129,13 @@ def main(args: Args) -> str:
     results = load_results(args.folder)
     if not results:
         raise SystemExit(f"{args.folder}: no eval JSON files (write them with python -m tinav.eval)")
-    text = table(results)
+    text = table(results, names=TABLE1, title="Table 1, ")
     erg = erg_table(results)
     if erg:
-        text += f"\n**With and without the ERG (val_unseen; the paper's Table 3)**\n\n{erg}"
+        text += f"\n**Table 3: with and without the ERG (val_unseen)**\n\n{erg}"
+    rest = table(results, exclude=TABLE1, title="Ablations and other agents, ")
+    if rest:
+        text += "\n" + rest
     print(text)
     if args.readme is not None:
         from tinav.readme import replace_section

@@ -1,0 +1,190 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from tinav.analysis import (
+    Compare,
+    attention_shares,
+    compare,
+    instruction_invariance,
+    mentioned_categories,
+    render,
+    sign_test,
+)
+from tinav.scene.categories import CATEGORY_NAMES
+
+NAMES = list(CATEGORY_NAMES)
+
+
+def test_mentioned_categories_prefer_the_longest_name():
+    found = {NAMES[u] for u in mentioned_categories("Walk past the dining table, then stop by the Table near the sofa.", NAMES)}
+    assert found == {"dining table", "table", "sofa"}
+    assert {NAMES[u] for u in mentioned_categories("go to the dining table", NAMES)} == {"dining table"}
+    assert mentioned_categories("turn left and stop", NAMES) == set()
+
+
+def test_instruction_invariance_counts_paths_with_identical_rows():
+    def row(steps, tl, ne):
+        return {"steps": steps, "trajectory_length": tl, "navigation_error": ne}
+
+    rows = {1: row(3, 5.0, 2.0), 2: row(3, 5.0, 2.0), 3: row(4, 6.0, 1.0), 4: row(4, 6.5, 1.0), 5: row(2, 1.0, 1.0)}
+    paths = {1: 10, 2: 10, 3: 11, 4: 11, 5: 12}  # path 12 has one instruction: not counted
+    assert instruction_invariance(rows, paths) == 0.5
+
+
+def test_sign_test_is_the_exact_binomial():
+    assert sign_test(0, 10) == pytest.approx(2 * 0.5**10)
+    assert sign_test(5, 5) == pytest.approx(1.0)
+    assert sign_test(0, 0) == 1.0
+
+
+def test_attention_shares_against_uniform_and_all_on_the_named_object():
+    sofa, bed, lamp = (NAMES.index(n) for n in ("sofa", "bed", "lamp"))
+    conf = np.zeros(len(NAMES))
+    conf[[sofa, bed, lamp]] = 0.9
+    uniform = np.full(len(NAMES), 1 / len(NAMES))
+    on_sofa = np.zeros(len(NAMES))
+    on_sofa[sofa] = 1.0
+    decisions = [(7, conf, uniform, on_sofa), (8, conf, on_sofa, uniform)]
+    doc = attention_shares(decisions, {7: "stop by the sofa", 8: "walk to the sofa"}, NAMES)
+    assert doc["decisions_with_a_named_detected_category"] == 2
+    assert doc["named_share_if_uniform"] == pytest.approx(1 / 3)
+    assert doc["named_share_text_keyed"] == pytest.approx((1 / 3 + 1.0) / 2)
+    assert doc["named_share_h_keyed"] == pytest.approx((1.0 + 1 / 3) / 2)
+    assert doc["detected_share_of_categories"] == pytest.approx(3 / len(NAMES))
+    assert doc["entropy_text_keyed"] == pytest.approx(0.5)  # one uniform (1), one one-hot (0)
+    assert dict(doc["most_attended"]) == {NAMES[0]: 1, "sofa": 1}  # the uniform one's argmax is the first category
+
+
+def _eval_doc(name, seed, success, spl, steps, model="bg-cma"):
+    rows = [
+        {
+            "episode_id": e,
+            "steps": int(st),
+            "trajectory_length": float(st),
+            "navigation_error": 1.0,
+            "success": float(s),
+            "oracle_success": 1.0,
+            "spl": float(p),
+        }
+        for e, (s, p, st) in enumerate(zip(success, spl, steps))
+    ]
+    return {
+        "name": name,
+        "split": "val_unseen",
+        "metrics": {"SR": float(np.mean(success))},
+        "episodes": rows,
+        "train_seed": seed,
+        "model": model,
+    }
+
+
+def _split(data, n):
+    """A val_unseen split of ``n`` episodes, two instructions per path."""
+    from tinav.data.episodes import Episode, Vocabulary, save_split
+
+    vocab = Vocabulary.build(["go"])
+    eps = [
+        Episode(
+            episode_id=e,
+            trajectory_id=e // 2,
+            scene_id="h",
+            start_position=np.zeros(3),
+            start_rotation=[0.0, 0.0, 0.0, 1.0],
+            instruction_text="go",
+            instruction_tokens=vocab.encode("go"),
+        )
+        for e in range(n)
+    ]
+    (data / "val_unseen").mkdir(parents=True)
+    save_split(data / "val_unseen" / "val_unseen.json.gz", eps, vocab, with_gt=False)
+
+
+def test_compare_pairs_episodes_by_seed_and_counts_the_step_cap(tmp_path):
+    _split(tmp_path / "data", 6)
+    res = tmp_path / "res"
+    res.mkdir()
+    docs = [
+        _eval_doc("a", 0, [1, 1, 0, 0, 0, 0], [0.5] * 2 + [0] * 4, [3, 3, 20, 20, 5, 6]),
+        _eval_doc("a", 1, [1, 0, 0, 0, 0, 0], [0.5] + [0] * 5, [3, 4, 20, 5, 5, 5]),
+        _eval_doc("b", 0, [1, 0, 1, 1, 1, 0], [1.0, 0, 1.0, 1.0, 1.0, 0], [2] * 6, model="graph-cma"),
+        _eval_doc("b", 1, [0, 0, 1, 1, 1, 1], [0, 0, 1.0, 1.0, 1.0, 1.0], [2] * 6, model="graph-cma"),
+    ]
+    for k, d in enumerate(docs):
+        (res / f"{k}.json").write_text(json.dumps(d))
+    out = compare(Compare(folder=res, base="a", other="b", data=tmp_path / "data", bootstrap=200))
+    # a: SR 2/6 and 1/6 -> 0.25; b: 4/6 and 4/6 -> 2/3
+    assert out["delta_SR"] == pytest.approx(100 * (4 / 6 - 0.25))
+    p = out["paired"]
+    # seed 0: both {0}, only a {1}, only b {2,3,4}, neither {5}; seed 1: only a {0}, only b {2,3,4,5}, neither {1}
+    assert (p["both"], p["only_base"], p["only_other"], p["neither"]) == (1, 2, 7, 2)
+    assert p["sign_test_p"] == pytest.approx(sign_test(2, 7))
+    lo, hi = out["delta_SR_95"]
+    assert lo <= out["delta_SR"] <= hi
+    a0 = out["seeds"]["a"][0]
+    assert a0["hit_cap"] == pytest.approx(2 / 6) and a0["step_cap"] == 20
+    assert a0["same_trajectory_for_all_instructions"] == pytest.approx(2 / 3)  # paths 0 and 1 identical, 2 not
+
+
+def test_compare_names_a_missing_agent(tmp_path):
+    _split(tmp_path / "data", 2)
+    (tmp_path / "r.json").write_text(json.dumps(_eval_doc("a", 0, [1], [1.0], [2])))
+    with pytest.raises(SystemExit, match="no val_unseen eval JSON named 'b'"):
+        compare(Compare(folder=tmp_path, base="a", other="b", data=tmp_path / "data"))
+
+
+def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
+    with pytest.raises(SystemExit, match="no analysis JSON"):
+        render(tmp_path)
+    comp = {
+        "kind": "compare",
+        "split": "val_unseen",
+        "episodes": 6,
+        "base": "a",
+        "other": "b",
+        "delta_SR": 41.7,
+        "delta_SPL": 30.0,
+        "delta_SR_95": [10.0, 70.0],
+        "delta_SPL_95": [5.0, 50.0],
+        "paired": {"both": 1, "only_base": 2, "only_other": 7, "neither": 2, "seed_pairs": 2, "sign_test_p": 0.18},
+        "seeds": {
+            "a": [
+                {
+                    "file": "x",
+                    "train_seed": 0,
+                    "SR": 0.3,
+                    "OSR": 0.5,
+                    "near_goal_but_failed": 0.2,
+                    "TL": 9.0,
+                    "hit_cap": 0.1,
+                    "step_cap": 20,
+                    "same_trajectory_for_all_instructions": 0.5,
+                }
+            ],
+            "b": [],
+        },
+    }
+    att = {
+        "kind": "attention",
+        "name": "g",
+        "split": "val_unseen",
+        "episodes": 3,
+        "decisions": 10,
+        "decisions_with_a_named_detected_category": 4,
+        "named_share_text_keyed": 0.5,
+        "named_share_h_keyed": 0.25,
+        "named_share_if_uniform": 0.25,
+        "mass_on_detected_text_keyed": 0.4,
+        "detected_share_of_categories": 0.1,
+        "entropy_text_keyed": 0.9,
+        "most_attended": [["sofa", 3]],
+    }
+    (tmp_path / "c.json").write_text(json.dumps(comp))
+    (tmp_path / "t.json").write_text(json.dumps(att))
+    md = render(tmp_path)
+    assert "| b − a (val_unseen, 6 episodes, 2 seed pairs) | +41.7 | [+10.0, +70.0] | +30.0 | 2 | 7 | 0.18 |" in md
+    assert "| a (0) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
+    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | sofa (3) |" in md
+    assert not math.isnan(att["entropy_text_keyed"])

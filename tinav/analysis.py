@@ -1,0 +1,427 @@
+"""Why two agents differ: ``python -m tinav.analysis {compare,attention,readme} ...``.
+
+``compare`` reads the eval JSON of two agents (several training seeds each, grouped by ``--name`` as in
+``tinav.results``) and measures, on the same episodes:
+
+- the gap in SR and SPL on the mean over seeds, each seed's numbers, and a 95 % bootstrap interval over the
+  episodes (of the seed-averaged gap; it says how much the episode sample alone moves the gap, not the seeds);
+- the paired outcomes: episodes only one of the two agents succeeds on (seed-matched), with the exact two-sided
+  sign test (McNemar) on them;
+- where the failures come from: the decision or step cap (``steps`` at the env's limit), the oracle success
+  that did not end in success (reached the goal's 3 m, then left or did not stop);
+- how much the trajectory depends on the instruction: the share of paths (with ≥ 2 instructions) whose rows are
+  identical over all their instructions (same steps, TL and NE), so the agent ignored the words.
+
+``attention`` plays a ``graph-cma`` checkpoint over episodes and measures what its object attention
+(``Ô = Attn(Ĉ, O)``, the text-keyed one, and ``Ō = Attn(h, O)``) falls on: the share of the attention over the
+detected categories that goes to the categories the instruction names, against the share those categories
+would get if attention were uniform over the detected ones.
+
+``readme`` renders the committed analysis JSON into the README's ``analysis`` section.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import tyro
+
+WAYPOINT_MODELS = ("bg-cma", "graph-cma")
+
+
+@dataclass
+class Compare:
+    """Compare two agents' eval JSON episode by episode."""
+
+    folder: Annotated[Path, tyro.conf.Positional]
+    """Folder of eval JSON files (one split's, or searched recursively)."""
+    base: str
+    """Row name of the reference agent (``--name`` of its evals), e.g. ``bg-cma``."""
+    other: str
+    """Row name of the agent compared with it, e.g. ``graph-cma``."""
+    data: Path
+    """Dataset folder (for each episode's path id)."""
+    split: str = "val_unseen"
+    """Which split."""
+    out: Path | None = None
+    """Write the JSON here (atomically); it is always printed."""
+    bootstrap: int = 2000
+    """Bootstrap resamples of the episodes."""
+
+
+@dataclass
+class Attention:
+    """What a Graph-CMA agent's object attention falls on, over many episodes."""
+
+    checkpoint: Path
+    """A trained ``graph-cma`` checkpoint."""
+    data: Path
+    """Dataset folder."""
+    split: str = "val_unseen"
+    """Which split."""
+    episodes: int = 200
+    """The split's first N episodes."""
+    num_envs: int = 8
+    """Episodes run at a time."""
+    name: str | None = None
+    """Label of the result (default: the checkpoint's run folder)."""
+    out: Path | None = None
+    """Write the JSON here (atomically); it is always printed."""
+    threads: int | None = None
+    """Taichi and torch threads."""
+
+
+@dataclass
+class Readme:
+    """Render analysis JSON files into the README's analysis section."""
+
+    folder: Annotated[Path, tyro.conf.Positional]
+    """Folder of ``compare`` and ``attention`` JSON files."""
+    readme: Path = Path("README.md")
+    """README to rewrite."""
+
+
+def _step_cap(model: str | None) -> int:
+    """The env's limit on an episode's steps: decisions for the waypoint agents, low-level steps otherwise."""
+    from dataclasses import fields
+
+    from tinav.envs.core import VLNCEConfig
+    from tinav.envs.waypoint import MAX_DECISIONS
+
+    return MAX_DECISIONS if model in WAYPOINT_MODELS else next(f.default for f in fields(VLNCEConfig) if f.name == "max_steps")
+
+
+def _by_seed(results: list[dict], name: str, split: str, folder: Path) -> dict[int, dict]:
+    docs = [r for r in results if r["name"] == name and r["split"] == split]
+    if not docs:
+        raise SystemExit(f"{folder}: no {split} eval JSON named {name!r} (the --name given to tinav.eval)")
+    return {int(d.get("train_seed", 0)): d for d in docs}
+
+
+def _rows(doc: dict) -> dict[int, dict]:
+    return {int(r["episode_id"]): r for r in doc["episodes"]}
+
+
+def instruction_invariance(rows: dict[int, dict], trajectory_of: dict[int, int]) -> float:
+    """Share of paths with ≥ 2 instructions whose episode rows (steps, TL, NE) are identical for all of them."""
+    paths: dict[int, list[tuple]] = {}
+    for eid, r in rows.items():
+        key = (int(r["steps"]), round(float(r["trajectory_length"]), 4), round(float(r["navigation_error"]), 4))
+        paths.setdefault(trajectory_of[eid], []).append(key)
+    multi = [v for v in paths.values() if len(v) >= 2]
+    if not multi:
+        return float("nan")
+    return float(np.mean([len(set(v)) == 1 for v in multi]))
+
+
+def sign_test(only_base: int, only_other: int) -> float:
+    """Exact two-sided sign test (McNemar) on the discordant pairs."""
+    from scipy.stats import binomtest
+
+    n = only_base + only_other
+    return 1.0 if n == 0 else float(binomtest(only_other, n, 0.5).pvalue)
+
+
+def _profile(doc: dict, rows: dict[int, dict], ids: list[int], trajectory_of: dict[int, int]) -> dict:
+    cap = _step_cap(doc.get("model"))
+    success = np.array([rows[e]["success"] for e in ids])
+    oracle = np.array([rows[e]["oracle_success"] for e in ids])
+    steps = np.array([rows[e]["steps"] for e in ids])
+    return {
+        "file": doc["_path"],
+        "train_seed": doc.get("train_seed"),
+        "SR": float(success.mean()),
+        "SPL": float(np.mean([rows[e]["spl"] for e in ids])),
+        "OSR": float(oracle.mean()),
+        "TL": float(np.mean([rows[e]["trajectory_length"] for e in ids])),
+        "step_cap": cap,
+        "hit_cap": float(np.mean(steps >= cap)),
+        "near_goal_but_failed": float(np.mean((oracle > 0) & (success == 0))),
+        "same_trajectory_for_all_instructions": instruction_invariance({e: rows[e] for e in ids}, trajectory_of),
+    }
+
+
+def compare(cfg: Compare) -> dict:
+    """The comparison document (see the module docstring)."""
+    from tinav.data import load_split
+    from tinav.results import load_results
+
+    split_file = cfg.data / cfg.split / f"{cfg.split}.json.gz"
+    if not split_file.is_file():
+        raise SystemExit(f"{split_file}: no such split file (--data {cfg.data} --split {cfg.split})")
+    trajectory_of = {e.episode_id: e.trajectory_id for e in load_split(split_file)[0]}
+    results = load_results(cfg.folder)
+    base, other = _by_seed(results, cfg.base, cfg.split, cfg.folder), _by_seed(results, cfg.other, cfg.split, cfg.folder)
+    brows, orows = {s: _rows(d) for s, d in base.items()}, {s: _rows(d) for s, d in other.items()}
+    ids = sorted(set.intersection(*(set(r) for r in [*brows.values(), *orows.values()])))
+    if not ids:
+        raise SystemExit(f"{cfg.folder}: {cfg.base!r} and {cfg.other!r} share no episodes on {cfg.split}")
+    unknown = [e for e in ids if e not in trajectory_of]
+    if unknown:
+        raise SystemExit(f"{split_file}: episode {unknown[0]} of the eval files is not in this split")
+
+    def per_episode(rows_by_seed, key):  # (E,) mean over seeds
+        return np.mean([[rows[e][key] for e in ids] for rows in rows_by_seed.values()], axis=0)
+
+    gaps = {k: per_episode(orows, m) - per_episode(brows, m) for k, m in (("SR", "success"), ("SPL", "spl"))}
+    rng = np.random.default_rng(0)
+    draws = rng.integers(0, len(ids), size=(cfg.bootstrap, len(ids)))
+    interval = {k: [float(100 * np.quantile(g[draws].mean(1), q)) for q in (0.025, 0.975)] for k, g in gaps.items()}
+    paired = {"both": 0, "only_base": 0, "only_other": 0, "neither": 0}
+    for s in sorted(set(base) & set(other)):
+        b = np.array([brows[s][e]["success"] > 0 for e in ids])
+        o = np.array([orows[s][e]["success"] > 0 for e in ids])
+        paired["both"] += int(np.sum(b & o))
+        paired["only_base"] += int(np.sum(b & ~o))
+        paired["only_other"] += int(np.sum(~b & o))
+        paired["neither"] += int(np.sum(~b & ~o))
+    paired["seed_pairs"] = len(set(base) & set(other))
+    paired["sign_test_p"] = sign_test(paired["only_base"], paired["only_other"])
+    return {
+        "kind": "compare",
+        "split": cfg.split,
+        "episodes": len(ids),
+        "base": cfg.base,
+        "other": cfg.other,
+        "delta_SR": float(100 * gaps["SR"].mean()),
+        "delta_SPL": float(100 * gaps["SPL"].mean()),
+        "delta_SR_95": interval["SR"],
+        "delta_SPL_95": interval["SPL"],
+        "paired": paired,
+        "seeds": {
+            cfg.base: [_profile(base[s], brows[s], ids, trajectory_of) for s in sorted(base)],
+            cfg.other: [_profile(other[s], orows[s], ids, trajectory_of) for s in sorted(other)],
+        },
+    }
+
+
+_WORD = re.compile(r"[a-z]+")
+
+
+def mentioned_categories(text: str, names) -> set[int]:
+    """Indices of the categories an instruction names, longest name first ("dining table" is not also "table")."""
+    words = _WORD.findall(text.lower())
+    order = sorted(range(len(names)), key=lambda u: -len(names[u].split()))
+    used = np.zeros(len(words), dtype=bool)
+    found = set()
+    for u in order:
+        name = names[u].split()
+        n = len(name)
+        for i in range(len(words) - n + 1):
+            if not used[i : i + n].any() and words[i : i + n] == name:
+                used[i : i + n] = True
+                found.add(u)
+    return found
+
+
+class _Recorder:
+    """Wraps a WaypointPolicyActor; keeps the ERG and object attention of every real decision."""
+
+    def __init__(self, actor):
+        self.actor, self.pending = actor, []
+        self.decisions: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def act(self, env, obs, info, fresh):
+        actions = self.actor.act(env, obs, info, fresh)
+        last = self.actor.last
+        ids = np.asarray(info["episode_id"])
+        text = last["attention"]["objects_text"].detach().cpu().numpy()
+        self.pending = [(int(ids[i]), last["erg"]["nodes"][i][:, 2].copy(), text[i], last["erg"]["beta"][i]) for i in range(len(ids))]
+        return actions
+
+    def idle(self, actions, rows):
+        skip = set(int(r) for r in rows)
+        self.decisions += [d for i, d in enumerate(self.pending) if i not in skip]
+        return self.actor.idle(actions, rows)
+
+
+def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
+    """Attention on the named categories among the detected ones, against uniform attention over the detected.
+
+    ``decisions`` holds ``(episode_id, confidence (U,), text-keyed attention (U,), h-keyed attention (U,))``.
+    The named shares count only decisions where at least one detected category is named by the instruction.
+    Also: the text-keyed attention's mass on the detected categories against their share of the ``U``
+    categories, and its entropy over ``log U`` (1: uniform).
+    """
+    mentioned = {e: mentioned_categories(t, names) for e, t in instruction_of.items()}
+    share = {"text": [], "h": []}
+    uniform, detected_mass, detected_share, entropy, top = [], [], [], [], {}
+    for eid, conf, a_text, a_h in decisions:
+        det = np.flatnonzero(conf > 0)
+        if len(det) == 0:
+            continue
+        top_u = names[int(np.argmax(a_text))]
+        top[top_u] = top.get(top_u, 0) + 1
+        detected_mass.append(float(a_text[det].sum()))
+        detected_share.append(len(det) / len(conf))
+        p = np.clip(a_text, 1e-12, None)
+        entropy.append(float(-(p * np.log(p)).sum() / np.log(len(p))))
+        named = [u for u in det if u in mentioned[eid]]
+        if not named:
+            continue
+        for key, a in (("text", a_text), ("h", a_h)):
+            share[key].append(float(a[named].sum() / max(a[det].sum(), 1e-12)))
+        uniform.append(len(named) / len(det))
+    return {
+        "decisions": len(decisions),
+        "decisions_with_a_named_detected_category": len(uniform),
+        "named_share_text_keyed": float(np.mean(share["text"])) if uniform else float("nan"),
+        "named_share_h_keyed": float(np.mean(share["h"])) if uniform else float("nan"),
+        "named_share_if_uniform": float(np.mean(uniform)) if uniform else float("nan"),
+        "mass_on_detected_text_keyed": float(np.mean(detected_mass)) if detected_mass else float("nan"),
+        "detected_share_of_categories": float(np.mean(detected_share)) if detected_share else float("nan"),
+        "entropy_text_keyed": float(np.mean(entropy)) if entropy else float("nan"),
+        "most_attended": sorted(top.items(), key=lambda kv: -kv[1])[:10],
+    }
+
+
+def attention(cfg: Attention) -> dict:
+    """Play the episodes with the checkpoint and measure its object attention."""
+    import gymnasium as gym
+    import torch
+
+    import tinav.envs  # noqa: F401
+    from tinav.agent.actors import WaypointPolicyActor, rollout
+    from tinav.agent.text import MiniLM
+    from tinav.data import load_split
+    from tinav.eval import load_checkpoint
+    from tinav.runtime import init_taichi
+    from tinav.scene.categories import CATEGORY_NAMES
+    from tinav.train import _text_features
+
+    if cfg.episodes < 1 or cfg.num_envs < 1:
+        raise SystemExit(f"--episodes and --num-envs must be >= 1, got {cfg.episodes} and {cfg.num_envs}")
+    torch.set_num_threads(init_taichi(cfg.threads))
+    agent, tcfg = load_checkpoint(cfg.checkpoint)
+    if tcfg.model != "graph-cma":
+        raise SystemExit(f"{cfg.checkpoint}: a {tcfg.model!r} checkpoint; attention needs a graph-cma one (it has the ERG)")
+    split_file = cfg.data / cfg.split / f"{cfg.split}.json.gz"
+    if not split_file.is_file():
+        raise SystemExit(f"{split_file}: no such split file (--data {cfg.data} --split {cfg.split})")
+    episodes = load_split(split_file)[0][: cfg.episodes]
+    actor = _Recorder(WaypointPolicyActor(agent, _text_features(MiniLM(), episodes, True), tcfg.max_candidates))
+    env = gym.make_vec(
+        "tinav/VLNCE-Waypoint-v0",
+        num_envs=min(cfg.num_envs, len(episodes)),
+        vectorization_mode="vector_entry_point",
+        data=cfg.data,
+        split=cfg.split,
+        width=tcfg.view_size,
+        height=tcfg.view_size,
+        semantic=True,
+    )
+    rows = rollout(env, [e.episode_id for e in episodes], actor, progress=True, desc="attention")
+    doc = attention_shares(actor.decisions, {e.episode_id: e.instruction_text for e in episodes}, list(CATEGORY_NAMES))
+    doc = {
+        "kind": "attention",
+        "name": cfg.name or cfg.checkpoint.parent.name,
+        "checkpoint": str(cfg.checkpoint),
+        "split": cfg.split,
+        "episodes": len(episodes),
+        "SR": float(np.mean([r["success"] for r in rows])),
+        **doc,
+    }
+    return doc
+
+
+def _pct(x) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{100 * x:.1f}"
+
+
+def render(folder: Path) -> str:
+    """The Markdown of every analysis file under ``folder``."""
+    docs = []
+    for path in sorted(folder.rglob("*.json")):
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise SystemExit(f"{path}: not a JSON file ({e})") from None
+        if isinstance(doc, dict) and doc.get("kind") in ("compare", "attention"):
+            docs.append((path, doc))
+    if not docs:
+        raise SystemExit(f"{folder}: no analysis JSON files (write them with python -m tinav.analysis compare/attention --out)")
+    lines = []
+    comps = [(p, d) for p, d in docs if d["kind"] == "compare"]
+    if comps:
+        lines += [
+            "| comparison | ΔSR | 95 % (episodes) | ΔSPL | only base succeeds | only other | sign test p | file |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for p, d in comps:
+            pr = d["paired"]
+            lines.append(
+                f"| {d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes, {pr['seed_pairs']} seed pairs) "
+                f"| {d['delta_SR']:+.1f} | [{d['delta_SR_95'][0]:+.1f}, {d['delta_SR_95'][1]:+.1f}] | {d['delta_SPL']:+.1f} "
+                f"| {pr['only_base']} | {pr['only_other']} | {pr['sign_test_p']:.2g} | `{p}` |"
+            )
+        lines += [
+            "",
+            "| agent (seed) | SR | OSR | near goal, failed | TL | hit the step cap | same trajectory for all instructions |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        seen = set()
+        for _, d in comps:
+            for name, profiles in d["seeds"].items():
+                for s in profiles:
+                    key = (name, s["file"])
+                    if key in seen:
+                        continue
+                    seen.add(key)
+                    cells = [_pct(s["SR"]), _pct(s["OSR"]), _pct(s["near_goal_but_failed"]), f"{s['TL']:.2f}"]
+                    cells += [f"{_pct(s['hit_cap'])} (cap {s['step_cap']})", _pct(s["same_trajectory_for_all_instructions"])]
+                    lines.append(f"| {name} ({s['train_seed']}) | " + " | ".join(cells) + " |")
+        lines.append("")
+    atts = [(p, d) for p, d in docs if d["kind"] == "attention"]
+    if atts:
+        lines += [
+            "| agent | decisions (with a named object in view) | Ô on named objects | Ō on named objects | if uniform "
+            "| Ô on detected | detected share of U | Ô entropy / log U | most attended | file |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for p, d in atts:
+            top = ", ".join(f"{c} ({n})" for c, n in d["most_attended"][:5])
+            cells = [f"{d['decisions']} ({d['decisions_with_a_named_detected_category']})"]
+            cells += [_pct(d[k]) for k in ("named_share_text_keyed", "named_share_h_keyed", "named_share_if_uniform")]
+            cells += [_pct(d["mass_on_detected_text_keyed"]), _pct(d["detected_share_of_categories"]), f"{d['entropy_text_keyed']:.3f}"]
+            lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | {top} | `{p}` |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _emit(doc: dict, out: Path | None) -> dict:
+    from tinav.eval import _clean
+    from tinav.readme import atomic_write
+
+    text = json.dumps(_clean(doc), indent=1, allow_nan=False) + "\n"
+    if out is not None:
+        atomic_write(out, text)
+    print(text, end="")
+    return doc
+
+
+def main(cmd: Compare | Attention | Readme):
+    """Run one subcommand."""
+    if isinstance(cmd, Compare):
+        return _emit(compare(cmd), cmd.out)
+    if isinstance(cmd, Attention):
+        return _emit(attention(cmd), cmd.out)
+    from tinav.readme import replace_section
+
+    text = render(cmd.folder)
+    replace_section(cmd.readme, "analysis", f"`python -m tinav.analysis readme {cmd.folder} --readme {cmd.readme}`:\n\n{text}")
+    print(text)
+    return text
+
+
+if __name__ == "__main__":
+    main(
+        tyro.extras.subcommand_cli_from_dict(
+            {"compare": Compare, "attention": Attention, "readme": Readme},
+            description="Why two agents differ: paired episode comparison, and what Graph-CMA's object attention falls on.",
+        )
+    )
