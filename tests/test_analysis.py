@@ -120,7 +120,7 @@ def test_compare_pairs_episodes_by_seed_and_counts_the_step_cap(tmp_path):
     p = out["paired"]
     # seed 0: both {0}, only a {1}, only b {2,3,4}, neither {5}; seed 1: only a {0}, only b {2,3,4,5}, neither {1}
     assert (p["both"], p["only_base"], p["only_other"], p["neither"]) == (1, 2, 7, 2)
-    assert p["sign_test_p"] == pytest.approx(sign_test(2, 7))
+    assert p["sign_test_p"] == pytest.approx(sign_test(2, 7)) and p["seeds"] == [2, 2]
     lo, hi = out["delta_SR_95"]
     assert lo <= out["delta_SR"] <= hi
     a0 = out["seeds"]["a"][0]
@@ -148,7 +148,7 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
         "delta_SPL": 30.0,
         "delta_SR_95": [10.0, 70.0],
         "delta_SPL_95": [5.0, 50.0],
-        "paired": {"both": 1, "only_base": 2, "only_other": 7, "neither": 2, "seed_pairs": 2, "sign_test_p": 0.18},
+        "paired": {"both": 1, "only_base": 2, "only_other": 7, "neither": 2, "seed_pairs": 2, "seeds": [2, 3], "sign_test_p": 0.18},
         "seeds": {
             "a": [
                 {
@@ -184,7 +184,7 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps(comp))
     (tmp_path / "t.json").write_text(json.dumps(att))
     md = render(tmp_path)
-    assert "| b − a (val_unseen, 6 episodes, 2 seed pairs) | +41.7 | [+10.0, +70.0] | +30.0 | 2 | 7 | 0.18 |" in md
+    assert "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] | +30.0 | 2 | 7 | 0.18 |" in md
     assert "| a (0) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
     assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | sofa (3) |" in md
     assert not math.isnan(att["entropy_text_keyed"])

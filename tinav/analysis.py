@@ -3,10 +3,11 @@
 ``compare`` reads the eval JSON of two agents (several training seeds each, grouped by ``--name`` as in
 ``tinav.results``) and measures, on the same episodes:
 
-- the gap in SR and SPL on the mean over seeds, each seed's numbers, and a 95 % bootstrap interval over the
-  episodes (of the seed-averaged gap; it says how much the episode sample alone moves the gap, not the seeds);
-- the paired outcomes: episodes only one of the two agents succeeds on (seed-matched), with the exact two-sided
-  sign test (McNemar) on them;
+- the gap in SR and SPL between the means over each agent's seeds, each seed's numbers, and a 95 % bootstrap
+  interval over the episodes (of the seed-averaged gap; it says how much the episode sample alone moves the gap,
+  not the seeds);
+- the paired outcomes: episodes only one of the two agents succeeds on, over the training seeds both have
+  (seed 0 against seed 0, ...), with the exact two-sided sign test (McNemar) on them;
 - where the failures come from: the decision or step cap (``steps`` at the env's limit), the oracle success
   that did not end in success (reached the goal's 3 m, then left or did not stop);
 - how much the trajectory depends on the instruction: the share of paths (with ≥ 2 instructions) whose rows are
@@ -181,6 +182,7 @@ def compare(cfg: Compare) -> dict:
         paired["only_other"] += int(np.sum(~b & o))
         paired["neither"] += int(np.sum(~b & ~o))
     paired["seed_pairs"] = len(set(base) & set(other))
+    paired["seeds"] = [len(base), len(other)]
     paired["sign_test_p"] = sign_test(paired["only_base"], paired["only_other"])
     return {
         "kind": "compare",
@@ -355,7 +357,8 @@ def render(folder: Path) -> str:
         for p, d in comps:
             pr = d["paired"]
             lines.append(
-                f"| {d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes, {pr['seed_pairs']} seed pairs) "
+                f"| {d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes; seeds {pr['seeds'][1]} vs {pr['seeds'][0]}, "
+                f"{pr['seed_pairs']} paired) "
                 f"| {d['delta_SR']:+.1f} | [{d['delta_SR_95'][0]:+.1f}, {d['delta_SR_95'][1]:+.1f}] | {d['delta_SPL']:+.1f} "
                 f"| {pr['only_base']} | {pr['only_other']} | {pr['sign_test_p']:.2g} | `{p}` |"
             )
