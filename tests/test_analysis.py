@@ -188,3 +188,7 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     assert "| a (0) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
     assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | sofa (3) |" in md
     assert not math.isnan(att["entropy_text_keyed"])
+    del comp["paired"]["seeds"]
+    (tmp_path / "c.json").write_text(json.dumps(comp))
+    with pytest.raises(SystemExit, match=r"c.json: field 'paired.seeds' missing"):
+        render(tmp_path)

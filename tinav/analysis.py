@@ -284,42 +284,21 @@ def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
 
 def attention(cfg: Attention) -> dict:
     """Play the episodes with the checkpoint and measure its object attention."""
-    import gymnasium as gym
-    import torch
-
-    import tinav.envs  # noqa: F401
     from tinav.agent.actors import WaypointPolicyActor, rollout
+    from tinav.agent.explain import graph_cma_session
     from tinav.agent.text import MiniLM
-    from tinav.data import load_split
-    from tinav.eval import load_checkpoint
-    from tinav.runtime import init_taichi
     from tinav.scene.categories import CATEGORY_NAMES
     from tinav.train import _text_features
 
     if cfg.episodes < 1 or cfg.num_envs < 1:
         raise SystemExit(f"--episodes and --num-envs must be >= 1, got {cfg.episodes} and {cfg.num_envs}")
-    torch.set_num_threads(init_taichi(cfg.threads))
-    agent, tcfg = load_checkpoint(cfg.checkpoint)
-    if tcfg.model != "graph-cma":
-        raise SystemExit(f"{cfg.checkpoint}: a {tcfg.model!r} checkpoint; attention needs a graph-cma one (it has the ERG)")
-    split_file = cfg.data / cfg.split / f"{cfg.split}.json.gz"
-    if not split_file.is_file():
-        raise SystemExit(f"{split_file}: no such split file (--data {cfg.data} --split {cfg.split})")
-    episodes = load_split(split_file)[0][: cfg.episodes]
+    agent, tcfg, episodes, make_env = graph_cma_session(cfg.checkpoint, cfg.data, cfg.split, cfg.threads, "attention")
+    episodes = episodes[: cfg.episodes]
     actor = _Recorder(WaypointPolicyActor(agent, _text_features(MiniLM(), episodes, True), tcfg.max_candidates))
-    env = gym.make_vec(
-        "tinav/VLNCE-Waypoint-v0",
-        num_envs=min(cfg.num_envs, len(episodes)),
-        vectorization_mode="vector_entry_point",
-        data=cfg.data,
-        split=cfg.split,
-        width=tcfg.view_size,
-        height=tcfg.view_size,
-        semantic=True,
-    )
+    env = make_env(min(cfg.num_envs, len(episodes)))
     rows = rollout(env, [e.episode_id for e in episodes], actor, progress=True, desc="attention")
     doc = attention_shares(actor.decisions, {e.episode_id: e.instruction_text for e in episodes}, list(CATEGORY_NAMES))
-    doc = {
+    return {
         "kind": "attention",
         "name": cfg.name or cfg.checkpoint.parent.name,
         "checkpoint": str(cfg.checkpoint),
@@ -328,7 +307,13 @@ def attention(cfg: Attention) -> dict:
         "SR": float(np.mean([r["success"] for r in rows])),
         **doc,
     }
-    return doc
+
+
+COMPARE_KEYS = ("split", "episodes", "base", "other", "delta_SR", "delta_SPL", "delta_SR_95", "paired", "seeds")
+PAIRED_KEYS = ("only_base", "only_other", "seed_pairs", "seeds", "sign_test_p")
+ATTENTION_KEYS = ("name", "split", "episodes", "decisions", "decisions_with_a_named_detected_category", "named_share_text_keyed")
+ATTENTION_KEYS += ("named_share_h_keyed", "named_share_if_uniform", "mass_on_detected_text_keyed", "detected_share_of_categories")
+ATTENTION_KEYS += ("entropy_text_keyed", "most_attended")
 
 
 def _pct(x) -> str:
@@ -337,14 +322,16 @@ def _pct(x) -> str:
 
 def render(folder: Path) -> str:
     """The Markdown of every analysis file under ``folder``."""
-    docs = []
-    for path in sorted(folder.rglob("*.json")):
-        try:
-            doc = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise SystemExit(f"{path}: not a JSON file ({e})") from None
-        if isinstance(doc, dict) and doc.get("kind") in ("compare", "attention"):
-            docs.append((path, doc))
+    from tinav.results import json_documents
+
+    docs = json_documents(folder, lambda doc: doc.get("kind") in ("compare", "attention"))
+    for path, doc in docs:
+        need = COMPARE_KEYS if doc["kind"] == "compare" else ATTENTION_KEYS
+        missing = [k for k in need if k not in doc] + [f"paired.{k}" for k in PAIRED_KEYS if k not in doc.get("paired", PAIRED_KEYS)]
+        if missing:
+            raise SystemExit(
+                f"{path}: field {missing[0]!r} missing from this {doc['kind']} file (rewrite it with python -m tinav.analysis)"
+            )
     if not docs:
         raise SystemExit(f"{folder}: no analysis JSON files (write them with python -m tinav.analysis compare/attention --out)")
     lines = []

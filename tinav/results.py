@@ -27,18 +27,27 @@ class Args:
     """Also write the table into this README's results section."""
 
 
-def load_results(folder: Path) -> list[dict]:
-    """Every eval result under ``folder`` (files with ``metrics`` and ``split``)."""
+def json_documents(folder: Path, keep) -> list[tuple[Path, dict]]:
+    """``(path, document)`` of every JSON object under ``folder`` for which ``keep(document)`` holds, by path.
+
+    Raises:
+        SystemExit: naming a file that is not JSON.
+    """
     out = []
     for path in sorted(folder.rglob("*.json")):
         try:
             doc = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise SystemExit(f"{path}: not a JSON file ({e})") from None
-        if isinstance(doc, dict) and "metrics" in doc and "split" in doc:
-            doc["_path"] = str(path)
-            out.append(doc)
+        if isinstance(doc, dict) and keep(doc):
+            out.append((path, doc))
     return out
+
+
+def load_results(folder: Path) -> list[dict]:
+    """Every eval result under ``folder`` (files with ``metrics`` and ``split``)."""
+    docs = json_documents(folder, lambda doc: "metrics" in doc and "split" in doc)
+    return [{**doc, "_path": str(path)} for path, doc in docs]
 
 
 def _groups(results: list[dict], split: str) -> dict[str, list[dict]]:

@@ -88,45 +88,61 @@ def _figure(path: Path, views: np.ndarray, chosen: int | None, labels: list[str]
     tmp.replace(path)
 
 
-def explain(cfg: ExplainConfig) -> dict:
-    """Play the episode and write the dumps; return the JSON document."""
+def graph_cma_session(checkpoint: Path, data: Path, split: str, threads: int | None, what: str):
+    """Taichi and torch threads, a ``graph-cma`` checkpoint, the split's episodes and a semantic waypoint env.
+
+    Returns ``(agent, train config, episodes, make_env)``; ``make_env(n)`` builds an ``n``-env vector env.
+
+    Raises:
+        SystemExit: one line naming the checkpoint (not a ``graph-cma`` one) or the missing split file.
+    """
     import gymnasium as gym
     import torch
 
     import tinav.envs  # noqa: F401
+    from tinav.data import load_split
+    from tinav.eval import load_checkpoint
+    from tinav.runtime import init_taichi
+
+    torch.set_num_threads(init_taichi(threads))
+    agent, tcfg = load_checkpoint(checkpoint)
+    if tcfg.model != "graph-cma":
+        raise SystemExit(f"{checkpoint}: a {tcfg.model!r} checkpoint; {what} needs a graph-cma one (it has the ERG)")
+    split_file = data / split / f"{split}.json.gz"
+    if not split_file.is_file():
+        raise SystemExit(f"{split_file}: no such split file (--data {data} --split {split})")
+
+    def make_env(n: int):
+        return gym.make_vec(
+            "tinav/VLNCE-Waypoint-v0",
+            num_envs=n,
+            vectorization_mode="vector_entry_point",
+            data=data,
+            split=split,
+            width=tcfg.view_size,
+            height=tcfg.view_size,
+            semantic=True,
+        )
+
+    return agent, tcfg, load_split(split_file)[0], make_env
+
+
+def explain(cfg: ExplainConfig) -> dict:
+    """Play the episode and write the dumps; return the JSON document."""
     from tinav.agent.actors import WaypointPolicyActor
     from tinav.agent.text import MiniLM
-    from tinav.data import load_split
     from tinav.demo import token_words, word_weights
-    from tinav.eval import load_checkpoint
     from tinav.readme import atomic_write
-    from tinav.runtime import init_taichi
     from tinav.scene.categories import CATEGORY_NAMES
     from tinav.train import _text_features
 
-    torch.set_num_threads(init_taichi(cfg.threads))
-    agent, tcfg = load_checkpoint(cfg.checkpoint)
-    if tcfg.model != "graph-cma":
-        raise SystemExit(f"{cfg.checkpoint}: a {tcfg.model!r} checkpoint; explain needs a graph-cma one (it has the ERG)")
-    split_file = cfg.data / cfg.split / f"{cfg.split}.json.gz"
-    if not split_file.is_file():
-        raise SystemExit(f"{split_file}: no such split file")
-    episodes = load_split(split_file)[0]
+    agent, tcfg, episodes, make_env = graph_cma_session(cfg.checkpoint, cfg.data, cfg.split, cfg.threads, "explain")
     ep = episodes[0] if cfg.episode is None else next((e for e in episodes if e.episode_id == cfg.episode), None)
     if ep is None:
-        raise SystemExit(f"{split_file}: no episode with id {cfg.episode}")
+        raise SystemExit(f"{cfg.data / cfg.split / f'{cfg.split}.json.gz'}: no episode with id {cfg.episode}")
     minilm = MiniLM()
     actor = WaypointPolicyActor(agent, _text_features(minilm, [ep], False), tcfg.max_candidates)
-    env = gym.make_vec(
-        "tinav/VLNCE-Waypoint-v0",
-        num_envs=1,
-        vectorization_mode="vector_entry_point",
-        data=cfg.data,
-        split=cfg.split,
-        width=tcfg.view_size,
-        height=tcfg.view_size,
-        semantic=True,
-    )
+    env = make_env(1)
     cfg.out.mkdir(parents=True, exist_ok=True)
     words = ep.instruction_text.split()
     tokenizer = getattr(minilm, "tokenizer", None)
