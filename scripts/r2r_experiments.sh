@@ -73,6 +73,10 @@ step_analysis() {
   A=results/analysis
   $PY -m tinav.analysis compare results/r2r/val_unseen --base bg-cma --other graph-cma --data "$DATA" --out $A/graph-cma_vs_bg-cma.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base bg-cma --other "graph-cma, inert ERG (before the init fix)" --data "$DATA" --out $A/inert_vs_bg-cma.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base cma --other cma+erg --data "$DATA" --out $A/cma+erg_vs_cma.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base bg-cma --other "bg-cma, no instruction" --data "$DATA" --out $A/noinstr_vs_bg-cma.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, no L_G" --data "$DATA" --out $A/no_lg_vs_graph-cma.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, oracle detector" --data "$DATA" --out $A/oracle_vs_graph-cma.json
   for s in 0 1; do
     ck=runs/graphcma_default/best.pt; [ $s = 1 ] && ck=runs/graphcma_default_s1/best.pt
     $PY -m tinav.analysis attention --checkpoint $ck --name "graph-cma (seed $s)" --data "$DATA" --episodes 100 --out $A/attention_graph-cma_s$s.json $T
