@@ -50,6 +50,11 @@ step_train_graph() {
   $PY -m tinav.train --model graph-cma --detector oracle --data "$DATA" --out runs/graphcma_oracle --preset default --predictor $P $T
   $PY -m tinav.train --model graph-cma --no-label-embedding --data "$DATA" --out runs/graphcma_onehot --preset default --predictor $P $T
   $PY -m tinav.train --model graph-cma --ablate-instruction --data "$DATA" --out runs/graphcma_noinstr --preset default --predictor $P $T
+  # second seeds of the ablations
+  $PY -m tinav.train --model graph-cma --lambda-g 0 --seed 1 --data "$DATA" --out runs/graphcma_no_lg_s1 --preset default --predictor $P $T
+  $PY -m tinav.train --model graph-cma --detector oracle --seed 1 --data "$DATA" --out runs/graphcma_oracle_s1 --preset default --predictor $P $T
+  $PY -m tinav.train --model graph-cma --no-label-embedding --seed 1 --data "$DATA" --out runs/graphcma_onehot_s1 --preset default --predictor $P $T
+  $PY -m tinav.train --model graph-cma --ablate-instruction --seed 1 --data "$DATA" --out runs/graphcma_noinstr_s1 --preset default --predictor $P $T
 }
 
 step_eval_graph() {
@@ -67,6 +72,10 @@ step_eval_graph() {
   ev "graph-cma, oracle detector" val_unseen "graph-cma, oracle detector" --checkpoint runs/graphcma_oracle/best.pt
   ev "graph-cma, one-hot O" val_unseen "graph-cma, one-hot O" --checkpoint runs/graphcma_onehot/best.pt
   ev "graph-cma, no instruction" val_unseen "graph-cma, no instruction" --checkpoint runs/graphcma_noinstr/best.pt
+  ev "graph-cma, no L_G" val_unseen "graph-cma, no L_G_s1" --checkpoint runs/graphcma_no_lg_s1/best.pt
+  ev "graph-cma, oracle detector" val_unseen "graph-cma, oracle detector_s1" --checkpoint runs/graphcma_oracle_s1/best.pt
+  ev "graph-cma, one-hot O" val_unseen "graph-cma, one-hot O_s1" --checkpoint runs/graphcma_onehot_s1/best.pt
+  ev "graph-cma, no instruction" val_unseen "graph-cma, no instruction_s1" --checkpoint runs/graphcma_noinstr_s1/best.pt
 }
 
 step_analysis() {
@@ -77,11 +86,18 @@ step_analysis() {
   $PY -m tinav.analysis compare results/r2r/val_unseen --base bg-cma --other "bg-cma, no instruction" --data "$DATA" --out $A/noinstr_vs_bg-cma.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, no L_G" --data "$DATA" --out $A/no_lg_vs_graph-cma.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, oracle detector" --data "$DATA" --out $A/oracle_vs_graph-cma.json
-  for s in 0 1; do
-    ck=runs/graphcma_default/best.pt; [ $s = 1 ] && ck=runs/graphcma_default_s1/best.pt
-    $PY -m tinav.analysis attention --checkpoint $ck --name "graph-cma (seed $s)" --data "$DATA" --episodes 100 --out $A/attention_graph-cma_s$s.json $T
-  done
-  $PY -m tinav.analysis attention --checkpoint runs/graphcma_inert_s0/best.pt --name "graph-cma, inert ERG" --data "$DATA" --episodes 100 --out $A/attention_inert.json $T
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, one-hot O" --data "$DATA" --out $A/onehot_vs_graph-cma.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, no instruction" --data "$DATA" --out $A/graph-noinstr_vs_graph-cma.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base law --other law+erg --data "$DATA" --out $A/law+erg_vs_law.json
+  at() { $PY -m tinav.analysis attention --checkpoint "$1" --name "$2" --data "$DATA" --episodes 100 --out "$A/$3.json" $T; }
+  at runs/bgcma_default/best.pt "bg-cma (seed 0)" attention_bg-cma_s0
+  at runs/bgcma_default_s1/best.pt "bg-cma (seed 1)" attention_bg-cma_s1
+  at runs/graphcma_default/best.pt "graph-cma (seed 0)" attention_graph-cma_s0
+  at runs/graphcma_default_s1/best.pt "graph-cma (seed 1)" attention_graph-cma_s1
+  at runs/graphcma_inert_s0/best.pt "graph-cma, inert ERG" attention_inert
+  at runs/graphcma_onehot/best.pt "graph-cma, one-hot O" attention_onehot
+  at runs/graphcma_no_lg/best.pt "graph-cma, no L_G" attention_no_lg
+  at runs/graphcma_oracle/best.pt "graph-cma, oracle detector" attention_oracle
   $PY -m tinav.analysis readme $A --readme README.md
 }
 

@@ -12,6 +12,7 @@ from tinav.analysis import (
     mentioned_categories,
     render,
     sign_test,
+    word_selectivity,
 )
 from tinav.scene.categories import CATEGORY_NAMES
 
@@ -56,6 +57,18 @@ def test_attention_shares_against_uniform_and_all_on_the_named_object():
     assert doc["detected_share_of_categories"] == pytest.approx(3 / len(NAMES))
     assert doc["entropy_text_keyed"] == pytest.approx(0.5)  # one uniform (1), one one-hot (0)
     assert dict(doc["most_attended"]) == {NAMES[0]: 1, "sofa": 1}  # the uniform one's argmax is the first category
+
+
+def test_word_selectivity_is_one_for_uniform_rows_and_ignores_the_padding():
+    uniform = np.array([0.25, 0.25, 0.25, 0.25, 0.0, 0.0])  # 4 words, 2 padding
+    peaked = np.array([0.7, 0.1, 0.1, 0.1, 0.0, 0.0])
+    single = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # one word: skipped
+    doc = word_selectivity([uniform, peaked, single])
+    h = -(0.7 * np.log(0.7) + 3 * 0.1 * np.log(0.1)) / np.log(4)
+    assert doc["word_decisions"] == 2
+    assert doc["word_entropy"] == pytest.approx((1.0 + h) / 2)
+    assert doc["word_peak"] == pytest.approx((1.0 + 0.7 * 4) / 2)
+    assert math.isnan(word_selectivity([single])["word_entropy"])
 
 
 def _eval_doc(name, seed, success, spl, steps, model="bg-cma"):
@@ -180,13 +193,21 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
         "detected_share_of_categories": 0.1,
         "entropy_text_keyed": 0.9,
         "most_attended": [["sofa", 3]],
+        "SR": 0.25,
+        "word_decisions": 9,
+        "word_entropy": 0.95,
+        "word_peak": 1.5,
     }
+    words_only = {**att, "name": "w", "decisions": 0, "decisions_with_a_named_detected_category": 0, "most_attended": []}
+    (tmp_path / "w.json").write_text(json.dumps(words_only))
     (tmp_path / "c.json").write_text(json.dumps(comp))
     (tmp_path / "t.json").write_text(json.dumps(att))
     md = render(tmp_path)
     assert "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] | +30.0 | 2 | 7 | 0.18 |" in md
     assert "| a (0) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
     assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | sofa (3) |" in md
+    assert "| g (val_unseen, 3 episodes) | 25.0 | 9 | 0.950 | 1.50 |" in md  # SR on these episodes, then the words
+    assert md.count("| w (val_unseen, 3 episodes) |") == 1  # a bg-cma file: in the word table only
     assert not math.isnan(att["entropy_text_keyed"])
     del comp["paired"]["seeds"]
     (tmp_path / "c.json").write_text(json.dumps(comp))

@@ -13,10 +13,15 @@
 - how much the trajectory depends on the instruction: the share of paths (with ≥ 2 instructions) whose rows are
   identical over all their instructions (same steps, TL and NE), so the agent ignored the words.
 
-``attention`` plays a ``graph-cma`` checkpoint over episodes and measures what its object attention
-(``Ô = Attn(Ĉ, O)``, the text-keyed one, and ``Ō = Attn(h, O)``) falls on: the share of the attention over the
-detected categories that goes to the categories the instruction names, against the share those categories
-would get if attention were uniform over the detected ones.
+``attention`` plays a ``bg-cma`` or ``graph-cma`` checkpoint over episodes and measures how selective its
+attention is:
+
+- over the words, ``Ĉ = Attn(h, C)``: its entropy over ``log L`` (``L`` the instruction's tokens; 1 is
+  uniform) and its peak, the largest weight times ``L`` (1 is uniform; 5 means the most attended token gets
+  five times a uniform share);
+- for ``graph-cma``, over the objects (``Ô = Attn(Ĉ, O)``, the text-keyed one, and ``Ō = Attn(h, O)``): the
+  share of the attention over the detected categories that goes to the categories the instruction names,
+  against the share those categories would get if attention were uniform over the detected ones.
 
 ``readme`` renders the committed analysis JSON into the README's ``analysis`` section.
 """
@@ -57,10 +62,10 @@ class Compare:
 
 @dataclass
 class Attention:
-    """What a Graph-CMA agent's object attention falls on, over many episodes."""
+    """How selective a waypoint agent's attention over the words (and Graph-CMA's over the objects) is."""
 
     checkpoint: Path
-    """A trained ``graph-cma`` checkpoint."""
+    """A trained ``bg-cma`` or ``graph-cma`` checkpoint."""
     data: Path
     """Dataset folder."""
     split: str = "val_unseen"
@@ -222,24 +227,54 @@ def mentioned_categories(text: str, names) -> set[int]:
 
 
 class _Recorder:
-    """Wraps a WaypointPolicyActor; keeps the ERG and object attention of every real decision."""
+    """Wraps a WaypointPolicyActor; keeps the word attention, and the ERG and object attention, of every real decision."""
 
     def __init__(self, actor):
         self.actor, self.pending = actor, []
         self.decisions: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.words: list[np.ndarray] = []
 
     def act(self, env, obs, info, fresh):
         actions = self.actor.act(env, obs, info, fresh)
         last = self.actor.last
         ids = np.asarray(info["episode_id"])
-        text = last["attention"]["objects_text"].detach().cpu().numpy()
-        self.pending = [(int(ids[i]), last["erg"]["nodes"][i][:, 2].copy(), text[i], last["erg"]["beta"][i]) for i in range(len(ids))]
+        words = last["attention"]["text"].detach().cpu().numpy()
+        self.pending = [(None, words[i]) for i in range(len(ids))]
+        if "erg" in last:
+            text = last["attention"]["objects_text"].detach().cpu().numpy()
+            erg = last["erg"]
+            self.pending = [((int(ids[i]), erg["nodes"][i][:, 2].copy(), text[i], erg["beta"][i]), words[i]) for i in range(len(ids))]
         return actions
 
     def idle(self, actions, rows):
         skip = set(int(r) for r in rows)
-        self.decisions += [d for i, d in enumerate(self.pending) if i not in skip]
+        for i, (objects, words) in enumerate(self.pending):
+            if i not in skip:
+                self.words.append(words)
+                if objects is not None:
+                    self.decisions.append(objects)
         return self.actor.idle(actions, rows)
+
+
+def word_selectivity(weights) -> dict:
+    """Entropy over ``log L`` and peak (largest weight × ``L``) of attention rows over the words, averaged.
+
+    Each row is one decision's weights over the padded instruction; the padding (weight 0) is not a word.
+    Rows over a single word say nothing about selectivity and are skipped.
+    """
+    entropy, peak = [], []
+    for row in weights:
+        p = np.asarray(row, np.float64)
+        p = p[p > 0]
+        if len(p) < 2:
+            continue
+        entropy.append(float(-(p * np.log(p)).sum() / np.log(len(p))))
+        peak.append(float(p.max() * len(p)))
+    return {
+        "word_decisions": len(entropy),
+        "word_entropy": float(np.mean(entropy)) if entropy else float("nan"),
+        "word_peak": float(np.mean(peak)) if peak else float("nan"),
+    }
 
 
 def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
@@ -283,16 +318,16 @@ def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
 
 
 def attention(cfg: Attention) -> dict:
-    """Play the episodes with the checkpoint and measure its object attention."""
+    """Play the episodes with the checkpoint and measure its word (and object) attention."""
     from tinav.agent.actors import WaypointPolicyActor, rollout
-    from tinav.agent.explain import graph_cma_session
+    from tinav.agent.explain import waypoint_session
     from tinav.agent.text import MiniLM
     from tinav.scene.categories import CATEGORY_NAMES
     from tinav.train import _text_features
 
     if cfg.episodes < 1 or cfg.num_envs < 1:
         raise SystemExit(f"--episodes and --num-envs must be >= 1, got {cfg.episodes} and {cfg.num_envs}")
-    agent, tcfg, episodes, make_env = graph_cma_session(cfg.checkpoint, cfg.data, cfg.split, cfg.threads, "attention")
+    agent, tcfg, episodes, make_env = waypoint_session(cfg.checkpoint, cfg.data, cfg.split, cfg.threads, "attention", WAYPOINT_MODELS)
     episodes = episodes[: cfg.episodes]
     actor = _Recorder(WaypointPolicyActor(agent, _text_features(MiniLM(), episodes, True), tcfg.max_candidates))
     env = make_env(min(cfg.num_envs, len(episodes)))
@@ -301,10 +336,12 @@ def attention(cfg: Attention) -> dict:
     return {
         "kind": "attention",
         "name": cfg.name or cfg.checkpoint.parent.name,
+        "model": tcfg.model,
         "checkpoint": str(cfg.checkpoint),
         "split": cfg.split,
         "episodes": len(episodes),
         "SR": float(np.mean([r["success"] for r in rows])),
+        **word_selectivity(actor.words),
         **doc,
     }
 
@@ -313,11 +350,15 @@ COMPARE_KEYS = ("split", "episodes", "base", "other", "delta_SR", "delta_SPL", "
 PAIRED_KEYS = ("only_base", "only_other", "seed_pairs", "seeds", "sign_test_p")
 ATTENTION_KEYS = ("name", "split", "episodes", "decisions", "decisions_with_a_named_detected_category", "named_share_text_keyed")
 ATTENTION_KEYS += ("named_share_h_keyed", "named_share_if_uniform", "mass_on_detected_text_keyed", "detected_share_of_categories")
-ATTENTION_KEYS += ("entropy_text_keyed", "most_attended")
+ATTENTION_KEYS += ("entropy_text_keyed", "most_attended", "word_decisions", "word_entropy", "word_peak")
 
 
 def _pct(x) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{100 * x:.1f}"
+
+
+def _fixed(x, digits: int) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 
 def render(folder: Path) -> str:
@@ -369,15 +410,25 @@ def render(folder: Path) -> str:
     atts = [(p, d) for p, d in docs if d["kind"] == "attention"]
     if atts:
         lines += [
+            "| agent | SR (these episodes) | decisions | words: entropy / log L | words: peak (× uniform) | file |",
+            "|---|---|---|---|---|---|",
+        ]
+        for p, d in atts:
+            cells = [_pct(d.get("SR")), str(d["word_decisions"]), _fixed(d["word_entropy"], 3), _fixed(d["word_peak"], 2)]
+            lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | `{p}` |")
+        lines += [
+            "",
             "| agent | decisions (with a named object in view) | Ô on named objects | Ō on named objects | if uniform "
             "| Ô on detected | detected share of U | Ô entropy / log U | most attended | file |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for p, d in atts:
+            if not d["decisions"]:
+                continue
             top = ", ".join(f"{c} ({n})" for c, n in d["most_attended"][:5])
             cells = [f"{d['decisions']} ({d['decisions_with_a_named_detected_category']})"]
             cells += [_pct(d[k]) for k in ("named_share_text_keyed", "named_share_h_keyed", "named_share_if_uniform")]
-            cells += [_pct(d["mass_on_detected_text_keyed"]), _pct(d["detected_share_of_categories"]), f"{d['entropy_text_keyed']:.3f}"]
+            cells += [_pct(d["mass_on_detected_text_keyed"]), _pct(d["detected_share_of_categories"]), _fixed(d["entropy_text_keyed"], 3)]
             lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | {top} | `{p}` |")
         lines.append("")
     return "\n".join(lines)
@@ -412,6 +463,6 @@ if __name__ == "__main__":
     main(
         tyro.extras.subcommand_cli_from_dict(
             {"compare": Compare, "attention": Attention, "readme": Readme},
-            description="Why two agents differ: paired episode comparison, and what Graph-CMA's object attention falls on.",
+            description="Why two agents differ: paired episode comparison, and how selective their word and object attention is.",
         )
     )

@@ -88,13 +88,14 @@ def _figure(path: Path, views: np.ndarray, chosen: int | None, labels: list[str]
     tmp.replace(path)
 
 
-def graph_cma_session(checkpoint: Path, data: Path, split: str, threads: int | None, what: str):
-    """Taichi and torch threads, a ``graph-cma`` checkpoint, the split's episodes and a semantic waypoint env.
+def waypoint_session(checkpoint: Path, data: Path, split: str, threads: int | None, what: str, models=("graph-cma",)):
+    """Taichi and torch threads, a waypoint checkpoint (one of ``models``), the split's episodes and its waypoint env.
 
-    Returns ``(agent, train config, episodes, make_env)``; ``make_env(n)`` builds an ``n``-env vector env.
+    Returns ``(agent, train config, episodes, make_env)``; ``make_env(n)`` builds an ``n``-env vector env (with
+    the semantic sensor for ``graph-cma``'s detector).
 
     Raises:
-        SystemExit: one line naming the checkpoint (not a ``graph-cma`` one) or the missing split file.
+        SystemExit: one line naming the checkpoint (not one of ``models``) or the missing split file.
     """
     import gymnasium as gym
     import torch
@@ -106,8 +107,8 @@ def graph_cma_session(checkpoint: Path, data: Path, split: str, threads: int | N
 
     torch.set_num_threads(init_taichi(threads))
     agent, tcfg = load_checkpoint(checkpoint)
-    if tcfg.model != "graph-cma":
-        raise SystemExit(f"{checkpoint}: a {tcfg.model!r} checkpoint; {what} needs a graph-cma one (it has the ERG)")
+    if tcfg.model not in models:
+        raise SystemExit(f"{checkpoint}: a {tcfg.model!r} checkpoint; {what} needs a {' or '.join(models)} one")
     split_file = data / split / f"{split}.json.gz"
     if not split_file.is_file():
         raise SystemExit(f"{split_file}: no such split file (--data {data} --split {split})")
@@ -121,7 +122,7 @@ def graph_cma_session(checkpoint: Path, data: Path, split: str, threads: int | N
             split=split,
             width=tcfg.view_size,
             height=tcfg.view_size,
-            semantic=True,
+            semantic=tcfg.model == "graph-cma",
         )
 
     return agent, tcfg, load_split(split_file)[0], make_env
@@ -136,7 +137,7 @@ def explain(cfg: ExplainConfig) -> dict:
     from tinav.scene.categories import CATEGORY_NAMES
     from tinav.train import _text_features
 
-    agent, tcfg, episodes, make_env = graph_cma_session(cfg.checkpoint, cfg.data, cfg.split, cfg.threads, "explain")
+    agent, tcfg, episodes, make_env = waypoint_session(cfg.checkpoint, cfg.data, cfg.split, cfg.threads, "explain (the ERG)")
     ep = episodes[0] if cfg.episode is None else next((e for e in episodes if e.episode_id == cfg.episode), None)
     if ep is None:
         raise SystemExit(f"{cfg.data / cfg.split / f'{cfg.split}.json.gz'}: no episode with id {cfg.episode}")
