@@ -71,6 +71,28 @@ def test_word_selectivity_is_one_for_uniform_rows_and_ignores_the_padding():
     assert math.isnan(word_selectivity([single])["word_entropy"])
 
 
+def test_recorder_keeps_the_word_rows_of_real_decisions_without_an_erg():
+    import torch
+
+    from tinav.analysis import _Recorder
+
+    class Actor:  # a bg-cma actor: word attention, no ERG
+        last: dict = {}
+
+        def act(self, env, obs, info, fresh):
+            self.last = {"attention": {"text": torch.tensor([[0.5, 0.5, 0.0], [0.2, 0.3, 0.5]])}}
+            return np.zeros(2, np.int64)
+
+        def idle(self, actions, rows):
+            return actions
+
+    rec = _Recorder(Actor())
+    rec.act(None, None, {"episode_id": np.array([3, 4])}, None)
+    rec.idle(np.zeros(2), np.array([1]))  # row 1 had finished its episode: not a real decision
+    assert rec.decisions == [] and len(rec.words) == 1
+    np.testing.assert_allclose(rec.words[0], [0.5, 0.5, 0.0])
+
+
 def _eval_doc(name, seed, success, spl, steps, model="bg-cma"):
     rows = [
         {

@@ -211,3 +211,9 @@ def test_explain_dumps_the_erg_and_attention_of_every_decision(tmp_path):
     d0 = json.loads((tmp_path / "x" / "erg.json").read_text())["decisions"][0]
     assert len(d0["text_attention"]) == len(doc["instruction"].split())
     assert all(0 < d["confidence"] <= 1 for d in d0["detected"])
+    # the attention analysis plays the same checkpoint: one word row and one object row per real decision
+    from tinav.analysis import Attention, attention
+
+    att = attention(Attention(checkpoint=tmp_path / "run" / "last.pt", data=data, episodes=2, num_envs=2))
+    assert att["model"] == "graph-cma" and att["word_decisions"] == att["decisions"] >= 1
+    assert 0 < att["word_entropy"] <= 1 + 1e-9 and att["word_peak"] >= 1 - 1e-9
