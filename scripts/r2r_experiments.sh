@@ -85,6 +85,7 @@ step_analysis() {
   $PY -m tinav.analysis compare results/r2r/val_unseen --base cma --other cma+erg --data "$DATA" --out $A/cma+erg_vs_cma.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base bg-cma --other "bg-cma, no instruction" --data "$DATA" --out $A/noinstr_vs_bg-cma.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, no L_G" --data "$DATA" --out $A/no_lg_vs_graph-cma.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base bg-cma --other "graph-cma, no L_G" --data "$DATA" --out $A/no_lg_vs_bg-cma.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, oracle detector" --data "$DATA" --out $A/oracle_vs_graph-cma.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, one-hot O" --data "$DATA" --out $A/onehot_vs_graph-cma.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base graph-cma --other "graph-cma, no instruction" --data "$DATA" --out $A/graph-noinstr_vs_graph-cma.json
