@@ -3,7 +3,8 @@
 The tour walks the shortest path between two far-apart navigable points of the house
 ``tinav.scene.generate_scene(seed)`` (the farthest, by geodesic distance, of 64 points drawn
 after the start), at the speed that fills ``--seconds``, looking ahead along the path. Frames
-are composed and encoded by :mod:`tinav.demo` (same layout, same atomic H.264 output)::
+are composed and encoded by :mod:`tinav.viz` as ``tinav.demo``'s are (same layout, same atomic
+H.264 output)::
 
     python demos/house_tour.py --seed 3 --out tour.mp4 --size 1280x720 --seconds 10
 """
@@ -20,6 +21,9 @@ import numpy as np
 import tyro
 
 from tinav import demo
+from tinav.viz.colors import GREEN, RED
+from tinav.viz.panels import MapPanel, TextPanel, ViewPanels, compose, layout, region_size
+from tinav.viz.video import VideoOutput
 
 
 @dataclass
@@ -108,26 +112,26 @@ def main(argv=None) -> dict:
         return scene.rooms[k].type if k >= 0 else "outside"
 
     w, h = size
-    regions = demo.layout(w, h)
-    views = demo.ViewPanels(*demo.region_size(regions["rgb"]), threads=cfg.threads)
-    top = demo.MapPanel(scene, *demo.region_size(regions["map"]))
-    text = demo.TextPanel(
-        *demo.region_size(regions["text"]),
+    regions = layout(w, h)
+    views = ViewPanels(*region_size(regions["rgb"]), threads=cfg.threads)
+    top = MapPanel(scene, *region_size(regions["map"]))
+    text = TextPanel(
+        *region_size(regions["text"]),
         f"{scene.scene_id} | {len(scene.rooms)} rooms | {len(scene.objects)} objects | {scene.width:.1f} x {scene.depth:.1f} m",
         f"A tour of house {cfg.seed}: from the {room(path[0])} to the {room(path[-1])} along the shortest path, {length:.1f} m.",
         h,
     )
     try:
-        with demo.VideoOutput(cfg.out, size, cfg.fps, cfg.gif, threads=cfg.threads) as video:
+        with VideoOutput(cfg.out, size, cfg.fps, cfg.gif, threads=cfg.threads) as video:
             for i in range(frames):
                 rgb, depth = views(scene, pos[i], float(heading[i]))
                 panels = {
                     "rgb": rgb,
                     "depth": depth,
-                    "map": top.draw([(path, demo.GREEN), (pos[: i + 1], demo.RED)], [(path[-1], demo.GREEN, 0.3)], (pos[i], heading[i])),
+                    "map": top.draw([(path, GREEN), (pos[: i + 1], RED)], [(path[-1], GREEN, 0.3)], (pos[i], heading[i])),
                     "text": text.draw(status=f"t {i / cfg.fps:.1f} s | {room(pos[i])} | {length - arc[i]:.1f} m to go"),
                 }
-                video.write(demo.compose(w, h, panels, regions, {"rgb": "RGB", "depth": "depth", "map": "map"}))
+                video.write(compose(w, h, panels, regions, {"rgb": "RGB", "depth": "depth", "map": "map"}))
     except (ValueError, OSError) as e:
         raise SystemExit(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     summary = {

@@ -1,9 +1,11 @@
 """Gymnasium environments of tinav: ``tinav/VLNCE-v0`` and ``tinav/VLNCE-Waypoint-v0``.
 
-Importing ``tinav`` registers both ids; each has a native batched ``vector_entry_point``::
+Importing ``tinav.envs`` is the one way the ids get registered (``import tinav`` alone does not):
+every module that makes an env imports it. Each id has a native batched ``vector_entry_point``::
 
+    import tinav.envs
     env = gymnasium.make("tinav/VLNCE-v0", data=Path("DATA"), split="val_unseen")
-    venv = gymnasium.make_vec("tinav/VLNCE-v0", num_envs=8, vectorization_mode="vector_entry_point", data=Path("DATA"), split="train")
+    venv = tinav.envs.make_vec("tinav/VLNCE-v0", 8, data=Path("DATA"), split="train")  # the native vector env
 
 Episodes built in memory are passed as ``episodes=[...]`` with ``scenes=SceneStore(...)`` holding
 their houses; without one, an id ``house_<seed>`` is regenerated with the default house options.
@@ -11,7 +13,8 @@ their houses; without one, an id ``house_<seed>`` is regenerated with the defaul
 
 import gymnasium as gym
 
-from tinav.envs.core import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, VLNCEConfig
+from tinav.actions import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from tinav.envs.core import VLNCEConfig
 
 ENV_IDS = ("tinav/VLNCE-v0", "tinav/VLNCE-Waypoint-v0")
 
@@ -34,6 +37,11 @@ def register() -> None:
         )
 
 
+def make_vec(env_id: str, num_envs: int, **kwargs) -> gym.vector.VectorEnv:
+    """The native batched env of ``env_id`` (its ``vector_entry_point``) with ``num_envs`` rows; ``kwargs`` configure it."""
+    return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+
+
 register()
 
-__all__ = ["ACTION_NAMES", "ENV_IDS", "MOVE_FORWARD", "STOP", "TURN_LEFT", "TURN_RIGHT", "VLNCEConfig", "register"]
+__all__ = ["ACTION_NAMES", "ENV_IDS", "MOVE_FORWARD", "STOP", "TURN_LEFT", "TURN_RIGHT", "VLNCEConfig", "make_vec", "register"]

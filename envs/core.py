@@ -14,12 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
+from tinav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 from tinav.data import Episode, SceneStore, load_split
 from tinav.metrics import EpisodeMetrics
+from tinav.nav import distance_field
+from tinav.render import Renderer
 from tinav.scene import AGENT_RADIUS
-
-STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
-ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
+from tinav.sim import Mover
+from tinav.viz.topdown import topdown_map  # lazy: cv2, which only drawing needs
 
 
 @dataclass
@@ -123,9 +125,6 @@ class BatchCore:
     """N agent rows stepped together. See the module docstring."""
 
     def __init__(self, config: VLNCEConfig, source: EpisodeSource, num_rows: int):
-        from tinav.render import Renderer
-        from tinav.sim import Mover
-
         self.cfg = config
         self.source = source
         self.n = num_rows
@@ -151,8 +150,6 @@ class BatchCore:
     # -----------------------------------------------------------------------------------------
     def begin(self, row: int, episode: Episode) -> None:
         """Put ``row`` at the start of ``episode``, checking the episode against its house."""
-        from tinav.nav import distance_field
-
         scene = self.source.scenes.get(episode.scene_id)
         start = np.asarray(episode.start_position, dtype=np.float64)
         where = f"episode {episode.episode_id} ({episode.scene_id})"
@@ -258,8 +255,6 @@ class BatchCore:
 
     def topdown(self, row: int, pixels_per_meter: float = 40.0) -> np.ndarray:
         """Top-down map of ``row``'s house with its reference path, goal radius and trajectory."""
-        from tinav.topdown import topdown_map
-
         e = self.episode[row]
         paths = []
         if e.reference_path is not None:

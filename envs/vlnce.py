@@ -15,8 +15,9 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from tinav.actions import STOP, wrap_angle
 from tinav.envs.base import EpisodeEnv, EpisodeVectorEnv
-from tinav.envs.core import STOP, BatchCore, VLNCEConfig
+from tinav.envs.core import BatchCore, VLNCEConfig
 
 
 def observation_space(cfg: VLNCEConfig, vocab_size: int, views: int | None = None) -> spaces.Dict:
@@ -39,18 +40,14 @@ def observation_space(cfg: VLNCEConfig, vocab_size: int, views: int | None = Non
     return spaces.Dict(d)
 
 
-def _wrap(a: float) -> float:
-    return float(np.arctan2(np.sin(a), np.cos(a)))
-
-
 def row_observation(core: BatchCore, row: int, sensors: dict[str, np.ndarray], k: int) -> dict[str, np.ndarray]:
     """Assemble row ``row``'s observation from entry ``k`` of batched sensor arrays."""
     obs = {name: arr[k] for name, arr in sensors.items()}
     obs["instruction"] = core.instruction(row)
     if core.cfg.heading:
-        obs["heading"] = np.array([_wrap(core.heading[row])], np.float32)
+        obs["heading"] = np.array([wrap_angle(core.heading[row])], np.float32)
     if core.cfg.compass:
-        obs["compass"] = np.array([_wrap(core.heading[row] - core.start_heading[row])], np.float32)
+        obs["compass"] = np.array([wrap_angle(core.heading[row] - core.start_heading[row])], np.float32)
     return obs
 
 

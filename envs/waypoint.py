@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from tinav.actions import wrap_angles
 from tinav.envs.base import EpisodeEnv, EpisodeVectorEnv
 from tinav.envs.core import BatchCore, VLNCEConfig
 from tinav.envs.vlnce import observation_space, row_observation
-from tinav.sim import wrap_angles
 
 NUM_VIEWS = 12
 VIEW_OFFSETS = np.arange(NUM_VIEWS) * (2 * np.pi / NUM_VIEWS)

@@ -6,7 +6,7 @@ coherence and no early exit: the design a first attempt would take.
 
 import taichi as ti
 
-from tinav.kernels.raycast import CEIL_MARK, FLOOR_MARK, INF, NEAR, _plane_color, _shade
+from tinav.kernels.raycast import CEIL_MARK, FLOOR_MARK, INF, NEAR, plane_color, shade
 
 
 @ti.kernel
@@ -84,9 +84,9 @@ def render_pixels(
                 bid = psem[p]
                 ln = ti.Vector([0.0, 0.0, 0.0])
                 ln[axis] = sign
-                col = _shade(prims[p, 8], prims[p, 9], prims[p, 10], co * ln[0] + si * ln[2], ln[1], -si * ln[0] + co * ln[2], t0)
+                col = shade(prims[p, 8], prims[p, 9], prims[p, 10], co * ln[0] + si * ln[2], ln[1], -si * ln[0] + co * ln[2], t0)
         if bid < 0:
-            col, _ = _plane_color(mats, imeta, fmeta, s, px + best * dx, pz + best * dz, bid, best, imeta[s, 8])
+            col, _ = plane_color(mats, imeta, fmeta, s, px + best * dx, pz + best * dz, bid, best, imeta[s, 8])
             bid = 0
         depth[n, i, j] = ti.min(best, max_depth)
         sem[n, i, j] = bid

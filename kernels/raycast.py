@@ -45,7 +45,7 @@ INF = 1e30
 
 
 @ti.func
-def _shade(base_r: ti.f32, base_g: ti.f32, base_b: ti.f32, nx: ti.f32, ny: ti.f32, nz: ti.f32, depth: ti.f32):
+def shade(base_r: ti.f32, base_g: ti.f32, base_b: ti.f32, nx: ti.f32, ny: ti.f32, nz: ti.f32, depth: ti.f32):
     inv = 1.0 / ti.sqrt(LIGHT[0] ** 2 + LIGHT[1] ** 2 + LIGHT[2] ** 2)
     lam = ti.max(0.0, (nx * LIGHT[0] + ny * LIGHT[1] + nz * LIGHT[2]) * inv)
     k = (AMBIENT + DIFFUSE * lam) * ti.max(FOG_MIN, 1.0 - FOG * depth)
@@ -58,7 +58,7 @@ def _in_room(mats: ti.template(), k: ti.i32, x: ti.f32, z: ti.f32) -> ti.i32:
 
 
 @ti.func
-def _plane_color(
+def plane_color(
     mats: ti.template(), imeta: ti.template(), fmeta: ti.template(), s: ti.i32, x: ti.f32, z: ti.f32, mark: ti.i32, d: ti.f32, hint: ti.i32
 ):
     # The room whose rectangle holds the hit point (clamped into the house: a floor point under
@@ -79,11 +79,11 @@ def _plane_color(
         tile = mats[q, 6]
         parity = (ti.cast(ti.floor(x / tile), ti.i32) + ti.cast(ti.floor(z / tile), ti.i32)) & 1
         if parity == 0:
-            col = _shade(mats[q, 0], mats[q, 1], mats[q, 2], 0.0, 1.0, 0.0, d)
+            col = shade(mats[q, 0], mats[q, 1], mats[q, 2], 0.0, 1.0, 0.0, d)
         else:
-            col = _shade(mats[q, 3], mats[q, 4], mats[q, 5], 0.0, 1.0, 0.0, d)
+            col = shade(mats[q, 3], mats[q, 4], mats[q, 5], 0.0, 1.0, 0.0, d)
     else:
-        col = _shade(mats[q, 7], mats[q, 8], mats[q, 9], 0.0, -1.0, 0.0, d)
+        col = shade(mats[q, 7], mats[q, 8], mats[q, 9], 0.0, -1.0, 0.0, d)
     return col, q
 
 
@@ -241,7 +241,7 @@ def render_columns(
                         lnz = -1.0 if ldz > 0 else 1.0
                     wnx = co * lnx + si * lnz
                     wnz = -si * lnx + co * lnz
-                    col = _shade(br, bg, bb, wnx, 0.0, wnz, f_in)
+                    col = shade(br, bg, bb, wnx, 0.0, wnz, f_in)
                     packed = _pack(col)
                     lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_in, tan_v, H)), ti.i32), 0)
                     hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_in, tan_v, H)), ti.i32), H - 1)
@@ -264,7 +264,7 @@ def render_columns(
                             zbuf[q_col, i] = f
                             zsem[q_col, i] = sid
                             if ti.static(with_rgb):
-                                zcol[q_col, i] = _pack(_shade(br, bg, bb, 0.0, 1.0, 0.0, f))
+                                zcol[q_col, i] = _pack(shade(br, bg, bb, 0.0, 1.0, 0.0, f))
                 # Bottom face, seen from below.
                 if y0 > cy:
                     lo = ti.max(ti.cast(ti.ceil(_row_of((y0 - cy) / f_first, tan_v, H)), ti.i32), 0)
@@ -276,7 +276,7 @@ def render_columns(
                             zbuf[q_col, i] = f
                             zsem[q_col, i] = sid
                             if ti.static(with_rgb):
-                                zcol[q_col, i] = _pack(_shade(br, bg, bb, 0.0, -1.0, 0.0, f))
+                                zcol[q_col, i] = _pack(shade(br, bg, bb, 0.0, -1.0, 0.0, f))
             if hit_full:
                 done = True
             else:
@@ -295,7 +295,7 @@ def render_columns(
             m = zsem[q_col, i]
             if ti.static(with_rgb):
                 if m < 0:
-                    col, hint = _plane_color(mats, imeta, fmeta, s, px + d * dx, pz + d * dz, m, d, hint)
+                    col, hint = plane_color(mats, imeta, fmeta, s, px + d * dx, pz + d * dz, m, d, hint)
                     rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
                     rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
                     rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)

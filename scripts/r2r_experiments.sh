@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The r2r experiments behind the README's results tables, in order. Each line can be run on its own;
 # on this 2-core machine the training lines were run two or three at a time with --threads 1.
-# Usage: bash scripts/r2r_experiments.sh [step...]   (steps: data train-baselines eval-baselines train-graph eval-graph analysis table)
+# Usage: bash scripts/r2r_experiments.sh [step...]   (steps: data train-baselines eval-baselines train-graph eval-graph analysis table quick)
 # The committed results/r2r files were written with these commands (eval file names: NAME.json, or NAME_s0.json for
 # the trained agents).
 set -euo pipefail
@@ -103,5 +103,19 @@ step_analysis() {
 }
 
 step_table() { $PY -m tinav.results results/r2r --readme README.md; }
+
+step_quick() {
+  # The quick variants: every model's --preset quick run on the small dataset, and its losses per epoch. A change that
+  # must not alter behaviour (a refactor) gives the same numbers before and after, on the same seeds.
+  local D=${QUICK_DATA:-DATA} O=${QUICK_OUT:-runs/quick}
+  test -f "$D/val_unseen/val_unseen.json.gz" || $PY -m tinav.data generate --out "$D" --preset small
+  $PY -m tinav.train --model bg-cma --data "$D" --out "$O/bg-cma" --preset quick $T >/dev/null
+  for m in graph-cma cma law cma+erg law+erg; do
+    $PY -m tinav.train --model "$m" --data "$D" --out "$O/$m" --preset quick --predictor "$O/bg-cma/predictor/waypoint_predictor.pt" $T >/dev/null
+  done
+  for m in bg-cma graph-cma cma law cma+erg law+erg; do
+    $PY -c 'import json, sys; print(sys.argv[1], [(r["loss"], r.get("loss_g")) for r in map(json.loads, open(sys.argv[2]))])' "$m" "$O/$m/log.jsonl"
+  done
+}
 
 for s in "${@:-data train-baselines eval-baselines table}"; do "step_${s//-/_}"; done

@@ -16,14 +16,24 @@ into the README table.
 from __future__ import annotations
 
 import json
-import math
-import subprocess
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
+import torch
 import tyro
+
+from tinav.agent import actors
+from tinav.agent.agents import text_features
+from tinav.agent.checkpoint import load_agent, load_predictor
+from tinav.agent.registry import LOW_LEVEL_ENV, WAYPOINT_ENV
+from tinav.agent.text import MiniLM
+from tinav.data import DatasetFormatError, read_split
+from tinav.envs import make_vec
+from tinav.io import atomic_write, commit_id, finite_or_none
+from tinav.metrics import METRIC_KEYS, SHORT_NAMES, aggregate
+from tinav.runtime import init_taichi
 
 
 @dataclass
@@ -34,8 +44,8 @@ class EvalConfig:
     """Dataset folder."""
     out: Path
     """Result JSON to write (atomically)."""
-    agent: Literal["checkpoint", "random", "forward", "expert"] = "checkpoint"
-    """Which agent."""
+    agent: Literal["checkpoint", "random", "forward", "expert", "replay"] = "checkpoint"
+    """Which agent (``replay``: the split's ground-truth actions, low level)."""
     checkpoint: Path | None = None
     """Trained checkpoint (``last.pt`` or ``best.pt``), for ``--agent checkpoint``."""
     level: Literal["waypoint", "low"] = "waypoint"
@@ -56,60 +66,12 @@ class EvalConfig:
     """Taichi and torch threads."""
 
 
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def load_checkpoint(path: Path):
-    """The agent and training config of a checkpoint; a one-line ``SystemExit`` if it is not one."""
-    import torch
-
-    from tinav.agent.models import WaypointPredictor
-    from tinav.train import TrainConfig, make_agent
-
-    if not Path(path).is_file():
-        raise SystemExit(f"{path}: no such checkpoint file")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-        tc = {k: v for k, v in ck["config"].items() if k != "sizes"}
-        tcfg = TrainConfig(**{**tc, "data": Path(tc["data"]), "out": Path(tc["out"]), "predictor": None, "rgb_init": None, "device": "cpu"})
-        agent = make_agent(tcfg, WaypointPredictor())
-        agent.load_state_dict(ck["agent"])
-    except Exception as e:
-        first = str(e).splitlines()[0] if str(e) else ""
-        raise SystemExit(f"{path}: not a tinav training checkpoint ({type(e).__name__}: {first})") from None
-    return agent, tcfg
-
-
-def _load_predictor(path: Path | None, agent: str):
-    import torch
-
-    from tinav.agent.models import WaypointPredictor
-
-    if path is None:
-        raise SystemExit(f"--agent {agent} --level waypoint needs --predictor PATH (a waypoint predictor) for its candidates")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-        pred = WaypointPredictor()
-        pred.load_state_dict(state["model"])
-    except Exception as e:
-        raise SystemExit(f"{path}: not a waypoint predictor checkpoint ({type(e).__name__})") from None
-    return pred.eval(), int(state.get("config", {}).get("view_size", 64))
-
-
 def train_action_statistics(data: Path) -> tuple[np.ndarray, int]:
     """Action frequencies of the train split's reference actions, and its mean number of forward steps."""
-    from tinav.data import load_split
-
     path = Path(data) / "train" / "train_gt.json.gz"
     try:
-        episodes, _ = load_split(Path(data) / "train" / "train.json.gz")
-    except Exception as e:
+        episodes, _ = read_split(data, "train")
+    except DatasetFormatError as e:
         raise SystemExit(f"{path}: the low-level random and forward baselines need the train split's reference actions ({e})") from None
     counts = np.zeros(4)
     forwards = []
@@ -123,76 +85,64 @@ def train_action_statistics(data: Path) -> tuple[np.ndarray, int]:
     return counts / counts.sum(), int(round(float(np.mean(forwards))))
 
 
-def make_actor(cfg: EvalConfig, episodes, progress: bool):
-    """The actor to evaluate, the env id and the view size."""
-    from tinav.agent import actors
-
+def make_actor(cfg: EvalConfig, episodes, progress: bool) -> tuple[object, str, dict]:
+    """The actor to evaluate, the env id and the env's options."""
     if cfg.agent == "checkpoint":
         if cfg.checkpoint is None:
             raise SystemExit("--agent checkpoint needs --checkpoint PATH")
-        agent, tcfg = load_checkpoint(cfg.checkpoint)
-        from tinav.agent.text import MiniLM
-        from tinav.train import _text_features
-
-        feats = _text_features(MiniLM(), episodes, progress)
-        if tcfg.model in ("bg-cma", "graph-cma"):
-            return actors.WaypointPolicyActor(agent, feats, tcfg.max_candidates), "tinav/VLNCE-Waypoint-v0", tcfg.view_size
-        return actors.LowLevelPolicyActor(agent, feats), "tinav/VLNCE-v0", tcfg.view_size
+        agent, acfg = load_agent(cfg.checkpoint)
+        feats = text_features(MiniLM(), episodes, progress)
+        sizes = {"width": acfg.view_size, "height": acfg.view_size}
+        return actors.PolicyActor(agent, feats), agent.spec.env_id, {**sizes, "semantic": agent.spec.with_erg}
+    if cfg.agent == "replay":
+        # The ground-truth actions need no sensors: the smallest views, no RGB.
+        return actors.ReplayActor(episodes), LOW_LEVEL_ENV, {"width": 8, "height": 8, "rgb": False}
     if cfg.level == "waypoint":
         if cfg.predictor is None and cfg.checkpoint is not None:
-            agent, tcfg = load_checkpoint(cfg.checkpoint)
-            pred, size = agent.predictor, tcfg.view_size
+            agent, acfg = load_agent(cfg.checkpoint)
+            pred, size = agent.predictor, acfg.view_size
+        elif cfg.predictor is None:
+            raise SystemExit(f"--agent {cfg.agent} --level waypoint needs --predictor PATH (a waypoint predictor) for its candidates")
         else:
-            pred, size = _load_predictor(cfg.predictor, cfg.agent)
-        return actors.WaypointBaseline(cfg.agent, pred, 5, cfg.seed), "tinav/VLNCE-Waypoint-v0", size
+            pred, pcfg = load_predictor(cfg.predictor)
+            size = int(pcfg.get("view_size", 64))
+        return actors.WaypointBaseline(cfg.agent, pred, 5, cfg.seed), WAYPOINT_ENV, {"width": size, "height": size}
     freq, forward_steps = train_action_statistics(cfg.data) if cfg.agent != "expert" else (np.ones(4), 0)
-    return actors.LowLevelBaseline(cfg.agent, freq, forward_steps, cfg.seed), "tinav/VLNCE-v0", 64
+    return actors.LowLevelBaseline(cfg.agent, freq, forward_steps, cfg.seed), LOW_LEVEL_ENV, {"width": 64, "height": 64}
 
 
 def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     """Run the agent on the split and return the result document."""
-    import gymnasium as gym
-    import torch
-
-    import tinav.envs  # noqa: F401
-    from tinav.agent.actors import rollout
-    from tinav.data import load_split
-    from tinav.metrics import METRIC_KEYS, SHORT_NAMES, aggregate
-    from tinav.runtime import init_taichi
-
     if cfg.num_envs < 1:
         raise SystemExit(f"--num-envs must be >= 1, got {cfg.num_envs}")
-    split_file = cfg.data / cfg.split / f"{cfg.split}.json.gz"
-    if not split_file.is_file():
-        raise SystemExit(f"{split_file}: no such split file (--data {cfg.data} --split {cfg.split})")
+    try:
+        episodes = read_split(cfg.data, cfg.split)[0][: cfg.episodes]
+    except DatasetFormatError as e:
+        raise SystemExit(f"{e} (--data {cfg.data} --split {cfg.split})") from None
+    if cfg.agent == "replay":
+        episodes = [e for e in episodes if e.gt_actions is not None]
+        if not episodes:
+            raise SystemExit(f"--agent replay: split {cfg.split!r} of {cfg.data} has no ground-truth actions ({cfg.split}_gt.json.gz)")
     torch.set_num_threads(init_taichi(cfg.threads))
-    episodes = load_split(split_file)[0][: cfg.episodes]
-    actor, env_id, view_size = make_actor(cfg, episodes, progress)
-    env = gym.make_vec(
-        env_id,
-        num_envs=max(1, min(cfg.num_envs, len(episodes))),
-        vectorization_mode="vector_entry_point",
-        data=cfg.data,
-        split=cfg.split,
-        width=view_size,
-        height=view_size,
-        semantic=hasattr(getattr(actor, "agent", None), "erg"),  # the +ERG agents detect objects in it
-    )
-    rows = rollout(env, [e.episode_id for e in episodes], actor, seed=cfg.seed, progress=progress, desc=f"{cfg.agent} on {cfg.split}")
+    actor, env_id, env_options = make_actor(cfg, episodes, progress)
+    n = max(1, min(cfg.num_envs, len(episodes)))
+    env = make_vec(env_id, n, data=cfg.data, split=cfg.split, **env_options)
+    desc = f"{cfg.agent} on {cfg.split}"
+    rows = actors.rollout(env, [e.episode_id for e in episodes], actor, seed=cfg.seed, progress=progress, desc=desc)
     summary = aggregate(rows)
     if cfg.name:
         name = cfg.name
     elif cfg.agent == "checkpoint":
         name = cfg.checkpoint.parent.name
     else:
-        name = cfg.agent if cfg.level == "waypoint" else f"{cfg.agent} (low-level)"
+        name = cfg.agent if cfg.level == "waypoint" or cfg.agent == "replay" else f"{cfg.agent} (low-level)"
     return {
         "name": name,
         "agent": cfg.agent,
         "split": cfg.split,
         "metrics": {SHORT_NAMES[m]: summary[m] for m in METRIC_KEYS if m in summary},
         "episodes": rows,
-        "commit": _commit(),
+        "commit": commit_id(),
         "config": {key: (str(v) if isinstance(v, Path) else v) for key, v in asdict(cfg).items()},
         "seed": cfg.seed,
         **_training(actor),
@@ -205,22 +155,9 @@ def _training(actor) -> dict:
     return {} if tcfg is None else {"model": tcfg.model, "train_seed": tcfg.seed}
 
 
-def _clean(x):
-    """NaN (a metric with no data) becomes null, so the file is strict JSON."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_clean(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 def main(cfg: EvalConfig) -> dict:
     """Evaluate and write the JSON."""
-    from tinav.readme import atomic_write
-
-    result = _clean(evaluate(cfg))
+    result = finite_or_none(evaluate(cfg))
     atomic_write(cfg.out, json.dumps(result, indent=1, allow_nan=False) + "\n")
     print(json.dumps({"name": result["name"], "split": cfg.split, **result["metrics"]}))
     return result

@@ -116,7 +116,7 @@ class Renderer:
         self.tan_h = math.tan(math.radians(hfov) / 2)
         self.tan_v = self.tan_h * self.height / self.width
         init_taichi(threads)
-        from tinav.kernels import raycast
+        from tinav.kernels import raycast  # lazy: taichi compiles the kernels on first use; importing the renderer stays cheap
 
         self._kernel = raycast.render_columns
         self._slots: dict[int, int] = {}  # id(scene) -> slot in the packed arrays
@@ -203,7 +203,7 @@ class Renderer:
 
         Same arguments and outputs as :meth:`render`; used by the benchmark.
         """
-        from tinav.kernels import naive
+        from tinav.kernels import naive  # lazy: taichi compiles the kernels on first use; importing the renderer stays cheap
 
         idx, pose = self._prepare(scenes, positions, headings)
         n, h, w = len(pose), self.height, self.width

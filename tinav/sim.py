@@ -21,22 +21,12 @@ import math
 
 import numpy as np
 
+from tinav.actions import FORWARD_STEP, TURN_ANGLE, wrap_angles
 from tinav.runtime import init_taichi
 from tinav.scene import AGENT_RADIUS, Scene
 
-FORWARD_STEP = 0.25
-TURN_ANGLE = math.radians(15.0)
 # Moves stop this far short of a contact, so float32 round-off never puts the disc inside.
 CONTACT_SKIN = 1e-3
-
-
-def wrap_angles(angles: np.ndarray) -> np.ndarray:
-    """Wrap radians to ``(-pi, pi]``, element by element.
-
-    Scalar ``math`` keeps every row's result independent of the batch it is in: numpy's SIMD
-    transcendental loops can differ in the last bit between a vector lane and the scalar tail.
-    """
-    return np.array([math.atan2(math.sin(a), math.cos(a)) for a in np.asarray(angles, dtype=np.float64).ravel()]).reshape(np.shape(angles))
 
 
 def forward_moves(headings: np.ndarray, distances: np.ndarray) -> np.ndarray:
@@ -56,7 +46,7 @@ class Collider:
             raise ValueError(f"Collider: radius must be > 0, got {radius}")
         self.radius = float(radius)
         init_taichi(threads)
-        from tinav.kernels import collision
+        from tinav.kernels import collision  # lazy: taichi compiles the kernel on first use; importing the mover stays cheap
 
         self._kernel = collision.sweep_circles
         self._slots: dict[int, int] = {}

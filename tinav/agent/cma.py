@@ -28,24 +28,11 @@ current view (``object_dim``): ``Ō_t = Attn(s_{t-1}, O)`` joins the first GRU's
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from torch import nn
 
+from tinav.actions import NUM_ACTIONS
 from tinav.agent.policy import Attention, InstructionEncoder
-
-NUM_ACTIONS = 4
-INFLECTION_WEIGHT = 3.2
-
-
-def dagger_beta(epoch: int, p: float = 0.75) -> float:
-    """VLN-CE's DAgger mixture ``β = p^epoch``: the probability that the oracle acts."""
-    return p**epoch
-
-
-def inflection_weights(oracle: np.ndarray, previous: np.ndarray, coefficient: float = INFLECTION_WEIGHT) -> np.ndarray:
-    """Per-row loss weights: ``coefficient`` where the oracle action changed (or an episode starts, ``previous < 0``), else 1."""
-    return np.where((oracle != previous) | (previous < 0), coefficient, 1.0)
 
 
 def spatial(net: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
@@ -152,38 +139,3 @@ class CMAPolicy(nn.Module):
             second.append(o_hat)
         h = self.gru2(torch.cat(second, dim=-1), state[:, 1])
         return self.out(h), torch.stack([s, h], dim=1), {"text": w_text, "rgb": w_rgb, "depth": w_depth, **extra}
-
-
-class FollowerOracle:
-    """VLN-CE's oracle for N rows: one shortest-path follower per row, renewed at each episode start.
-
-    Args:
-        goal_radius: the follower's STOP radius (VLN-CE: 0.5 m).
-        along_path: LAW's oracle: follow the reference path's nodes in order (STOP only at the last).
-    """
-
-    def __init__(self, goal_radius: float = 0.5, along_path: bool = False):
-        self.goal_radius = goal_radius
-        self.along_path = along_path
-        self.followers: dict[int, object] = {}
-        self.node: dict[int, int] = {}
-
-    def __call__(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
-        """The oracle action of each row (STOP for rows without a goal)."""
-        from tinav.nav import ShortestPathFollower
-
-        out = np.zeros(len(rows), dtype=np.int64)
-        for i, r in enumerate(rows):
-            r = int(r)
-            ep = core.episode[r]
-            if ep is None or ep.goal_position is None:
-                continue
-            if fresh[i] or r not in self.followers or self.followers[r].scene is not core.scene[r]:
-                self.followers[r] = ShortestPathFollower(core.scene[r], goal_radius=self.goal_radius)
-                self.node[r] = 0
-            f = self.followers[r]
-            if self.along_path and ep.reference_path is not None and len(ep.reference_path):
-                out[i], self.node[r] = f.get_next_action_path(core.position[r], float(core.heading[r]), ep.reference_path, self.node[r])
-            else:
-                out[i] = f.get_next_action(core.position[r], float(core.heading[r]), ep.goal_position)
-        return out

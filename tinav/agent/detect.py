@@ -25,9 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tinav.scene.categories import CATEGORY_INDEX, CATEGORY_NAMES, look_alikes
-
-NUM_CATEGORIES = len(CATEGORY_NAMES)
+from tinav.scene.categories import CATEGORY_INDEX, CATEGORY_NAMES, NUM_CATEGORIES, look_alikes
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from tinav.agent.detect import NUM_CATEGORIES, Detection
+from tinav.agent.detect import Detection
+from tinav.scene.categories import CATEGORY_NAMES, NUM_CATEGORIES
 
 NODE_DIM = 3 + NUM_CATEGORIES
 
@@ -104,8 +105,6 @@ class ERG(nn.Module):
 
 def label_embeddings(minilm) -> np.ndarray:
     """``D_lab`` ``(U, 384)``: the frozen MiniLM sentence embeddings of the category names."""
-    from tinav.scene.categories import CATEGORY_NAMES
-
     return np.stack([minilm.sentence(name) for name in CATEGORY_NAMES]).astype(np.float32)
 
 
@@ -139,3 +138,48 @@ def info_nce(anchor: torch.Tensor, positive: torch.Tensor, tau: float = 0.1) -> 
     b = nn.functional.normalize(positive, dim=-1, eps=1e-8)
     logits = a @ b.T / tau
     return nn.functional.cross_entropy(logits, torch.arange(len(a), device=a.device))
+
+
+class GraphLoss:
+    """λ·L_G of a rollout: between each row's ERG now and at its previous step, over the rows still in the same episode.
+
+    Args:
+        lambda_g: the weight λ (0: no L_G).
+        tau: the temperature τ.
+    """
+
+    def __init__(self, lambda_g: float, tau: float):
+        self.lambda_g, self.tau = lambda_g, tau
+        self.last_nodes = self.last_hidden = None
+        self.values: list[float] = []
+
+    def step(self, nodes: np.ndarray, hidden: torch.Tensor, same_episode: np.ndarray, rng: np.random.Generator):
+        """The weighted loss of this step (0.0 without pairs); remembers this step for the next.
+
+        Args:
+            nodes: ``(N, U, D)`` ERG nodes of this step.
+            hidden: ``(N, U, h)`` the GCN's last hidden layer ``H`` of this step.
+            same_episode: ``(N,)`` rows whose previous step is of the same episode.
+            rng: draws the pairs (:func:`detected_pairs`).
+        """
+        terms = []
+        if self.last_nodes is not None and self.lambda_g > 0:
+            for i in np.flatnonzero(same_episode):
+                pairs = torch.from_numpy(detected_pairs(self.last_nodes[i], nodes[i], rng=rng))
+                if len(pairs) >= 2:
+                    terms.append(info_nce(edge_features(self.last_hidden[i], pairs), edge_features(hidden[i], pairs), self.tau))
+        self.last_nodes, self.last_hidden = nodes, hidden
+        if not terms:
+            return 0.0
+        l_g = torch.stack(terms).mean()
+        self.values.append(float(l_g.item()))
+        return self.lambda_g * l_g
+
+    def detach(self) -> None:
+        """After an update the graph is freed: keep the previous step's states as constants."""
+        if self.last_hidden is not None:
+            self.last_hidden = self.last_hidden.detach()
+
+    def mean(self) -> float | None:
+        """The mean unweighted L_G of the steps that had pairs (None if none had)."""
+        return float(np.mean(self.values)) if self.values else None

@@ -16,13 +16,21 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 import tyro
+from tqdm import tqdm
 
+from tinav.agent.encoders import WaypointPredictor
 from tinav.agent.waypoints import ground_truth_waypoints, nms, target_heatmap, waypoint_metrics
+from tinav.data import SceneStore, read_split
+from tinav.envs.waypoint import VIEW_OFFSETS
+from tinav.io import atomic_torch_save, atomic_write
+from tinav.runtime import init_taichi
 
 
 @dataclass
@@ -55,19 +63,59 @@ class PretrainConfig:
     """Use at most this many train houses (for quick runs)."""
 
 
-def _houses(data: Path, split: str, limit: int | None):
-    from tinav.data import SceneStore, load_split
-
-    episodes, _ = load_split(data / split / f"{split}.json.gz")
+def split_houses(data: Path, split: str, limit: int | None = None) -> list:
+    """The houses of ``split`` (at most ``limit``), in scene-id order."""
+    episodes, _ = read_split(data, split)
     ids = sorted({e.scene_id for e in episodes})[:limit]
     store = SceneStore(data / "scenes")
     return [store.get(i) for i in ids]
 
 
+def fit(
+    opt: torch.optim.Optimizer,
+    loss_of: Callable[[np.ndarray], torch.Tensor],
+    samples: int,
+    cfg,
+    rng: np.random.Generator,
+    what: str,
+    progress: bool,
+    before_epoch: Callable[[], None] | None = None,
+) -> list[dict]:
+    """``cfg.epochs`` passes of shuffled minibatches of ``cfg.batch_size`` over ``samples`` samples; the log per epoch.
+
+    ``loss_of(indices)`` is the loss of a batch; a non-finite loss stops with a one-line error naming ``what``.
+    """
+    t0 = time.time()
+    log = []
+    steps = math.ceil(samples / cfg.batch_size)
+    for epoch in range(cfg.epochs):
+        if before_epoch is not None:
+            before_epoch()
+        order = rng.permutation(samples)
+        losses = []
+        for b in tqdm(range(steps), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, leave=False):
+            loss = loss_of(order[b * cfg.batch_size : (b + 1) * cfg.batch_size])
+            if not torch.isfinite(loss):
+                raise SystemExit(f"{what}: loss became {loss.item()} at epoch {epoch + 1}, batch {b}; lower --lr")
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+        log.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "seconds": round(time.time() - t0, 1)})
+    return log
+
+
+def write_result(out: Path, checkpoint: str, state: dict, cfg, log: list[dict], metrics: dict) -> dict:
+    """Write ``out/checkpoint`` (``state`` plus the config) and ``out/metrics.json`` atomically; return the result."""
+    result = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}, "log": log, "val_unseen": metrics}
+    atomic_torch_save({**state, "config": result["config"]}, out / checkpoint)
+    atomic_write(out / "metrics.json", json.dumps(result, indent=1) + "\n")
+    return result
+
+
 def make_samples(scenes, poses_per_house: int, view_size: int, rng: np.random.Generator, threads: int | None = None):
     """Depth panoramas ``(M, 12, S, S, 1)`` float16, targets ``(M, 120, 12)`` float32, and the poses."""
-    from tinav.envs.waypoint import VIEW_OFFSETS
-    from tinav.render import Renderer
+    from tinav.render import Renderer  # lazy: pulls taichi, which importing this module for its helpers does not need
 
     renderer = Renderer(view_size, view_size, threads=threads)
     depths, targets, poses = [], [], []
@@ -90,8 +138,6 @@ def make_samples(scenes, poses_per_house: int, view_size: int, rng: np.random.Ge
 
 def evaluate(model, depth: np.ndarray, poses: list, max_candidates: int) -> dict[str, dict[str, float]]:
     """BG-CMA's waypoint metrics of the model and of the fixed baseline, averaged over poses."""
-    import torch
-
     model.eval()
     with torch.no_grad():
         probs = torch.sigmoid(model(torch.from_numpy(depth.astype(np.float32)))).numpy()
@@ -106,48 +152,24 @@ def evaluate(model, depth: np.ndarray, poses: list, max_candidates: int) -> dict
 
 def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
     """Train the predictor; return (and write) the evaluation metrics."""
-    import torch
-    from tqdm import tqdm
-
-    from tinav.agent.models import WaypointPredictor
-    from tinav.readme import atomic_write
-    from tinav.runtime import init_taichi
-
     threads = init_taichi(cfg.threads)
     torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     cfg.out.mkdir(parents=True, exist_ok=True)
-    t0 = time.time()
-    train_d, train_t, _ = make_samples(_houses(cfg.data, "train", cfg.max_houses), cfg.poses_per_house, cfg.view_size, rng, cfg.threads)
-    eval_d, _, eval_poses = make_samples(_houses(cfg.data, "val_unseen", None), cfg.eval_poses_per_house, cfg.view_size, rng, cfg.threads)
+    train_houses = split_houses(cfg.data, "train", cfg.max_houses)
+    train_d, train_t, _ = make_samples(train_houses, cfg.poses_per_house, cfg.view_size, rng, cfg.threads)
+    eval_d, _, eval_poses = make_samples(split_houses(cfg.data, "val_unseen"), cfg.eval_poses_per_house, cfg.view_size, rng, cfg.threads)
     model = WaypointPredictor()
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    log = []
-    steps = math.ceil(len(train_d) / cfg.batch_size)
-    for epoch in range(cfg.epochs):
-        model.train()
-        order = rng.permutation(len(train_d))
-        losses = []
-        for b in tqdm(range(steps), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, leave=False):
-            idx = order[b * cfg.batch_size : (b + 1) * cfg.batch_size]
-            pred = torch.sigmoid(model(torch.from_numpy(train_d[idx].astype(np.float32))))
-            loss = torch.mean((pred - torch.from_numpy(train_t[idx])) ** 2)
-            if not torch.isfinite(loss):
-                raise SystemExit(f"waypoint pretraining: loss became {loss.item()} at epoch {epoch + 1}, batch {b}; lower --lr")
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(loss.item())
-        log.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "seconds": round(time.time() - t0, 1)})
+
+    def loss_of(idx: np.ndarray) -> torch.Tensor:
+        pred = torch.sigmoid(model(torch.from_numpy(train_d[idx].astype(np.float32))))
+        return torch.mean((pred - torch.from_numpy(train_t[idx])) ** 2)
+
+    log = fit(opt, loss_of, len(train_d), cfg, rng, "waypoint pretraining", progress, before_epoch=model.train)
     metrics = evaluate(model, eval_d, eval_poses, cfg.max_candidates)
-    result = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}, "log": log, "val_unseen": metrics}
-    ckpt = cfg.out / "waypoint_predictor.pt"
-    tmp = ckpt.with_name(f".{ckpt.name}.tmp")
-    torch.save({"model": model.state_dict(), "config": result["config"]}, tmp)
-    tmp.replace(ckpt)
-    atomic_write(cfg.out / "metrics.json", json.dumps(result, indent=1) + "\n")
-    return result
+    return write_result(cfg.out, "waypoint_predictor.pt", {"model": model.state_dict()}, cfg, log, metrics)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Pretraining of the RGB encoder on labels the simulator gives for free: ``python -m tinav.agent.pretrain_rgb``.
 
-No ImageNet ResNet can be had offline here. Instead the small RGB CNN (``tinav.agent.models.RGBEncoder``)
+No ImageNet ResNet can be had offline here. Instead the small RGB CNN (``tinav.agent.encoders.RGBEncoder``)
 learns, from single RGB views at random navigable poses in the train houses, to tell
 
 - which of the 100 object categories are in view (multi-label: an instance covering at least
@@ -17,12 +17,19 @@ from __future__ import annotations
 
 import json
 import math
-import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 import tyro
+from torch import nn
+
+from tinav.agent.detect import scene_categories
+from tinav.agent.encoders import RGBEncoder
+from tinav.agent.pretrain import fit, split_houses, write_result
+from tinav.runtime import init_taichi
+from tinav.scene.categories import NUM_CATEGORIES, ROOM_TYPES
 
 
 @dataclass
@@ -57,9 +64,7 @@ class RGBPretrainConfig:
 
 def make_views(scenes, poses: int, size: int, min_pixels: int, rng: np.random.Generator, threads: int | None = None):
     """RGB views ``(M, S, S, 3)`` uint8, multi-hot categories ``(M, U)`` and room-type indices ``(M,)``."""
-    from tinav.agent.detect import NUM_CATEGORIES, scene_categories
-    from tinav.render import Renderer
-    from tinav.scene.categories import ROOM_TYPES
+    from tinav.render import Renderer  # lazy: pulls taichi
 
     renderer = Renderer(size, size, threads=threads)
     rgbs, cats, rooms = [], [], []
@@ -97,46 +102,24 @@ def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
 
 def pretrain_rgb(cfg: RGBPretrainConfig, progress: bool = True) -> dict:
     """Train the encoder and its heads; return (and write) the val_unseen metrics."""
-    import torch
-    from torch import nn
-    from tqdm import tqdm
-
-    from tinav.agent.detect import NUM_CATEGORIES
-    from tinav.agent.models import RGBEncoder
-    from tinav.agent.pretrain import _houses
-    from tinav.readme import atomic_write
-    from tinav.runtime import init_taichi
-    from tinav.scene.categories import ROOM_TYPES
-
     threads = init_taichi(cfg.threads)
     torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     cfg.out.mkdir(parents=True, exist_ok=True)
-    t0 = time.time()
-    train_houses, eval_houses = _houses(cfg.data, "train", cfg.max_houses), _houses(cfg.data, "val_unseen", None)
+    train_houses, eval_houses = split_houses(cfg.data, "train", cfg.max_houses), split_houses(cfg.data, "val_unseen")
     x, y_cat, y_room = make_views(train_houses, cfg.poses_per_house, cfg.view_size, cfg.min_pixels, rng, cfg.threads)
     vx, vy_cat, vy_room = make_views(eval_houses, cfg.eval_poses_per_house, cfg.view_size, cfg.min_pixels, rng, cfg.threads)
     encoder = RGBEncoder(256)
     heads = nn.ModuleDict({"categories": nn.Linear(256, NUM_CATEGORIES), "room": nn.Linear(256, len(ROOM_TYPES))})
     opt = torch.optim.Adam(list(encoder.parameters()) + list(heads.parameters()), lr=cfg.lr)
-    log = []
-    steps = math.ceil(len(x) / cfg.batch_size)
-    for epoch in range(cfg.epochs):
-        order = rng.permutation(len(x))
-        losses = []
-        for b in tqdm(range(steps), desc=f"epoch {epoch + 1}/{cfg.epochs}", disable=not progress, leave=False):
-            idx = order[b * cfg.batch_size : (b + 1) * cfg.batch_size]
-            f = encoder(torch.from_numpy(x[idx]))
-            loss = nn.functional.binary_cross_entropy_with_logits(heads["categories"](f), torch.from_numpy(y_cat[idx]))
-            loss = loss + nn.functional.cross_entropy(heads["room"](f), torch.from_numpy(y_room[idx]))
-            if not torch.isfinite(loss):
-                raise SystemExit(f"RGB pretraining: loss became {loss.item()} at epoch {epoch + 1}, batch {b}; lower --lr")
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(loss.item())
-        log.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "seconds": round(time.time() - t0, 1)})
+
+    def loss_of(idx: np.ndarray) -> torch.Tensor:
+        f = encoder(torch.from_numpy(x[idx]))
+        loss = nn.functional.binary_cross_entropy_with_logits(heads["categories"](f), torch.from_numpy(y_cat[idx]))
+        return loss + nn.functional.cross_entropy(heads["room"](f), torch.from_numpy(y_room[idx]))
+
+    log = fit(opt, loss_of, len(x), cfg, rng, "RGB pretraining", progress)
     with torch.no_grad():
         f = torch.cat([encoder(torch.from_numpy(vx[i : i + 256])) for i in range(0, len(vx), 256)])
         cat_scores = torch.sigmoid(heads["categories"](f)).numpy()
@@ -150,13 +133,7 @@ def pretrain_rgb(cfg: RGBPretrainConfig, progress: bool = True) -> dict:
         "train_views": int(len(x)),
         "eval_views": int(len(vx)),
     }
-    result = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}, "log": log, "val_unseen": metrics}
-    ckpt = cfg.out / "rgb_encoder.pt"
-    tmp = ckpt.with_name(f".{ckpt.name}.tmp")
-    torch.save({"model": encoder.state_dict(), "heads": heads.state_dict(), "config": result["config"]}, tmp)
-    tmp.replace(ckpt)
-    atomic_write(cfg.out / "metrics.json", json.dumps(result, indent=1) + "\n")
-    return result
+    return write_result(cfg.out, "rgb_encoder.pt", {"model": encoder.state_dict(), "heads": heads.state_dict()}, cfg, log, metrics)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from tinav.nav import segments_free
 from tinav.scene import Scene
 
 NUM_ANGLES = 120
@@ -62,8 +63,6 @@ def free_profile(scene: Scene, position: np.ndarray, heading: float, step: float
 
 def ground_truth_waypoints(scene: Scene, position: np.ndarray, heading: float) -> np.ndarray:
     """Ground-truth waypoints around an agent, as ``(K, 2)`` (relative heading, distance)."""
-    from tinav.nav import segments_free
-
     prof = free_profile(scene, position, heading)
     # Circular smoothing, then local maxima of the reach.
     kernel = np.array([1, 2, 3, 2, 1], dtype=float) / 9.0
@@ -141,8 +140,6 @@ def waypoint_metrics(scene: Scene, position: np.ndarray, heading: float, predict
         ``nearest_gt``: mean distance (m) from each prediction to its nearest ground truth;
         ``chamfer``: symmetric Chamfer distance (m) between the two point sets.
     """
-    from tinav.nav import segments_free
-
     grid = scene.navigability()
     p = position[[0, 2]]
     pred = p + relative_xz(heading, predicted[:, 0], predicted[:, 1]) if len(predicted) else np.zeros((0, 2))

@@ -8,7 +8,9 @@ from tinav.data.episodes import (
     heading_to_quaternion,
     load_split,
     quaternion_to_heading,
+    read_split,
     save_split,
+    split_path,
     tokenize,
 )
 
@@ -20,6 +22,8 @@ __all__ = [
     "heading_to_quaternion",
     "load_split",
     "quaternion_to_heading",
+    "read_split",
     "save_split",
+    "split_path",
     "tokenize",
 ]

@@ -18,6 +18,13 @@ from typing import Annotated
 
 import tyro
 
+from tinav.data.episodes import DatasetFormatError, split_path
+from tinav.data.generate import PRESETS, SPLITS, generate_dataset
+from tinav.data.stats import split_stats
+from tinav.io import replace_section
+from tinav.metrics import aggregate
+from tinav.scene import SceneFormatError
+
 
 @dataclass
 class Generate:
@@ -55,6 +62,8 @@ class Replay:
     """Dataset folder."""
     split: str = "val_unseen"
     """Which split to replay."""
+    num_envs: int = 8
+    """Episodes replayed at a time."""
 
 
 def _fmt(v) -> str:
@@ -63,13 +72,8 @@ def _fmt(v) -> str:
 
 def main(cmd: Generate | Stats | Replay) -> None:
     """Run one dataset command."""
-    from tinav.data.episodes import DatasetFormatError
-    from tinav.scene import SceneFormatError
-
     try:
         if isinstance(cmd, Generate):
-            from tinav.data.generate import PRESETS, generate_dataset
-
             if cmd.preset not in PRESETS:
                 raise SystemExit(f"--preset: unknown preset {cmd.preset!r}; choose from {', '.join(PRESETS)}")
             t = time.time()
@@ -80,10 +84,7 @@ def main(cmd: Generate | Stats | Replay) -> None:
                 )
             )
         elif isinstance(cmd, Stats):
-            from tinav.data.generate import SPLITS
-            from tinav.data.stats import split_stats
-
-            rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in SPLITS if (cmd.data / s / f"{s}.json.gz").exists()]
+            rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in SPLITS if split_path(cmd.data, s).exists()]
             if not rows:
                 raise SystemExit(f"{cmd.data}: no split files found (expected e.g. {cmd.data}/train/train.json.gz)")
             if cmd.json:
@@ -95,13 +96,13 @@ def main(cmd: Generate | Stats | Replay) -> None:
                 table = "\n".join(lines)
                 print(table)
                 if cmd.readme is not None:
-                    from tinav.readme import replace_section
-
                     replace_section(cmd.readme, "data", f"`python -m tinav.data stats {cmd.data} --readme {cmd.readme}`:\n\n{table}")
         else:
-            from tinav.data.stats import replay_expert
+            # The replay is an eval agent; this command is its short form.
+            from tinav.eval import EvalConfig, evaluate  # lazy: pulls torch, which generate and stats never need
 
-            print(json.dumps({"split": cmd.split, **replay_expert(cmd.data, cmd.split)}, indent=1))
+            doc = evaluate(EvalConfig(data=cmd.data, out=Path("-"), agent="replay", split=cmd.split, num_envs=cmd.num_envs))
+            print(json.dumps({"split": cmd.split, **aggregate(doc["episodes"])}, indent=1))
     except (DatasetFormatError, SceneFormatError) as e:
         raise SystemExit(f"error: {e}") from None
 

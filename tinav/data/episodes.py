@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from tinav.scene import Scene, generate_scene
+
 PAD, UNK = "<pad>", "<unk>"
 INSTRUCTION_LENGTH = 200
 _SPLIT_RE = re.compile(r"([^\w-]+)")
@@ -189,6 +191,23 @@ def _write_json_gz(path: Path, data: Any) -> None:
         raise
 
 
+def split_path(data: str | os.PathLike, split: str) -> Path:
+    """The episodes file of ``split`` in the dataset folder ``data``: ``{data}/{split}/{split}.json.gz``."""
+    return Path(data) / split / f"{split}.json.gz"
+
+
+def read_split(data: str | os.PathLike, split: str) -> tuple[list[Episode], Vocabulary]:
+    """:func:`load_split` of ``split`` in the dataset folder ``data``.
+
+    Raises:
+        DatasetFormatError: one line naming the file, if it is missing or malformed.
+    """
+    path = split_path(data, split)
+    if not path.is_file():
+        raise DatasetFormatError(f"{path}: no such split file (dataset {data}, split {split!r})")
+    return load_split(path)
+
+
 def load_split(path: str | os.PathLike, gt_path: str | os.PathLike | None = None) -> tuple[list[Episode], Vocabulary]:
     """Load ``{split}.json.gz`` (and its ``_gt`` file when it exists), validating every field.
 
@@ -337,7 +356,6 @@ class SceneStore:
         """Return the scene called ``scene_id``."""
         scene = self._scenes.get(scene_id)
         if scene is None:
-            from tinav.scene import Scene, generate_scene
 
             if self.scenes_dir is not None:
                 scene = Scene.load(self.scenes_dir / f"{scene_id}.scene.json.gz")

@@ -29,10 +29,15 @@ from pathlib import Path
 
 import numpy as np
 
+from tinav.actions import wrap_angle
 from tinav.data.episodes import Episode, Vocabulary, heading_to_quaternion, save_split
 from tinav.data.instructions import Event, Landmark, Route, generate_instructions, mentioned_landmarks
+from tinav.nav import ShortestPathFollower, distance_field, segments_free
+from tinav.render import Renderer
+from tinav.runtime import init_taichi
 from tinav.scene import Scene, generate_scene
 from tinav.scene.categories import DOOR_CATEGORY
+from tinav.sim import Mover
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
 VIEW_SIZE = 64  # semantic views for the visibility checks
@@ -98,7 +103,6 @@ class Trajectory:
 def house_trajectories(task: tuple[int, int, int]) -> list[Trajectory]:
     """Generate ``count`` trajectories in house ``house_seed`` with generator seed ``seed``."""
     house_seed, count, seed = task
-    from tinav.runtime import init_taichi
 
     init_taichi(1)  # one thread per worker process: the pool uses the cores
     scene = generate_scene(house_seed, **HOUSE_OPTIONS)
@@ -116,10 +120,6 @@ def house_trajectories(task: tuple[int, int, int]) -> list[Trajectory]:
 
 class _TrajectoryMaker:
     def __init__(self, scene: Scene):
-        from tinav.nav import ShortestPathFollower
-        from tinav.render import Renderer
-        from tinav.sim import Mover
-
         self.scene = scene
         # Node-to-node lines are tested with a thinner disc than the agent's: the shortest route
         # hugs corners at exactly the agent radius, and a line between two of its points grazes them.
@@ -137,8 +137,6 @@ class _TrajectoryMaker:
 
     # -----------------------------------------------------------------------------------------
     def make(self, rng: np.random.Generator) -> Trajectory | None:
-        from tinav.nav import distance_field
-
         scene = self.scene
         goal = scene.sample_navigable(rng)
         field = distance_field(scene, goal)
@@ -233,8 +231,6 @@ class _TrajectoryMaker:
         return nodes
 
     def _place_nodes(self, dense: np.ndarray, anchors: list, spacing: float) -> np.ndarray | None:
-        from tinav.nav import segments_free
-
         nodes = [dense[0]]
         for (ia, _), (ib, q) in zip(anchors[:-1], anchors[1:]):
             cur, i = nodes[-1], ia
@@ -332,12 +328,12 @@ class _TrajectoryMaker:
             seen = self._visible(views, heads)
             # Turn at the start node of this segment; small bends add up until they are a turn.
             if s == 0:
-                initial = _turn_name(_wrap(seg_heading[0] - heading))
+                initial = _turn_name(wrap_angle(seg_heading[0] - heading))
                 if initial is not None and initial.startswith("slight"):
                     initial = None  # people rarely say "turn slightly" before setting off
                 facing = seg_heading[0]
             else:
-                turn = _turn_name(_wrap(seg_heading[s] - facing))
+                turn = _turn_name(wrap_angle(seg_heading[s] - facing))
                 if turn is not None:
                     events.append(Event("turn", direction=turn))
                     facing = seg_heading[s]
@@ -419,10 +415,6 @@ _COLOURFUL = {"sofa", "couch", "armchair", "rug", "bed", "painting", "curtain", 
 
 def _volume(b) -> float:
     return 8 * b.hx * b.hz * (b.y1 - b.y0) / 2
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def _turn_name(delta: float) -> str | None:

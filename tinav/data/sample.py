@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from tinav.data.episodes import Episode, heading_to_quaternion
+from tinav.nav import distance_field
 from tinav.scene import Scene
 
 
@@ -35,8 +36,6 @@ def random_episode(
     tokens: list[int] | None = None,
 ) -> Episode:
     """Draw a reachable start/goal pair with a geodesic distance in ``[min, max]`` metres."""
-    from tinav.nav import distance_field
-
     for _ in range(200):
         start = scene.sample_navigable(rng)
         goal = scene.sample_navigable(rng)

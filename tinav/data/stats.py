@@ -1,4 +1,4 @@
-"""Dataset statistics, the landmark-visibility checks, and the expert replay."""
+"""Dataset statistics and the landmark-visibility checks (the expert replay is ``python -m tinav.eval --agent replay``)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from tinav.data.episodes import SceneStore, load_split, tokenize
+from tinav.nav import distance_field
+from tinav.render import Renderer
 
 VIEW_SIZE = 64
 MIN_PIXELS = 40
@@ -25,8 +27,6 @@ class _Visibility:
     """Which instances the semantic sensor sees along a path or around a point."""
 
     def __init__(self):
-        from tinav.render import Renderer
-
         self.renderer = Renderer(VIEW_SIZE, VIEW_SIZE, hfov=90.0)
 
     def _count(self, scene, points, headings) -> dict[int, int]:
@@ -86,8 +86,6 @@ def split_stats(data: Path, split: str, check_visibility: bool = True) -> dict:
         # How much of the house a blind agent covers by stopping anywhere: the share of the
         # reachable floor within the success distance of the goal (geodesic), i.e. the SR of
         # stopping at a uniformly random reachable point, and the reachable floor area.
-        from tinav.nav import distance_field
-
         store = SceneStore(Path(data) / "scenes")
         chance, area = {}, {}
         for e in with_path:
@@ -120,25 +118,3 @@ def split_stats(data: Path, split: str, check_visibility: bool = True) -> dict:
         row["share_two_visible_landmarks"] = two / len(with_path)
         row["share_stop_landmark_visible_from_goal"] = stop_ok / len(with_path)
     return row
-
-
-def replay_expert(data: Path, split: str, progress: bool = True) -> dict:
-    """Replay ``{split}_gt.json.gz``'s actions in ``tinav/VLNCE-v0`` and aggregate the metrics."""
-    from tqdm import tqdm
-
-    from tinav.envs.vlnce import VLNCEEnv
-    from tinav.metrics import aggregate
-
-    env = VLNCEEnv(data=Path(data), split=split, width=8, height=8, rgb=False)
-    rows = []
-    for e in tqdm(env.source.episodes, desc=f"replay {split}", disable=not progress):
-        if e.gt_actions is None:
-            continue
-        env.reset(options={"episode_id": e.episode_id})
-        info = {}
-        for a in e.gt_actions:
-            _, _, term, trunc, info = env.step(a)
-            if term or trunc:
-                break
-        rows.append({k: v for k, v in info.items() if isinstance(v, float)})
-    return aggregate(rows)

@@ -1,13 +1,11 @@
-"""BG-CMA's agent loop: candidates from the waypoint predictor, the oracle, and acting in the env.
+"""BG-CMA's candidate waypoints of one decision, for N agents of ``tinav/VLNCE-Waypoint-v0`` at a time.
 
-One decision for N agents of ``tinav/VLNCE-Waypoint-v0`` at a time:
-
-1. the waypoint predictor scores the 12-view depth panorama; NMS keeps at most ``K`` candidates;
-2. each candidate takes the RGB and depth features of the view nearest its heading;
-3. the policy scores the candidates and STOP;
-4. the oracle (BG-CMA): STOP within 1.5 m of the goal (geodesic), else the candidate whose end
-   point is geodesically closest to the goal; the end point is the straight move cut at its
-   first contact by the collision kernel.
+1. the waypoint predictor scores the 12-view depth panorama; NMS keeps at most ``K`` candidates
+   (:func:`propose`);
+2. each candidate takes the RGB and depth features of the view nearest its heading
+   (``Candidates.view``);
+3. the policy scores the candidates and STOP; :func:`to_env_actions` turns the choice into the
+   env's action. The oracle that teaches the choice is :func:`tinav.agent.oracles.waypoint_oracle`.
 """
 
 from __future__ import annotations
@@ -18,10 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from tinav.agent.waypoints import nms
-
-NUM_VIEWS = 12
-ORACLE_STOP_DISTANCE = 1.5
+from tinav.actions import wrap_angles
+from tinav.agent.waypoints import ground_truth_waypoints, nms, target_heatmap
+from tinav.envs.waypoint import NUM_VIEWS
 
 
 @dataclass
@@ -62,8 +59,6 @@ def propose(predictor: torch.nn.Module, depth: np.ndarray, k: int) -> Candidates
 
 def propose_ground_truth(core, rows: np.ndarray, k: int) -> Candidates:
     """Candidates from the ground-truth waypoints (for checks of the oracle and the env)."""
-    from tinav.agent.waypoints import ground_truth_waypoints, target_heatmap
-
     n = len(rows)
     heading, distance = np.zeros((n, k)), np.zeros((n, k))
     mask = np.zeros((n, k), dtype=bool)
@@ -74,29 +69,6 @@ def propose_ground_truth(core, rows: np.ndarray, k: int) -> Candidates:
     return Candidates(heading, distance, view, mask)
 
 
-def oracle(core, rows: np.ndarray, cands: Candidates) -> np.ndarray:
-    """BG-CMA's oracle action per row: a candidate index, or ``K`` for STOP."""
-    k = cands.mask.shape[1]
-    out = np.full(len(rows), k, dtype=np.int64)
-    collider = core.mover.collider
-    for i, r in enumerate(rows):
-        field = core.fields[r]
-        if field is None or core.distance[r] < ORACLE_STOP_DISTANCE:
-            continue
-        valid = np.flatnonzero(cands.mask[i])
-        if len(valid) == 0:
-            continue
-        h = core.heading[r] + cands.heading[i, valid]
-        move = np.stack([-np.sin(h) * cands.distance[i, valid], -np.cos(h) * cands.distance[i, valid]], axis=1)
-        start = np.repeat(core.position[r][None, [0, 2]], len(valid), axis=0)
-        slot = np.full(len(valid), collider.slot(core.scene[r]), dtype=np.int32)
-        _, toi = collider.query(slot, start, move)
-        ends = start + toi[:, None] * move
-        d = field.distance(np.stack([ends[:, 0], np.zeros(len(valid)), ends[:, 1]], axis=1))
-        out[i] = int(valid[int(np.argmin(d))])
-    return out
-
-
 def to_env_actions(cands: Candidates, choice: np.ndarray) -> dict[str, np.ndarray]:
     """Waypoint-env actions for the chosen indices (``K`` = STOP)."""
     k = cands.mask.shape[1]
@@ -104,11 +76,6 @@ def to_env_actions(cands: Candidates, choice: np.ndarray) -> dict[str, np.ndarra
     stop = choice >= k
     idx = np.minimum(choice, k - 1)
     heading = np.where(stop, 0.0, cands.heading[np.arange(n), idx])
-    heading = (heading + math.pi) % (2 * math.pi) - math.pi
+    heading = wrap_angles(heading)
     distance = np.where(stop, 0.0, cands.distance[np.arange(n), idx])
     return {"stop": stop.astype(np.int64), "heading": heading.astype(np.float32), "distance": distance.astype(np.float32)}
-
-
-def schedule_beta(epoch: int) -> float:
-    """BG-CMA's schedule sampling: the oracle acts with probability ``0.75 ** (epoch // 5 + 1)``."""
-    return 0.75 ** (epoch // 5 + 1)

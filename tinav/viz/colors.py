@@ -1,9 +1,16 @@
-"""Colour maps for sensor images: depth and semantic ids as RGB."""
+"""Colours: the palette of the demo frames, and colour maps for sensor images (depth and semantic ids as RGB)."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+
+BACKGROUND = (16, 17, 22)  # between the panels of a frame
+PANEL = (30, 32, 40)  # panel fill
+GREEN = (60, 200, 60)  # the reference path, the goal radius, a success
+RED = (230, 60, 60)  # the trajectory so far
+CANDIDATE = (80, 200, 255)  # a candidate waypoint
+CHOSEN = (255, 210, 40)  # the chosen waypoint, a STOP ring, the ERG bars
 
 
 def depth_to_rgb(depth: np.ndarray, max_depth: float = 10.0) -> np.ndarray:

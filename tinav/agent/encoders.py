@@ -10,8 +10,8 @@ import torch
 from torch import nn
 
 from tinav.agent.waypoints import NUM_ANGLES, NUM_DISTANCES
+from tinav.envs.waypoint import NUM_VIEWS
 
-NUM_VIEWS = 12
 BINS_PER_VIEW = NUM_ANGLES // NUM_VIEWS  # 10 angle bins (30°) per view
 
 

@@ -1,0 +1,413 @@
+"""The agents: encoders, predictor, policy and ERG put together, and their decision step.
+
+Two families, by action level (which model is which is :mod:`tinav.agent.registry`'s to say):
+
+- :class:`WaypointAgent` (BG-CMA) and :class:`GraphAgent` (Graph-CMA: BG-CMA with the detector
+  and the ERG) choose among the waypoint predictor's candidates, or STOP, in
+  ``tinav/VLNCE-Waypoint-v0``;
+- :class:`LowLevelAgent` (CMA and LAW, each with or without the ERG) chooses one of VLN-CE's four
+  actions in ``tinav/VLNCE-v0``.
+
+In every agent the waypoint predictor and its depth CNN are frozen; the RGB CNN (no pretrained
+ResNet can be had offline), the policy and the GCN train.
+
+A rollout (:meth:`WaypointAgent.rollout`, :meth:`LowLevelAgent.rollout`) holds the per-row
+memory of N agents acting together: the recurrent state, the previous action and, for the
+low-level agents, the instruction encoded once per episode. Training and evaluation call the
+same :meth:`~WaypointRollout.decide`; training adds the oracle's :meth:`~WaypointRollout.oracle`
+and :meth:`~WaypointRollout.weights`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+
+from tinav.actions import STOP
+from tinav.agent.candidates import Candidates, propose, to_env_actions
+from tinav.agent.cma import CMAPolicy, spatial
+from tinav.agent.detect import Detector, DetectorConfig, scene_categories
+from tinav.agent.encoders import RGBEncoder
+from tinav.agent.erg import ERG, erg_nodes, label_embeddings
+from tinav.agent.oracles import FollowerOracle, dagger_beta, inflection_weights, schedule_beta, waypoint_oracle
+from tinav.agent.policy import GraphCMA, WaypointCMA
+from tinav.agent.text import MiniLM
+from tinav.scene.categories import CATEGORY_NAMES
+
+
+@dataclass
+class AgentConfig:
+    """What an agent is built from (a training run's model options; a checkpoint keeps them)."""
+
+    model: str = "bg-cma"
+    """The model name (see :mod:`tinav.agent.registry`)."""
+    seed: int = 0
+    """The training seed (the detector's noise is drawn from it)."""
+    device: str = "cpu"
+    """Torch device."""
+    view_size: int = 64
+    """Panorama view size in pixels."""
+    max_candidates: int = 5
+    """Candidate waypoints kept by NMS."""
+    ablate_instruction: bool = False
+    """Zero the instruction features."""
+    ablate_rgb: bool = False
+    """Zero the RGB features."""
+    ablate_depth: bool = False
+    """Zero the depth features in the policy."""
+    detector: str = "semantic"
+    """The ERG's detector: ``semantic`` (noisy) or ``oracle``."""
+    label_embedding: bool = True
+    """``O = ReLU(Z · D_lab)`` with MiniLM label embeddings (False: one-hot ``D_lab``)."""
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> AgentConfig:
+        """The agent options among a run's config entries (other entries are ignored)."""
+        return cls(**{f.name: d[f.name] for f in fields(cls) if f.name in d})
+
+
+@dataclass
+class Decision:
+    """One decision of N agents.
+
+    Attributes:
+        logits: ``(N, A)`` on the CPU: ``K + 1`` (candidates, then STOP) or the 4 actions.
+        attention: the policy's attention weights (and ``"erg"``: ``O``, ``Z``, ``H`` for +ERG agents).
+        nodes: ``(N, U, D)`` ERG nodes of this step (+ERG agents), else None.
+        candidates: the waypoint candidates (waypoint agents), else None.
+    """
+
+    logits: torch.Tensor
+    attention: dict
+    nodes: np.ndarray | None = None
+    candidates: Candidates | None = None
+
+
+# ---------------------------------------------------------------------------------------------
+# Shared pieces
+# ---------------------------------------------------------------------------------------------
+def frozen(module: torch.nn.Module) -> torch.nn.Module:
+    """``module`` in eval mode with no gradients (BG-CMA freezes its encoders and predictor)."""
+    module.eval()
+    for p in module.parameters():
+        p.requires_grad_(False)
+    return module
+
+
+def text_features(minilm: MiniLM, episodes, progress: bool = True) -> dict[int, np.ndarray]:
+    """MiniLM token features of each episode's instruction, by episode id (ids restart in every split)."""
+    feats = minilm.tokens_many([e.instruction_text for e in episodes], progress=progress)
+    return {e.episode_id: f for e, f in zip(episodes, feats)}
+
+
+def batch_text(feats: dict[int, np.ndarray], ids) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pad the cached token features of episodes ``ids`` into ``(N, M, 384)`` and a mask.
+
+    An episode missing from ``feats`` (a row idling after the queue ran out) gets one zero token.
+    """
+    arrs = [feats.get(int(i)) for i in ids]
+    dim = next((a.shape[1] for a in arrs if a is not None), 384)
+    arrs = [a if a is not None else np.zeros((1, dim), np.float32) for a in arrs]
+    m = max(len(a) for a in arrs)
+    out = np.zeros((len(arrs), m, dim), np.float32)
+    mask = np.zeros((len(arrs), m), bool)
+    for k, a in enumerate(arrs):
+        out[k, : len(a)] = a
+        mask[k, : len(a)] = True
+    return torch.from_numpy(out), torch.from_numpy(mask)
+
+
+class _ERGPart:
+    """The detector and the ERG (trainable GCN, frozen label embeddings) of the +ERG agents."""
+
+    def _init_erg(self, cfg: AgentConfig, labels: np.ndarray | None) -> None:
+        if labels is None and cfg.label_embedding:
+            labels = label_embeddings(MiniLM())
+        self.erg = ERG(labels if cfg.label_embedding else None).to(self.device)
+        self.detector = Detector(DetectorConfig(kind=cfg.detector, seed=cfg.seed))
+        self._categories: dict[str, dict[int, int]] = {}  # by scene id (eval envs load their own scene objects)
+
+    def _nodes(self, core, rows: np.ndarray, views) -> np.ndarray:
+        """Node matrices ``(N, U, D)``; ``views(i)`` gives row ``i``'s ``(semantic, depth in metres, headings)``."""
+        out = []
+        for i, r in enumerate(rows):
+            scene = core.scene[r]
+            cats = self._categories.get(scene.scene_id)
+            if cats is None:
+                cats = self._categories[scene.scene_id] = scene_categories(scene)
+            sem, depth, headings = views(i)
+            out.append(erg_nodes(self.detector.detect(sem, depth, headings, cats, (core.episode[r].episode_id, core.steps[r]))))
+        return np.stack(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# Waypoint agents
+# ---------------------------------------------------------------------------------------------
+class WaypointAgent:
+    """The BG-CMA agent: frozen predictor and depth encoder, trainable RGB encoder and policy."""
+
+    def __init__(self, cfg: AgentConfig, predictor, spec):
+        self.cfg, self.spec = cfg, spec
+        self.device = torch.device(cfg.device)
+        self.predictor = frozen(predictor).to(self.device)
+        self.rgb = RGBEncoder(256).to(self.device)
+        self.policy = WaypointCMA(ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth)
+        self.policy.to(self.device)
+        self.params = list(self.rgb.parameters()) + list(self.policy.parameters())
+
+    teacher_beta = staticmethod(schedule_beta)
+
+    def state_dict(self) -> dict:
+        return {"rgb": self.rgb.state_dict(), "policy": self.policy.state_dict(), "predictor": self.predictor.state_dict()}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.rgb.load_state_dict(d["rgb"])
+        self.policy.load_state_dict(d["policy"])
+        self.predictor.load_state_dict(d["predictor"])
+
+    def rollout(self, n: int, text_feats: dict[int, np.ndarray]) -> WaypointRollout:
+        """A rollout of ``n`` rows reading instructions from ``text_feats``."""
+        return WaypointRollout(self, n, text_feats)
+
+    def _inputs(self, obs, cands, text, text_mask):
+        """The policy's first inputs: ``C``, its mask, the fused candidates ``V`` and their mask."""
+        dev = self.device
+        n, k = cands.mask.shape
+        idx = torch.from_numpy(cands.view)
+        rgb_views = torch.from_numpy(obs["rgb"])[torch.arange(n)[:, None], idx].to(dev)  # (N, K, H, W, 3)
+        depth_views = torch.from_numpy(obs["depth"])[torch.arange(n)[:, None], idx].float().to(dev)
+        rgb_f = self.rgb(rgb_views.reshape(n * k, *rgb_views.shape[2:])).reshape(n, k, -1)
+        with torch.no_grad():
+            depth_f = self.predictor.depth(depth_views.reshape(n * k, *depth_views.shape[2:])).reshape(n, k, -1)
+        v = self.policy.candidates(rgb_f, depth_f, torch.from_numpy(cands.heading).float().to(dev))
+        c = self.policy.text(text.to(dev), text_mask.to(dev))
+        return c, text_mask.to(dev), v, torch.from_numpy(cands.mask).to(dev)
+
+    def step(self, obs, cands, text, text_mask, prev_heading, h, not_done, nodes=None):
+        """Logits ``(N, K + 1)``, the new state and the attention weights for one decision of N agents (``nodes``: unused)."""
+        dev = self.device
+        logits, h, attn = self.policy(*self._inputs(obs, cands, text, text_mask), prev_heading.to(dev), h.to(dev), not_done.to(dev))
+        return logits.cpu(), h, attn
+
+
+class GraphAgent(WaypointAgent, _ERGPart):
+    """Graph-CMA: BG-CMA's agent plus the detector and the ERG (trainable GCN, frozen label embeddings)."""
+
+    def __init__(self, cfg: AgentConfig, predictor, spec, labels: np.ndarray | None = None):
+        # BG-CMA's RGB encoder and policy are drawn first and then replaced: the draws keep the
+        # torch RNG where the runs of benchmark v1 had it, so their seeds reproduce.
+        super().__init__(cfg, predictor, spec)
+        self._init_erg(cfg, labels)
+        self.rgb = RGBEncoder(256).to(self.device)
+        self.policy = GraphCMA(
+            object_dim=self.erg.out_dim, ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth
+        ).to(self.device)
+        self.params = list(self.rgb.parameters()) + list(self.policy.parameters()) + list(self.erg.parameters())
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "erg": self.erg.state_dict()}
+
+    def load_state_dict(self, d: dict) -> None:
+        super().load_state_dict(d)
+        self.erg.load_state_dict(d["erg"])
+
+    def nodes(self, core, rows: np.ndarray, obs, cands) -> np.ndarray:
+        """Algorithm 1's node matrices ``(N, U, D)`` from the detections in each row's candidate views."""
+        scale = core.cfg.max_depth if core.cfg.normalize_depth else 1.0
+
+        def views(i):
+            valid = np.flatnonzero(cands.mask[i])
+            v = cands.view[i, valid]
+            return obs["semantic"][i, v], obs["depth"][i, v, ..., 0] * scale, cands.heading[i, valid]
+
+        return self._nodes(core, rows, views)
+
+    def step(self, obs, cands, text, text_mask, prev_heading, h, not_done, nodes=None):
+        """As :meth:`WaypointAgent.step` with the ERG of ``nodes``; the attention weights add ``"erg"`` (``O``, ``Z``, ``H``)."""
+        dev = self.device
+        erg = self.erg(torch.from_numpy(nodes).to(dev))
+        inputs = self._inputs(obs, cands, text, text_mask)
+        logits, h, attn = self.policy(*inputs, prev_heading.to(dev), h.to(dev), not_done.to(dev), erg["O"])
+        return logits.cpu(), h, {**attn, "erg": erg}
+
+
+class WaypointRollout:
+    """N waypoint agents acting together: the GRU state and the previous decision's heading per row."""
+
+    def __init__(self, agent: WaypointAgent, n: int, text_feats: dict[int, np.ndarray]):
+        self.agent, self.text_feats = agent, text_feats
+        self.h = torch.zeros(n, agent.policy.hidden, device=agent.device)
+        self.prev = torch.zeros(n)
+        self.cands: Candidates | None = None
+
+    def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
+        """Score the candidates and STOP for every row (``fresh``: rows at their episode's first step)."""
+        agent, n = self.agent, len(fresh)
+        cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates)
+        text, tmask = batch_text(self.text_feats, info["episode_id"])
+        f = torch.from_numpy(fresh)
+        self.prev = torch.where(f, torch.zeros(n), self.prev)
+        nodes = agent.nodes(core, np.arange(n), obs, cands) if agent.spec.with_erg else None
+        logits, self.h, attn = agent.step(obs, cands, text, tmask, self.prev, self.h, (~f).float(), nodes)
+        self.cands = cands
+        return Decision(logits, attn, nodes, cands)
+
+    def oracle(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+        """BG-CMA's oracle choice over the last decision's candidates (``K`` = STOP)."""
+        return waypoint_oracle(core, rows, self.cands)
+
+    def weights(self, target: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+        """Per-row loss weights: BG-CMA's cross-entropy weighs every decision alike."""
+        return np.ones(len(target))
+
+    def act(self, choice: np.ndarray) -> dict[str, np.ndarray]:
+        """The env actions of the chosen indices; remembers each row's chosen heading for the next decision."""
+        cands, n = self.cands, len(choice)
+        k = cands.mask.shape[1]
+        self.prev = torch.from_numpy(np.where(choice >= k, 0.0, cands.heading[np.arange(n), np.minimum(choice, k - 1)])).float()
+        return to_env_actions(cands, choice)
+
+    def explain(self, decision: Decision, choice: np.ndarray) -> dict:
+        """What the demo and the reports show of a decision."""
+        out = {"candidates": decision.candidates, "choice": choice, "attention": decision.attention}
+        if "objects" in decision.attention:
+            out["erg"] = {"labels": list(CATEGORY_NAMES), "beta": decision.attention["objects"].cpu().numpy(), "nodes": decision.nodes}
+        return out
+
+    @staticmethod
+    def idle(actions: dict[str, np.ndarray], rows: np.ndarray) -> dict[str, np.ndarray]:
+        """Make ``rows`` STOP (rows with no episode left to play)."""
+        actions["stop"][rows] = 1
+        return actions
+
+    def detach(self) -> None:
+        """Cut the graph after an update (truncated backpropagation through time)."""
+        self.h = self.h.detach()
+
+
+# ---------------------------------------------------------------------------------------------
+# Low-level agents
+# ---------------------------------------------------------------------------------------------
+class LowLevelAgent(_ERGPart):
+    """The low-level CMA agent: the predictor's frozen depth CNN, a trainable RGB CNN and the policy (and the ERG for +ERG)."""
+
+    def __init__(self, cfg: AgentConfig, predictor, spec, labels: np.ndarray | None = None):
+        self.cfg, self.spec = cfg, spec
+        self.device = torch.device(cfg.device)
+        self.predictor = frozen(predictor).to(self.device)
+        self.rgb = RGBEncoder(256).to(self.device)
+        if spec.with_erg:
+            self._init_erg(cfg, labels)
+        self.policy = CMAPolicy(
+            ablate_instruction=cfg.ablate_instruction,
+            ablate_rgb=cfg.ablate_rgb,
+            ablate_depth=cfg.ablate_depth,
+            object_dim=self.erg.out_dim if spec.with_erg else None,
+        )
+        self.policy.to(self.device)
+        self.params = list(self.rgb.parameters()) + list(self.policy.parameters()) + (list(self.erg.parameters()) if spec.with_erg else [])
+
+    teacher_beta = staticmethod(dagger_beta)
+
+    def state_dict(self) -> dict:
+        d = {"rgb": self.rgb.state_dict(), "policy": self.policy.state_dict(), "predictor": self.predictor.state_dict()}
+        return {**d, "erg": self.erg.state_dict()} if self.spec.with_erg else d
+
+    def load_state_dict(self, d: dict) -> None:
+        self.rgb.load_state_dict(d["rgb"])
+        self.policy.load_state_dict(d["policy"])
+        self.predictor.load_state_dict(d["predictor"])
+        if self.spec.with_erg:
+            self.erg.load_state_dict(d["erg"])
+
+    def rollout(self, n: int, text_feats: dict[int, np.ndarray]) -> LowLevelRollout:
+        """A rollout of ``n`` rows reading instructions from ``text_feats``."""
+        return LowLevelRollout(self, n, text_feats)
+
+    def nodes(self, core, rows: np.ndarray, obs) -> np.ndarray:
+        """The ERG nodes of each row's current view (heading 0)."""
+        scale = core.cfg.max_depth if core.cfg.normalize_depth else 1.0
+        return self._nodes(core, rows, lambda i: (obs["semantic"][i][None], obs["depth"][i, ..., 0][None] * scale, np.zeros(1)))
+
+    def encode(self, text, text_mask):
+        """Instruction features ``C`` ``(N, M, 256)``: encode once per episode, reuse every step."""
+        return self.policy.text(text.to(self.device), text_mask.to(self.device))
+
+    def step(self, obs, c, text_mask, prev_action, state, not_done, nodes=None):
+        """Logits ``(N, 4)``, the new state and the attention weights for one step of N agents.
+
+        ``c`` is :meth:`encode`'s output for the rows' instructions; ``nodes`` (+ERG) :meth:`nodes`'.
+        """
+        dev = self.device
+        rgb = torch.from_numpy(obs["rgb"]).to(dev).permute(0, 3, 1, 2).float() / 255.0 - 0.5
+        depth = torch.from_numpy(obs["depth"]).to(dev).permute(0, 3, 1, 2).float()
+        r = spatial(self.rgb.net, rgb)
+        with torch.no_grad():
+            d = spatial(self.predictor.depth.net, depth)
+        erg = self.erg(torch.from_numpy(nodes).to(dev)) if self.spec.with_erg else None
+        objects = erg["O"] if erg is not None else None
+        logits, state, attn = self.policy(c, text_mask.to(dev), r, d, prev_action.to(dev), state.to(dev), not_done.to(dev), objects)
+        if erg is not None:
+            attn["erg"] = erg
+        return logits.cpu(), state, attn
+
+
+class LowLevelRollout:
+    """N low-level agents acting together: the GRU states, the previous action and the encoded instructions."""
+
+    def __init__(self, agent: LowLevelAgent, n: int, text_feats: dict[int, np.ndarray]):
+        self.agent, self.text_feats = agent, text_feats
+        self.state = agent.policy.initial_state(n).to(agent.device)
+        self.prev = torch.zeros(n, dtype=torch.long)
+        self.prev_oracle = np.full(n, -1)
+        self.c = self.ids = self.tmask = None
+        self.follow = FollowerOracle(along_path=agent.spec.along_path)
+
+    def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
+        """Score the four actions for every row (``fresh``: rows at their episode's first step)."""
+        agent, n = self.agent, len(fresh)
+        # The instruction is encoded when a row's episode changes or an update freed the graph,
+        # not at every step (VLN-CE encodes it once per rollout).
+        ids = np.array(info["episode_id"])
+        if self.c is None or not np.array_equal(self.ids, ids):
+            text, self.tmask = batch_text(self.text_feats, ids)
+            self.c, self.ids = agent.encode(text, self.tmask), ids
+        f = torch.from_numpy(fresh)
+        self.prev = torch.where(f, torch.zeros_like(self.prev), self.prev)
+        nodes = agent.nodes(core, np.arange(n), obs) if agent.spec.with_erg else None
+        logits, self.state, attn = agent.step(obs, self.c, self.tmask, self.prev, self.state, (~f).float(), nodes)
+        return Decision(logits, attn, nodes)
+
+    def oracle(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+        """The follower's action per row: to the goal (CMA) or along the reference path (LAW)."""
+        return self.follow(core, rows, fresh)
+
+    def weights(self, target: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+        """VLN-CE's inflection weights: 3.2 where the oracle's action changes or an episode starts, else 1."""
+        previous = np.where(fresh, -1, self.prev_oracle)
+        self.prev_oracle = target
+        return inflection_weights(target, previous)
+
+    def act(self, choice: np.ndarray) -> np.ndarray:
+        """The env actions (the choices themselves); remembers them for the next step."""
+        choice = np.asarray(choice)
+        self.prev = torch.from_numpy(choice + 1)
+        return choice
+
+    @staticmethod
+    def explain(decision: Decision, choice: np.ndarray) -> dict:
+        """What the demo and the reports show of a step."""
+        return {"attention": decision.attention}
+
+    @staticmethod
+    def idle(actions: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Make ``rows`` STOP (rows with no episode left to play)."""
+        actions[rows] = STOP
+        return actions
+
+    def detach(self) -> None:
+        """Cut the graph after an update; the instruction is encoded again at the next step."""
+        self.state, self.c = self.state.detach(), None

@@ -1,0 +1,77 @@
+"""Saving and loading what training writes: agent checkpoints and the waypoint predictor.
+
+A training checkpoint is plain data, read with ``weights_only=True``::
+
+    {"agent": {module name: state dict}, "optimizer": state dict, "epoch": int, "best_spl": float,
+     "config": the run's options as JSON-able values, "world_size": int}
+
+Checkpoints written before the agent package was reorganised have the same layout and load.
+A predictor file is ``{"model": state dict, "config": {...}}`` (``python -m tinav.agent.pretrain``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tinav.agent.agents import AgentConfig
+from tinav.agent.encoders import WaypointPredictor
+from tinav.agent.registry import model_spec
+from tinav.io import atomic_torch_save, torch_load
+
+CHECKPOINT = "a tinav training checkpoint"
+PREDICTOR = "a waypoint predictor checkpoint (python -m tinav.agent.pretrain)"
+
+
+def read_checkpoint(path: Path, device: str = "cpu") -> dict:
+    """The checkpoint's dict, checked for its entries; a one-line ``SystemExit`` naming ``path`` otherwise."""
+    ck = torch_load(path, CHECKPOINT, device)
+    if not isinstance(ck, dict) or not isinstance(ck.get("agent"), dict) or not isinstance(ck.get("config"), dict):
+        raise SystemExit(f"{path}: not {CHECKPOINT} (no 'agent' and 'config' entries)")
+    if "model" not in ck["config"]:
+        raise SystemExit(f"{path}: not {CHECKPOINT} (field 'config.model' is missing)")
+    return ck
+
+
+def load_agent(path: Path, device: str = "cpu"):
+    """The agent of a training checkpoint and its :class:`AgentConfig`; a one-line ``SystemExit`` if it is not one."""
+    ck = read_checkpoint(path, device)
+    spec = model_spec(ck["config"]["model"])
+    cfg = AgentConfig.from_dict({**ck["config"], "device": device})
+    try:
+        agent = spec.build(cfg, WaypointPredictor())
+        agent.load_state_dict(ck["agent"])
+    except (KeyError, RuntimeError, ValueError) as e:
+        first = str(e).splitlines()[0] if str(e) else ""
+        raise SystemExit(f"{path}: its weights do not fit model {spec.name!r} ({type(e).__name__}: {first[:200]})") from None
+    return agent, cfg
+
+
+def save_checkpoint(path: Path, agent, optimizer, epoch: int, best_spl: float, config: dict, world_size: int = 1) -> None:
+    """Write a training checkpoint atomically."""
+    atomic_torch_save(
+        {
+            "agent": agent.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "epoch": epoch,
+            "best_spl": best_spl,
+            "config": config,
+            "world_size": world_size,
+        },
+        path,
+    )
+
+
+def load_predictor(path: Path, device: str = "cpu") -> tuple[WaypointPredictor, dict]:
+    """A pretrained waypoint predictor, in eval mode, and its training config (``view_size`` among it).
+
+    Raises:
+        SystemExit: one line naming ``path``, if it is not a predictor file.
+    """
+    state = torch_load(path, PREDICTOR, device)
+    model = WaypointPredictor()
+    try:
+        model.load_state_dict(state["model"])
+    except (KeyError, TypeError, RuntimeError) as e:
+        raise SystemExit(f"{path}: not {PREDICTOR} ({type(e).__name__})") from None
+    config = state.get("config", {})
+    return model.eval(), config if isinstance(config, dict) else {}

@@ -1,0 +1,91 @@
+"""The oracles that teach the agents, and how often they act during training.
+
+- Waypoint agents (BG-CMA, Graph-CMA): :func:`waypoint_oracle`, BG-CMA's: STOP within 1.5 m of
+  the goal (geodesic), else the candidate whose end point is geodesically closest to the goal; the
+  end point is the straight move cut at its first contact by the collision kernel. The oracle
+  acts with probability :func:`schedule_beta` (schedule sampling).
+- Low-level agents (CMA, LAW and their +ERG): :class:`FollowerOracle`, the shortest-path follower
+  to the goal (CMA) or along the reference path's nodes (LAW); VLN-CE's inflection-weighted
+  cross-entropy (:func:`inflection_weights`) and DAgger's :func:`dagger_beta`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tinav.agent.candidates import Candidates
+from tinav.nav import ShortestPathFollower
+
+ORACLE_STOP_DISTANCE = 1.5
+INFLECTION_WEIGHT = 3.2
+
+
+def waypoint_oracle(core, rows: np.ndarray, cands: Candidates) -> np.ndarray:
+    """BG-CMA's oracle action per row: a candidate index, or ``K`` for STOP."""
+    k = cands.mask.shape[1]
+    out = np.full(len(rows), k, dtype=np.int64)
+    collider = core.mover.collider
+    for i, r in enumerate(rows):
+        field = core.fields[r]
+        if field is None or core.distance[r] < ORACLE_STOP_DISTANCE:
+            continue
+        valid = np.flatnonzero(cands.mask[i])
+        if len(valid) == 0:
+            continue
+        h = core.heading[r] + cands.heading[i, valid]
+        move = np.stack([-np.sin(h) * cands.distance[i, valid], -np.cos(h) * cands.distance[i, valid]], axis=1)
+        start = np.repeat(core.position[r][None, [0, 2]], len(valid), axis=0)
+        slot = np.full(len(valid), collider.slot(core.scene[r]), dtype=np.int32)
+        _, toi = collider.query(slot, start, move)
+        ends = start + toi[:, None] * move
+        d = field.distance(np.stack([ends[:, 0], np.zeros(len(valid)), ends[:, 1]], axis=1))
+        out[i] = int(valid[int(np.argmin(d))])
+    return out
+
+
+def schedule_beta(epoch: int) -> float:
+    """BG-CMA's schedule sampling: the oracle acts with probability ``0.75 ** (epoch // 5 + 1)``."""
+    return 0.75 ** (epoch // 5 + 1)
+
+
+def dagger_beta(epoch: int, p: float = 0.75) -> float:
+    """VLN-CE's DAgger mixture ``β = p^epoch``: the probability that the oracle acts."""
+    return p**epoch
+
+
+def inflection_weights(oracle: np.ndarray, previous: np.ndarray, coefficient: float = INFLECTION_WEIGHT) -> np.ndarray:
+    """Per-row loss weights: ``coefficient`` where the oracle action changed (or an episode starts, ``previous < 0``), else 1."""
+    return np.where((oracle != previous) | (previous < 0), coefficient, 1.0)
+
+
+class FollowerOracle:
+    """VLN-CE's oracle for N rows: one shortest-path follower per row, renewed at each episode start.
+
+    Args:
+        goal_radius: the follower's STOP radius (VLN-CE: 0.5 m).
+        along_path: LAW's oracle: follow the reference path's nodes in order (STOP only at the last).
+    """
+
+    def __init__(self, goal_radius: float = 0.5, along_path: bool = False):
+        self.goal_radius = goal_radius
+        self.along_path = along_path
+        self.followers: dict[int, object] = {}
+        self.node: dict[int, int] = {}
+
+    def __call__(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+        """The oracle action of each row (STOP for rows without a goal)."""
+        out = np.zeros(len(rows), dtype=np.int64)
+        for i, r in enumerate(rows):
+            r = int(r)
+            ep = core.episode[r]
+            if ep is None or ep.goal_position is None:
+                continue
+            if fresh[i] or r not in self.followers or self.followers[r].scene is not core.scene[r]:
+                self.followers[r] = ShortestPathFollower(core.scene[r], goal_radius=self.goal_radius)
+                self.node[r] = 0
+            f = self.followers[r]
+            if self.along_path and ep.reference_path is not None and len(ep.reference_path):
+                out[i], self.node[r] = f.get_next_action_path(core.position[r], float(core.heading[r]), ep.reference_path, self.node[r])
+            else:
+                out[i] = f.get_next_action(core.position[r], float(core.heading[r]), ep.goal_position)
+        return out

@@ -1,0 +1,117 @@
+"""The models tinav trains, by name: the one place that knows which family a model belongs to.
+
+A :class:`ModelSpec` says everything the trainer, the evaluator, the demo and the reports need
+to know about a model: its action level (and so its env), whether it carries the ERG, which
+oracle teaches it, its run sizes and how it is built. Adding a model is one entry in
+:data:`MODELS` plus its agent class in :mod:`tinav.agent.agents`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from tinav.agent.agents import AgentConfig, GraphAgent, LowLevelAgent, WaypointAgent
+from tinav.envs import VLNCEConfig, make_vec
+from tinav.envs.waypoint import MAX_DECISIONS
+
+LOW_LEVEL_ENV = "tinav/VLNCE-v0"
+WAYPOINT_ENV = "tinav/VLNCE-Waypoint-v0"
+MAX_LOW_LEVEL_STEPS = VLNCEConfig.max_steps  # VLN-CE's episode cap (500), the env's default
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of a training run."""
+
+    epochs: int
+    steps_per_epoch: int
+    num_envs: int
+    eval_episodes: int
+
+
+_WAYPOINT_PRESETS = {
+    "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
+    "demo": Preset(epochs=3, steps_per_epoch=150, num_envs=8, eval_episodes=24),
+    "default": Preset(epochs=15, steps_per_epoch=400, num_envs=8, eval_episodes=200),
+}
+# Low-level episodes are ~10x longer in steps than waypoint ones.
+_LOW_LEVEL_PRESETS = {
+    "quick": Preset(epochs=2, steps_per_epoch=12, num_envs=2, eval_episodes=2),
+    "demo": Preset(epochs=2, steps_per_epoch=400, num_envs=8, eval_episodes=12),
+    "default": Preset(epochs=10, steps_per_epoch=2500, num_envs=8, eval_episodes=100),
+}
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """What tinav knows about one model.
+
+    Attributes:
+        name: the ``--model`` name.
+        summary: one line for ``--help`` and the README.
+        level: ``"low"`` (VLN-CE's four actions in ``tinav/VLNCE-v0``) or ``"waypoint"`` (BG-CMA's
+            candidate waypoints in ``tinav/VLNCE-Waypoint-v0``).
+        with_erg: the agent detects objects and carries Graph-CMA's ERG (its env renders semantics).
+        along_path: the low-level oracle follows the reference path's nodes (LAW), not the geodesic.
+        factory: builds the agent from an :class:`AgentConfig`, the waypoint predictor and the spec.
+        presets: run sizes by preset name.
+        chunk: steps per update (truncated backpropagation through time).
+        erg_of: for a +ERG model, the model it adds the ERG to (the pairs of the paper's Table 3).
+    """
+
+    name: str
+    summary: str
+    level: Literal["low", "waypoint"]
+    with_erg: bool
+    factory: Callable
+    presets: dict[str, Preset]
+    chunk: int
+    along_path: bool = False
+    erg_of: str | None = None
+
+    @property
+    def env_id(self) -> str:
+        """The gymnasium id the model acts in."""
+        return WAYPOINT_ENV if self.level == "waypoint" else LOW_LEVEL_ENV
+
+    @property
+    def step_cap(self) -> int:
+        """The most actions of one episode: 20 waypoint decisions, or 500 low-level steps."""
+        return MAX_DECISIONS if self.level == "waypoint" else MAX_LOW_LEVEL_STEPS
+
+    def make_env(self, data: Path, split: str, num_envs: int, view_size: int, threads: int | None = None):
+        """The native vector env this model acts in, with the semantic sensor for the +ERG models."""
+        return make_vec(
+            self.env_id, num_envs, data=data, split=split, width=view_size, height=view_size, threads=threads, semantic=self.with_erg
+        )
+
+    def build(self, cfg: AgentConfig, predictor):
+        """The agent of this model, with ``predictor`` as its frozen waypoint predictor and depth encoder."""
+        return self.factory(cfg, predictor, self)
+
+
+_LOW = {"level": "low", "factory": LowLevelAgent, "presets": _LOW_LEVEL_PRESETS, "chunk": 25}
+_WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10}
+MODELS: dict[str, ModelSpec] = {
+    s.name: s
+    for s in (
+        ModelSpec("cma", "VLN-CE's low-level CMA, taught by the shortest-path follower", with_erg=False, **_LOW),
+        ModelSpec("law", "LAW: CMA taught along the reference path", with_erg=False, along_path=True, **_LOW),
+        ModelSpec("cma+erg", "CMA with Graph-CMA's ERG of the current view", with_erg=True, erg_of="cma", **_LOW),
+        ModelSpec("law+erg", "LAW with the ERG", with_erg=True, along_path=True, erg_of="law", **_LOW),
+        ModelSpec("bg-cma", "BG-CMA: CMA over the predicted waypoints", with_erg=False, factory=WaypointAgent, **_WAYPOINT),
+        ModelSpec("graph-cma", "Graph-CMA: BG-CMA with the ERG and L_G", with_erg=True, factory=GraphAgent, erg_of="bg-cma", **_WAYPOINT),
+    )
+}
+ModelName = Literal["cma", "law", "cma+erg", "law+erg", "bg-cma", "graph-cma"]
+
+
+def model_spec(name: str) -> ModelSpec:
+    """The spec of model ``name``; a one-line ``SystemExit`` naming the known models otherwise."""
+    try:
+        return MODELS[name]
+    except KeyError:
+        raise SystemExit(f"model {name!r}: unknown (known: {', '.join(MODELS)})") from None

@@ -1,0 +1,90 @@
+"""Files that tinav writes and reads: atomic writes, strict JSON, README sections, torch files, the commit id.
+
+Every output goes through a temporary file and a rename, so an interrupted run never leaves a
+half-written file. Checkpoints are plain data (tensors, numbers, strings, lists and dicts) and are
+read with ``torch.load(..., weights_only=True)``: a file can never run code.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+from pathlib import Path
+from typing import Any
+
+
+def atomic_write(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    """``torch.save`` through a temporary file and a rename."""
+    import torch  # lazy: torch is heavy and most importers of io never save a tensor
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def torch_load(path: Path, what: str, device: str = "cpu") -> Any:
+    """Load a torch file as plain data (``weights_only=True``); a one-line ``SystemExit`` naming ``path`` if it is not one.
+
+    Args:
+        path: the file.
+        what: what the file should be, for the message (e.g. "a tinav training checkpoint").
+        device: where tensors go.
+    """
+    import torch  # lazy: see atomic_torch_save
+
+    path = Path(path)
+    if not path.is_file():
+        raise SystemExit(f"{path}: no such file ({what} was expected)")
+    try:
+        return torch.load(path, map_location=device, weights_only=True)
+    except Exception as e:  # torch.load raises many kinds on a bad file: all mean the same here
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise SystemExit(f"{path}: not {what} ({type(e).__name__}: {first[:200]})") from None
+
+
+def finite_or_none(x: Any) -> Any:
+    """A copy of nested dicts and lists where every non-finite float is ``None``, so the JSON is strict."""
+    if isinstance(x, dict):
+        return {k: finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [finite_or_none(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def replace_section(path: Path, name: str, body: str) -> None:
+    """Replace the text between the ``<!-- name:start -->`` and ``<!-- name:end -->`` markers of ``path`` with ``body``.
+
+    Raises:
+        SystemExit: if the file has no such section.
+    """
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    text = Path(path).read_text()
+    if start not in text or end not in text:
+        raise SystemExit(f"{path}: no {start} ... {end} section to replace")
+    head, rest = text.split(start, 1)
+    _, tail = rest.split(end, 1)
+    atomic_write(Path(path), head + start + "\n" + body.rstrip() + "\n" + end + tail)
+
+
+def commit_id() -> str:
+    """The git commit of the tinav checkout (``"unknown"`` outside one)."""
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent, check=True
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"

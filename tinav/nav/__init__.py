@@ -1,0 +1,10 @@
+"""Navigation on a house's floor.
+
+- :mod:`~tinav.nav.geodesic`: geodesic distances on the scene's navigability grid (Dijkstra, cached fields);
+- :mod:`~tinav.nav.follower`: the shortest-path follower, VLN-CE's oracle.
+"""
+
+from tinav.nav.follower import ShortestPathFollower
+from tinav.nav.geodesic import SNAP_DISTANCE, DistanceField, clear_cache, distance_field, geodesic_distance, segments_free
+
+__all__ = ["SNAP_DISTANCE", "DistanceField", "ShortestPathFollower", "clear_cache", "distance_field", "geodesic_distance", "segments_free"]

@@ -1,0 +1,458 @@
+"""Why two agents differ: ``python -m tinav.analysis {compare,attention,readme} ...``.
+
+``compare`` reads the eval JSON of two agents (several training seeds each, grouped by ``--name`` as in
+``tinav.results``) and measures, on the same episodes:
+
+- the gap in SR and SPL between the means over each agent's seeds, each seed's numbers, and a 95 % bootstrap
+  interval over the episodes (of the seed-averaged gap; it says how much the episode sample alone moves the gap,
+  not the seeds);
+- the paired outcomes: episodes only one of the two agents succeeds on, over the training seeds both have
+  (seed 0 against seed 0, ...), with the exact two-sided sign test (McNemar) on them;
+- where the failures come from: the decision or step cap (``steps`` at the env's limit), the oracle success
+  that did not end in success (reached the goal's 3 m, then left or did not stop);
+- how much the trajectory depends on the instruction: the share of paths (with ≥ 2 instructions) whose rows are
+  identical over all their instructions (same steps, TL and NE), so the agent ignored the words.
+
+``attention`` plays a ``bg-cma`` or ``graph-cma`` checkpoint over episodes and measures how selective its
+attention is:
+
+- over the words, ``Ĉ = Attn(h, C)``: its entropy over ``log L`` (``L`` the instruction's tokens; 1 is
+  uniform) and its peak, the largest weight times ``L`` (1 is uniform; 5 means the most attended token gets
+  five times a uniform share);
+- for ``graph-cma``, over the objects (``Ô = Attn(Ĉ, O)``, the text-keyed one, and ``Ō = Attn(h, O)``): the
+  share of the attention over the detected categories that goes to the categories the instruction names,
+  against the share those categories would get if attention were uniform over the detected ones.
+
+``readme`` renders the committed analysis JSON into the README's ``analysis`` section.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import tyro
+
+from tinav.agent.actors import PolicyActor, rollout
+from tinav.agent.agents import text_features
+from tinav.agent.registry import MAX_LOW_LEVEL_STEPS, MODELS
+from tinav.agent.text import MiniLM
+from tinav.data import DatasetFormatError, read_split, split_path
+from tinav.io import atomic_write, finite_or_none, replace_section
+from tinav.report.explain import waypoint_session
+from tinav.report.results import json_documents, load_results
+from tinav.scene.categories import CATEGORY_NAMES
+
+
+@dataclass
+class Compare:
+    """Compare two agents' eval JSON episode by episode."""
+
+    folder: Annotated[Path, tyro.conf.Positional]
+    """Folder of eval JSON files (one split's, or searched recursively)."""
+    base: str
+    """Row name of the reference agent (``--name`` of its evals), e.g. ``bg-cma``."""
+    other: str
+    """Row name of the agent compared with it, e.g. ``graph-cma``."""
+    data: Path
+    """Dataset folder (for each episode's path id)."""
+    split: str = "val_unseen"
+    """Which split."""
+    out: Path | None = None
+    """Write the JSON here (atomically); it is always printed."""
+    bootstrap: int = 2000
+    """Bootstrap resamples of the episodes."""
+
+
+@dataclass
+class Attention:
+    """How selective a waypoint agent's attention over the words (and Graph-CMA's over the objects) is."""
+
+    checkpoint: Path
+    """A trained ``bg-cma`` or ``graph-cma`` checkpoint."""
+    data: Path
+    """Dataset folder."""
+    split: str = "val_unseen"
+    """Which split."""
+    episodes: int = 200
+    """The split's first N episodes."""
+    num_envs: int = 8
+    """Episodes run at a time."""
+    name: str | None = None
+    """Label of the result (default: the checkpoint's run folder)."""
+    out: Path | None = None
+    """Write the JSON here (atomically); it is always printed."""
+    threads: int | None = None
+    """Taichi and torch threads."""
+
+
+@dataclass
+class Readme:
+    """Render analysis JSON files into the README's analysis section."""
+
+    folder: Annotated[Path, tyro.conf.Positional]
+    """Folder of ``compare`` and ``attention`` JSON files."""
+    readme: Path = Path("README.md")
+    """README to rewrite."""
+
+
+def _step_cap(model: str | None) -> int:
+    """The step cap of an eval file's agent: its model's, or the low-level env's for the baselines."""
+    return MODELS[model].step_cap if model in MODELS else MAX_LOW_LEVEL_STEPS
+
+
+def _by_seed(results: list[dict], name: str, split: str, folder: Path) -> dict[int, dict]:
+    docs = [r for r in results if r["name"] == name and r["split"] == split]
+    if not docs:
+        raise SystemExit(f"{folder}: no {split} eval JSON named {name!r} (the --name given to tinav.eval)")
+    return {int(d.get("train_seed", 0)): d for d in docs}
+
+
+def _rows(doc: dict) -> dict[int, dict]:
+    return {int(r["episode_id"]): r for r in doc["episodes"]}
+
+
+def instruction_invariance(rows: dict[int, dict], trajectory_of: dict[int, int]) -> float:
+    """Share of paths with ≥ 2 instructions whose episode rows (steps, TL, NE) are identical for all of them."""
+    paths: dict[int, list[tuple]] = {}
+    for eid, r in rows.items():
+        key = (int(r["steps"]), round(float(r["trajectory_length"]), 4), round(float(r["navigation_error"]), 4))
+        paths.setdefault(trajectory_of[eid], []).append(key)
+    multi = [v for v in paths.values() if len(v) >= 2]
+    if not multi:
+        return float("nan")
+    return float(np.mean([len(set(v)) == 1 for v in multi]))
+
+
+def sign_test(only_base: int, only_other: int) -> float:
+    """Exact two-sided sign test (McNemar) on the discordant pairs."""
+    from scipy.stats import binomtest
+
+    n = only_base + only_other
+    return 1.0 if n == 0 else float(binomtest(only_other, n, 0.5).pvalue)
+
+
+def _profile(doc: dict, rows: dict[int, dict], ids: list[int], trajectory_of: dict[int, int]) -> dict:
+    cap = _step_cap(doc.get("model"))
+    success = np.array([rows[e]["success"] for e in ids])
+    oracle = np.array([rows[e]["oracle_success"] for e in ids])
+    steps = np.array([rows[e]["steps"] for e in ids])
+    return {
+        "file": doc["_path"],
+        "train_seed": doc.get("train_seed"),
+        "SR": float(success.mean()),
+        "SPL": float(np.mean([rows[e]["spl"] for e in ids])),
+        "OSR": float(oracle.mean()),
+        "TL": float(np.mean([rows[e]["trajectory_length"] for e in ids])),
+        "step_cap": cap,
+        "hit_cap": float(np.mean(steps >= cap)),
+        "near_goal_but_failed": float(np.mean((oracle > 0) & (success == 0))),
+        "same_trajectory_for_all_instructions": instruction_invariance({e: rows[e] for e in ids}, trajectory_of),
+    }
+
+
+def compare(cfg: Compare) -> dict:
+    """The comparison document (see the module docstring)."""
+    try:
+        episodes = read_split(cfg.data, cfg.split)[0]
+    except DatasetFormatError as e:
+        raise SystemExit(f"{e} (--data {cfg.data} --split {cfg.split})") from None
+    trajectory_of = {e.episode_id: e.trajectory_id for e in episodes}
+    results = load_results(cfg.folder)
+    base, other = _by_seed(results, cfg.base, cfg.split, cfg.folder), _by_seed(results, cfg.other, cfg.split, cfg.folder)
+    brows, orows = {s: _rows(d) for s, d in base.items()}, {s: _rows(d) for s, d in other.items()}
+    ids = sorted(set.intersection(*(set(r) for r in [*brows.values(), *orows.values()])))
+    if not ids:
+        raise SystemExit(f"{cfg.folder}: {cfg.base!r} and {cfg.other!r} share no episodes on {cfg.split}")
+    unknown = [e for e in ids if e not in trajectory_of]
+    if unknown:
+        raise SystemExit(f"{split_path(cfg.data, cfg.split)}: episode {unknown[0]} of the eval files is not in this split")
+
+    def per_episode(rows_by_seed, key):  # (E,) mean over seeds
+        return np.mean([[rows[e][key] for e in ids] for rows in rows_by_seed.values()], axis=0)
+
+    gaps = {k: per_episode(orows, m) - per_episode(brows, m) for k, m in (("SR", "success"), ("SPL", "spl"))}
+    rng = np.random.default_rng(0)
+    draws = rng.integers(0, len(ids), size=(cfg.bootstrap, len(ids)))
+    interval = {k: [float(100 * np.quantile(g[draws].mean(1), q)) for q in (0.025, 0.975)] for k, g in gaps.items()}
+    paired = {"both": 0, "only_base": 0, "only_other": 0, "neither": 0}
+    for s in sorted(set(base) & set(other)):
+        b = np.array([brows[s][e]["success"] > 0 for e in ids])
+        o = np.array([orows[s][e]["success"] > 0 for e in ids])
+        paired["both"] += int(np.sum(b & o))
+        paired["only_base"] += int(np.sum(b & ~o))
+        paired["only_other"] += int(np.sum(~b & o))
+        paired["neither"] += int(np.sum(~b & ~o))
+    paired["seed_pairs"] = len(set(base) & set(other))
+    paired["seeds"] = [len(base), len(other)]
+    paired["sign_test_p"] = sign_test(paired["only_base"], paired["only_other"])
+    return {
+        "kind": "compare",
+        "split": cfg.split,
+        "episodes": len(ids),
+        "base": cfg.base,
+        "other": cfg.other,
+        "delta_SR": float(100 * gaps["SR"].mean()),
+        "delta_SPL": float(100 * gaps["SPL"].mean()),
+        "delta_SR_95": interval["SR"],
+        "delta_SPL_95": interval["SPL"],
+        "paired": paired,
+        "seeds": {
+            cfg.base: [_profile(base[s], brows[s], ids, trajectory_of) for s in sorted(base)],
+            cfg.other: [_profile(other[s], orows[s], ids, trajectory_of) for s in sorted(other)],
+        },
+    }
+
+
+_WORD = re.compile(r"[a-z]+")
+
+
+def mentioned_categories(text: str, names) -> set[int]:
+    """Indices of the categories an instruction names, longest name first ("dining table" is not also "table")."""
+    words = _WORD.findall(text.lower())
+    order = sorted(range(len(names)), key=lambda u: -len(names[u].split()))
+    used = np.zeros(len(words), dtype=bool)
+    found = set()
+    for u in order:
+        name = names[u].split()
+        n = len(name)
+        for i in range(len(words) - n + 1):
+            if not used[i : i + n].any() and words[i : i + n] == name:
+                used[i : i + n] = True
+                found.add(u)
+    return found
+
+
+class _Recorder:
+    """Wraps a waypoint agent's PolicyActor; keeps the word attention, and the ERG and object attention, of every real decision."""
+
+    def __init__(self, actor):
+        self.actor, self.pending = actor, []
+        self.decisions: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.words: list[np.ndarray] = []
+
+    def act(self, env, obs, info, fresh):
+        actions = self.actor.act(env, obs, info, fresh)
+        last = self.actor.last
+        ids = np.asarray(info["episode_id"])
+        words = last["attention"]["text"].detach().cpu().numpy()
+        self.pending = [(None, words[i]) for i in range(len(ids))]
+        if "erg" in last:
+            text = last["attention"]["objects_text"].detach().cpu().numpy()
+            erg = last["erg"]
+            self.pending = [((int(ids[i]), erg["nodes"][i][:, 2].copy(), text[i], erg["beta"][i]), words[i]) for i in range(len(ids))]
+        return actions
+
+    def idle(self, actions, rows):
+        skip = set(int(r) for r in rows)
+        for i, (objects, words) in enumerate(self.pending):
+            if i not in skip:
+                self.words.append(words)
+                if objects is not None:
+                    self.decisions.append(objects)
+        return self.actor.idle(actions, rows)
+
+
+def word_selectivity(weights) -> dict:
+    """Entropy over ``log L`` and peak (largest weight × ``L``) of attention rows over the words, averaged.
+
+    Each row is one decision's weights over the padded instruction; the padding (weight 0) is not a word.
+    Rows over a single word say nothing about selectivity and are skipped.
+    """
+    entropy, peak = [], []
+    for row in weights:
+        p = np.asarray(row, np.float64)
+        p = p[p > 0]
+        if len(p) < 2:
+            continue
+        entropy.append(float(-(p * np.log(p)).sum() / np.log(len(p))))
+        peak.append(float(p.max() * len(p)))
+    return {
+        "word_decisions": len(entropy),
+        "word_entropy": float(np.mean(entropy)) if entropy else float("nan"),
+        "word_peak": float(np.mean(peak)) if peak else float("nan"),
+    }
+
+
+def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
+    """Attention on the named categories among the detected ones, against uniform attention over the detected.
+
+    ``decisions`` holds ``(episode_id, confidence (U,), text-keyed attention (U,), h-keyed attention (U,))``.
+    The named shares count only decisions where at least one detected category is named by the instruction.
+    Also: the text-keyed attention's mass on the detected categories against their share of the ``U``
+    categories, and its entropy over ``log U`` (1: uniform).
+    """
+    mentioned = {e: mentioned_categories(t, names) for e, t in instruction_of.items()}
+    share = {"text": [], "h": []}
+    uniform, detected_mass, detected_share, entropy, top = [], [], [], [], {}
+    for eid, conf, a_text, a_h in decisions:
+        det = np.flatnonzero(conf > 0)
+        if len(det) == 0:
+            continue
+        top_u = names[int(np.argmax(a_text))]
+        top[top_u] = top.get(top_u, 0) + 1
+        detected_mass.append(float(a_text[det].sum()))
+        detected_share.append(len(det) / len(conf))
+        p = np.clip(a_text, 1e-12, None)
+        entropy.append(float(-(p * np.log(p)).sum() / np.log(len(p))))
+        named = [u for u in det if u in mentioned[eid]]
+        if not named:
+            continue
+        for key, a in (("text", a_text), ("h", a_h)):
+            share[key].append(float(a[named].sum() / max(a[det].sum(), 1e-12)))
+        uniform.append(len(named) / len(det))
+    return {
+        "decisions": len(decisions),
+        "decisions_with_a_named_detected_category": len(uniform),
+        "named_share_text_keyed": float(np.mean(share["text"])) if uniform else float("nan"),
+        "named_share_h_keyed": float(np.mean(share["h"])) if uniform else float("nan"),
+        "named_share_if_uniform": float(np.mean(uniform)) if uniform else float("nan"),
+        "mass_on_detected_text_keyed": float(np.mean(detected_mass)) if detected_mass else float("nan"),
+        "detected_share_of_categories": float(np.mean(detected_share)) if detected_share else float("nan"),
+        "entropy_text_keyed": float(np.mean(entropy)) if entropy else float("nan"),
+        "most_attended": sorted(top.items(), key=lambda kv: -kv[1])[:10],
+    }
+
+
+def attention(cfg: Attention) -> dict:
+    """Play the episodes with the checkpoint and measure its word (and object) attention."""
+    if cfg.episodes < 1 or cfg.num_envs < 1:
+        raise SystemExit(f"--episodes and --num-envs must be >= 1, got {cfg.episodes} and {cfg.num_envs}")
+    agent, acfg, episodes, make_env = waypoint_session(cfg.checkpoint, cfg.data, cfg.split, cfg.threads, "attention", need_erg=False)
+    episodes = episodes[: cfg.episodes]
+    actor = _Recorder(PolicyActor(agent, text_features(MiniLM(), episodes, True)))
+    env = make_env(min(cfg.num_envs, len(episodes)))
+    rows = rollout(env, [e.episode_id for e in episodes], actor, progress=True, desc="attention")
+    doc = attention_shares(actor.decisions, {e.episode_id: e.instruction_text for e in episodes}, list(CATEGORY_NAMES))
+    return {
+        "kind": "attention",
+        "name": cfg.name or cfg.checkpoint.parent.name,
+        "model": acfg.model,
+        "checkpoint": str(cfg.checkpoint),
+        "split": cfg.split,
+        "episodes": len(episodes),
+        "SR": float(np.mean([r["success"] for r in rows])),
+        **word_selectivity(actor.words),
+        **doc,
+    }
+
+
+COMPARE_KEYS = ("split", "episodes", "base", "other", "delta_SR", "delta_SPL", "delta_SR_95", "paired", "seeds")
+PAIRED_KEYS = ("only_base", "only_other", "seed_pairs", "seeds", "sign_test_p")
+ATTENTION_KEYS = ("name", "split", "episodes", "decisions", "decisions_with_a_named_detected_category", "named_share_text_keyed")
+ATTENTION_KEYS += ("named_share_h_keyed", "named_share_if_uniform", "mass_on_detected_text_keyed", "detected_share_of_categories")
+ATTENTION_KEYS += ("entropy_text_keyed", "most_attended", "word_decisions", "word_entropy", "word_peak")
+
+
+def _pct(x) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{100 * x:.1f}"
+
+
+def _fixed(x, digits: int) -> str:
+    return "–" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def render(folder: Path) -> str:
+    """The Markdown of every analysis file under ``folder``."""
+    docs = json_documents(folder, lambda doc: doc.get("kind") in ("compare", "attention"))
+    for path, doc in docs:
+        need = COMPARE_KEYS if doc["kind"] == "compare" else ATTENTION_KEYS
+        missing = [k for k in need if k not in doc] + [f"paired.{k}" for k in PAIRED_KEYS if k not in doc.get("paired", PAIRED_KEYS)]
+        if missing:
+            raise SystemExit(
+                f"{path}: field {missing[0]!r} missing from this {doc['kind']} file (rewrite it with python -m tinav.analysis)"
+            )
+    if not docs:
+        raise SystemExit(f"{folder}: no analysis JSON files (write them with python -m tinav.analysis compare/attention --out)")
+    lines = []
+    comps = [(p, d) for p, d in docs if d["kind"] == "compare"]
+    if comps:
+        lines += [
+            "| comparison | ΔSR | 95 % (episodes) | ΔSPL | only base succeeds | only other | sign test p | file |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for p, d in comps:
+            pr = d["paired"]
+            lines.append(
+                f"| {d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes; seeds {pr['seeds'][1]} vs {pr['seeds'][0]}, "
+                f"{pr['seed_pairs']} paired) "
+                f"| {d['delta_SR']:+.1f} | [{d['delta_SR_95'][0]:+.1f}, {d['delta_SR_95'][1]:+.1f}] | {d['delta_SPL']:+.1f} "
+                f"| {pr['only_base']} | {pr['only_other']} | {pr['sign_test_p']:.2g} | `{p}` |"
+            )
+        lines += [
+            "",
+            "| agent (seed) | SR | OSR | near goal, failed | TL | hit the step cap | same trajectory for all instructions |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        seen = set()
+        for _, d in comps:
+            for name, profiles in d["seeds"].items():
+                for s in profiles:
+                    key = (name, s["file"])
+                    if key in seen:
+                        continue
+                    seen.add(key)
+                    cells = [_pct(s["SR"]), _pct(s["OSR"]), _pct(s["near_goal_but_failed"]), f"{s['TL']:.2f}"]
+                    cells += [f"{_pct(s['hit_cap'])} (cap {s['step_cap']})", _pct(s["same_trajectory_for_all_instructions"])]
+                    lines.append(f"| {name} ({s['train_seed']}) | " + " | ".join(cells) + " |")
+        lines.append("")
+    atts = [(p, d) for p, d in docs if d["kind"] == "attention"]
+    if atts:
+        lines += [
+            "| agent | SR (these episodes) | decisions | words: entropy / log L | words: peak (× uniform) | file |",
+            "|---|---|---|---|---|---|",
+        ]
+        for p, d in atts:
+            cells = [_pct(d.get("SR")), str(d["word_decisions"]), _fixed(d["word_entropy"], 3), _fixed(d["word_peak"], 2)]
+            lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | `{p}` |")
+        lines += [
+            "",
+            "| agent | decisions (with a named object in view) | Ô on named objects | Ō on named objects | if uniform "
+            "| Ô on detected | detected share of U | Ô entropy / log U | most attended | file |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for p, d in atts:
+            if not d["decisions"]:
+                continue
+            top = ", ".join(f"{c} ({n})" for c, n in d["most_attended"][:5])
+            cells = [f"{d['decisions']} ({d['decisions_with_a_named_detected_category']})"]
+            cells += [_pct(d[k]) for k in ("named_share_text_keyed", "named_share_h_keyed", "named_share_if_uniform")]
+            cells += [_pct(d["mass_on_detected_text_keyed"]), _pct(d["detected_share_of_categories"]), _fixed(d["entropy_text_keyed"], 3)]
+            lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | {top} | `{p}` |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _emit(doc: dict, out: Path | None) -> dict:
+
+    text = json.dumps(finite_or_none(doc), indent=1, allow_nan=False) + "\n"
+    if out is not None:
+        atomic_write(out, text)
+    print(text, end="")
+    return doc
+
+
+def main(cmd: Compare | Attention | Readme):
+    """Run one subcommand."""
+    if isinstance(cmd, Compare):
+        return _emit(compare(cmd), cmd.out)
+    if isinstance(cmd, Attention):
+        return _emit(attention(cmd), cmd.out)
+
+    text = render(cmd.folder)
+    replace_section(cmd.readme, "analysis", f"`python -m tinav.analysis readme {cmd.folder} --readme {cmd.readme}`:\n\n{text}")
+    print(text)
+    return text
+
+
+if __name__ == "__main__":
+    main(
+        tyro.extras.subcommand_cli_from_dict(
+            {"compare": Compare, "attention": Attention, "readme": Readme},
+            description="Why two agents differ: paired episode comparison, and how selective their word and object attention is.",
+        )
+    )

@@ -1,0 +1,355 @@
+"""Benchmarks. Each prints JSON; speed is reported as medians and as ratios measured in one run.
+
+Usage::
+
+    python -m tinav.bench render --json
+    python -m tinav.bench env --json
+    python -m tinav.bench train --data DATA --json
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import tyro
+from gymnasium.vector import SyncVectorEnv
+
+import tinav.envs
+from tinav.data import SceneStore, read_split, split_path
+from tinav.data.sample import random_episode
+from tinav.io import atomic_write, replace_section
+from tinav.runtime import init_taichi
+from tinav.scene import generate_scene
+
+
+@dataclass
+class Render:
+    """Renderer frames/s: the 2.5D column kernel against the naive per-pixel kernel."""
+
+    sizes: tuple[int, ...] = (256, 128)
+    """Square image sizes."""
+    batches: tuple[int, ...] = (1, 8, 32, 64)
+    """Batch sizes (views per kernel launch)."""
+    houses: int = 4
+    """Distinct houses in each batch (rows cycle through them)."""
+    repeats: int = 25
+    """Timed calls per configuration; the median is reported."""
+    naive_repeats: int = 3
+    """Timed calls of the naive kernel (batch 4) per size."""
+    seed: int = 0
+    """Seed of the houses and poses."""
+    json: bool = False
+    """Print one JSON object instead of a table."""
+    out: Path | None = None
+    """Also write the JSON result to this file (atomically)."""
+    threads: int | None = None
+    """Taichi threads (default: every core)."""
+
+
+@dataclass
+class Env:
+    """Environment steps/s: tinav's native vector envs against gymnasium's SyncVectorEnv."""
+
+    sizes: tuple[int, ...] = (256, 128)
+    """Square sensor sizes of the low-level env (rgb+depth)."""
+    num_envs: tuple[int, ...] = (1, 8, 32)
+    """Low-level vector env sizes."""
+    waypoint_envs: int = 16
+    """Waypoint env size (12-view rgb+depth panorama at ``waypoint_size``)."""
+    waypoint_size: int = 128
+    """Waypoint panorama view size."""
+    houses: int = 4
+    """Distinct houses the episodes are drawn from."""
+    chunks: int = 5
+    """Timed chunks per configuration; the median chunk rate is reported."""
+    chunk_steps: int = 20
+    """Vector steps per chunk (waypoint: decision steps)."""
+    seed: int = 0
+    """Seed of houses, episodes and actions."""
+    json: bool = False
+    """Print one JSON object instead of a table."""
+    out: Path | None = None
+    """Also write the JSON result to this file (atomically)."""
+    threads: int | None = None
+    """Taichi threads (default: every core)."""
+
+
+@dataclass
+class Train:
+    """Training speed of each model, and one default-preset epoch's wall time.
+
+    The rate is agent decision steps/s of the imitation loop (forward, oracle, env step, backward
+    every ``chunk`` steps), next to env-only steps/s with the same sizes in the same run.
+    """
+
+    data: Path = Path("DATA")
+    """Dataset folder (its train and val_unseen splits)."""
+    models: tuple[str, ...] = ("bg-cma", "cma")
+    """Models to measure."""
+    predictor: Path | None = None
+    """Waypoint predictor (default: an untrained one; speed does not depend on its weights)."""
+    chunks: int = 5
+    """Timed chunks per model; the median rate is reported."""
+    chunk_steps: int = 20
+    """Training steps per chunk."""
+    epoch: bool = True
+    """Also time one whole epoch of the default preset."""
+    seed: int = 0
+    """Seed of the training run."""
+    json: bool = False
+    """Print one JSON object instead of a table."""
+    out: Path | None = None
+    """Also write the JSON result to this file (atomically)."""
+    threads: int | None = None
+    """Taichi and torch threads (default: every core)."""
+
+
+@dataclass
+class Readme:
+    """Rewrite the README's benchmark section from saved benchmark JSON files."""
+
+    inputs: tuple[Path, ...] = (Path("results/bench/render.json"), Path("results/bench/env.json"), Path("results/bench/train.json"))
+    """Benchmark JSON files written with --out."""
+    readme: Path = Path("README.md")
+    """The file whose section between the bench markers is replaced."""
+
+
+COMMANDS = {"render": Render, "env": Env, "train": Train, "readme": Readme}
+
+
+def _median_rate(fn, items: int, repeats: int) -> float:
+    fn()  # warm-up (and compile)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return items / statistics.median(times)
+
+
+def bench_render(cfg: Render) -> dict:
+    """Measure frames/s of rgb+depth+semantic for every size and batch."""
+    from tinav.render import Renderer  # lazy: pulls taichi
+
+    scenes = [generate_scene(cfg.seed + k) for k in range(cfg.houses)]
+    rng = np.random.default_rng(cfg.seed)
+    rows = []
+    for size in cfg.sizes:
+        renderer = Renderer(size, size, threads=cfg.threads)
+
+        def poses(n):
+            batch = [scenes[k % len(scenes)] for k in range(n)]
+            pos = np.stack([s.sample_navigable(rng) for s in batch])
+            return batch, pos, rng.uniform(-np.pi, np.pi, n)
+
+        nb, npos, nhead = poses(4)
+        naive_fps = _median_rate(lambda r=renderer, b=nb, p=npos, h=nhead: r.render_naive(b, p, h), 4, cfg.naive_repeats)
+        for batch in cfg.batches:
+            b, pos, head = poses(batch)
+            out = renderer.render(b, pos, head)
+            fps = _median_rate(lambda r=renderer, b=b, p=pos, h=head, o=out: r.render(b, p, h, out=o), batch, cfg.repeats)
+            rows.append(
+                {
+                    "width": size,
+                    "height": size,
+                    "batch": batch,
+                    "sensors": "rgb+depth+semantic",
+                    "fps_median": round(fps, 1),
+                    "naive_fps_median": round(naive_fps, 2),
+                    "speedup_vs_naive": round(fps / naive_fps, 1),
+                }
+            )
+    return {"render": rows, "machine": _machine(cfg.threads)}
+
+
+def _chunk_rate(step, items_per_step: int, chunks: int, steps: int) -> float:
+    for _ in range(3):
+        step()  # warm-up (and compile)
+    rates = []
+    for _ in range(chunks):
+        t = time.perf_counter()
+        for _ in range(steps):
+            step()
+        rates.append(items_per_step * steps / (time.perf_counter() - t))
+    return statistics.median(rates)
+
+
+def bench_env(cfg: Env) -> dict:
+    """Measure agent steps/s of the native vector envs and of SyncVectorEnv, in one run."""
+    store = SceneStore()
+    scenes = [generate_scene(cfg.seed + k) for k in range(cfg.houses)]
+    for sc in scenes:
+        store.add(sc)
+    rng = np.random.default_rng(cfg.seed)
+    episodes = [random_episode(scenes[k % len(scenes)], rng, k) for k in range(4 * cfg.houses)]
+
+    def low_level_actions(n):
+        return rng.integers(1, 4, n)  # FORWARD / LEFT / RIGHT: episodes run to the step limit
+
+    def waypoint_actions(n):
+        return {
+            "stop": np.zeros(n, np.int64),
+            "heading": rng.uniform(-np.pi, np.pi, n).astype(np.float32),
+            "distance": rng.uniform(0.25, 3.0, n).astype(np.float32),
+        }
+
+    def measure(env_id, n, size, actions):
+        kw = dict(episodes=episodes, scenes=store, width=size, height=size, threads=cfg.threads)
+        native = tinav.envs.make_vec(env_id, n, **kw)
+        sync = SyncVectorEnv([lambda: gym.make(env_id, **kw) for _ in range(n)])
+        rates = []
+        for env in (native, sync):
+            env.reset(seed=cfg.seed)
+            rates.append(_chunk_rate(lambda e=env: e.step(actions(n)), n, cfg.chunks, cfg.chunk_steps))
+        return rates
+
+    rows = []
+    for size in cfg.sizes:
+        for n in cfg.num_envs:
+            nat, syn = measure("tinav/VLNCE-v0", n, size, low_level_actions)
+            rows.append(_env_row("tinav/VLNCE-v0", n, size, "rgb+depth", nat, syn))
+    nat, syn = measure("tinav/VLNCE-Waypoint-v0", cfg.waypoint_envs, cfg.waypoint_size, waypoint_actions)
+    rows.append(_env_row("tinav/VLNCE-Waypoint-v0", cfg.waypoint_envs, cfg.waypoint_size, "12-view rgb+depth", nat, syn))
+    return {"env": rows, "machine": _machine(cfg.threads)}
+
+
+def _env_row(env_id, n, size, sensors, native, sync) -> dict:
+    return {
+        "env": env_id,
+        "num_envs": n,
+        "width": size,
+        "height": size,
+        "sensors": sensors,
+        "steps_per_s_median": round(native, 1),
+        "sync_vector_env_steps_per_s_median": round(sync, 1),
+        "speedup_vs_sync": round(native / sync, 2),
+    }
+
+
+def bench_train(cfg: Train) -> dict:
+    """Measure training steps/s of each model and one default epoch's wall time, in one run."""
+    import dataclasses
+
+    import torch  # lazy: the render and env benches do not need it
+
+    from tinav.agent.agents import text_features  # lazy: pulls torch
+    from tinav.agent.checkpoint import load_predictor  # lazy: pulls torch
+    from tinav.agent.encoders import WaypointPredictor  # lazy: pulls torch
+    from tinav.agent.registry import Preset, model_spec  # lazy: pulls torch
+    from tinav.agent.text import MiniLM  # lazy: pulls torch and transformers
+    from tinav.train import TrainConfig, evaluate, run_epoch  # lazy: pulls torch
+
+    machine = _machine(cfg.threads)
+    torch.set_num_threads(machine["threads"])
+    if not split_path(cfg.data, "train").is_file():
+        raise SystemExit(f"{cfg.data}: no train split (python -m tinav.data generate --out {cfg.data})")
+    minilm = MiniLM()
+    train_eps, _ = read_split(cfg.data, "train")
+    val_eps, _ = read_split(cfg.data, "val_unseen")
+    rows = []
+    for model in cfg.models:
+        spec = model_spec(model)
+        tc = TrainConfig(data=cfg.data, out=Path(os.devnull), model=model, preset="default", seed=cfg.seed, threads=cfg.threads)
+        default = spec.presets["default"]
+        predictor = WaypointPredictor() if cfg.predictor is None else load_predictor(cfg.predictor)[0]
+        torch.manual_seed(cfg.seed)
+        agent = spec.build(tc.agent_config(), predictor)
+        opt = torch.optim.Adam(agent.params, lr=tc.lr)
+        feats = text_features(minilm, train_eps, progress=False)
+        n = default.num_envs
+        env = spec.make_env(tc.data, "train", n, tc.view_size, tc.threads)
+
+        def train_chunk(tc=tc, agent=agent, opt=opt, env=env, feats=feats, n=n):
+            short = dataclasses.replace(tc)
+            short.sizes = Preset(1, cfg.chunk_steps, n, 0)
+            short.preset = "quick"  # no progress bar
+            run_epoch(short, agent, opt, env, feats, 0)
+
+        train_rate = _median_rate(train_chunk, cfg.chunk_steps * n, cfg.chunks)
+        if spec.level == "waypoint":  # turn 0.5 rad, then up to 1 m forward
+            act = {"stop": np.zeros(n, np.int64), "heading": np.full(n, 0.5, np.float32), "distance": np.full(n, 1.0, np.float32)}
+        else:
+            act = np.ones(n, dtype=np.int64)
+        env.reset(seed=cfg.seed)
+        env_rate = _chunk_rate(lambda env=env, act=act: env.step(act), n, cfg.chunks, cfg.chunk_steps)
+        row = {
+            "model": model,
+            "num_envs": n,
+            "view": tc.view_size,
+            "train_steps_per_s": round(train_rate, 1),
+            "env_steps_per_s": round(env_rate, 1),
+            "sim_share": round(train_rate / env_rate, 3),
+        }
+        if cfg.epoch:
+            val_feats = text_features(minilm, val_eps[: default.eval_episodes], progress=False)
+            full = dataclasses.replace(tc)
+            full.sizes, full.preset = default, "quick"
+            t = time.perf_counter()
+            run_epoch(full, agent, opt, env, feats, 0)
+            row["epoch_train_s"] = round(time.perf_counter() - t, 1)
+            t = time.perf_counter()
+            evaluate(full, agent, "val_unseen", default.eval_episodes, val_feats)
+            row["epoch_eval_s"] = round(time.perf_counter() - t, 1)
+            row["default_epochs"] = default.epochs
+            row["steps_per_epoch"] = default.steps_per_epoch
+        rows.append(row)
+    return {"train": rows, "machine": machine, "data": str(cfg.data), "predictor": str(cfg.predictor or "untrained")}
+
+
+def _machine(threads: int | None) -> dict:
+    return {"cpus": os.cpu_count(), "threads": init_taichi(threads), "python": platform.python_version(), "processor": platform.machine()}
+
+
+def _table(result: dict) -> str:
+    """Markdown tables of a benchmark result."""
+    lines = []
+    for rows in result.values():
+        if not isinstance(rows, list) or not rows:
+            continue
+        keys = list(rows[0])
+        lines.append("| " + " | ".join(keys) + " |")
+        lines.append("|" + "---|" * len(keys))
+        for r in rows:
+            lines.append("| " + " | ".join(str(r[k]) for k in keys) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def update_readme(cfg: Readme) -> None:
+    """Replace the README text between the bench markers with tables of the JSON files."""
+    parts = []
+    for path in cfg.inputs:
+        try:
+            result = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise SystemExit(f"{path}: cannot read benchmark JSON ({e})") from None
+        machine = result.get("machine", {})
+        parts.append(f"From `{path}` ({machine.get('cpus')} CPUs, {machine.get('threads')} Taichi threads):\n")
+        parts.append(_table(result))
+    replace_section(cfg.readme, "bench", "\n".join(parts))
+
+
+def main(cmd: Render | Env | Train | Readme) -> dict | None:
+    """Run the chosen benchmark and print its result."""
+    if isinstance(cmd, Readme):
+        update_readme(cmd)
+        return None
+    result = {Render: bench_render, Env: bench_env, Train: bench_train}[type(cmd)](cmd)
+    if cmd.out is not None:
+        atomic_write(cmd.out, json.dumps(result, indent=1) + "\n")
+    print(json.dumps(result, indent=1) if cmd.json else _table(result))
+    return result
+
+
+if __name__ == "__main__":
+    main(tyro.extras.subcommand_cli_from_dict(COMMANDS, description="tinav benchmarks (JSON with --json)."))
+    sys.stdout.flush()

@@ -1,0 +1,158 @@
+"""Render the results table from eval JSON files: ``python -m tinav.results results/ [--readme README.md]``.
+
+No number in the README's results table is typed by hand: each row comes from a file written by
+``python -m tinav.eval``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from tinav.agent.registry import MODELS
+from tinav.io import replace_section
+
+COLUMNS = ("TL", "NE", "nDTW", "SDTW", "OSR", "SR", "SPL")
+PERCENT = {"nDTW", "SDTW", "OSR", "SR", "SPL"}
+
+
+@dataclass
+class Args:
+    """Make the Markdown results table from eval JSON files."""
+
+    folder: Annotated[Path, tyro.conf.Positional]
+    """Folder of eval JSON files (searched recursively)."""
+    readme: Path | None = None
+    """Also write the table into this README's results section."""
+
+
+def json_documents(folder: Path, keep) -> list[tuple[Path, dict]]:
+    """``(path, document)`` of every JSON object under ``folder`` for which ``keep(document)`` holds, by path.
+
+    Raises:
+        SystemExit: naming a file that is not JSON.
+    """
+    out = []
+    for path in sorted(folder.rglob("*.json")):
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise SystemExit(f"{path}: not a JSON file ({e})") from None
+        if isinstance(doc, dict) and keep(doc):
+            out.append((path, doc))
+    return out
+
+
+def load_results(folder: Path) -> list[dict]:
+    """Every eval result under ``folder`` (files with ``metrics`` and ``split``)."""
+    docs = json_documents(folder, lambda doc: "metrics" in doc and "split" in doc)
+    return [{**doc, "_path": str(path)} for path, doc in docs]
+
+
+def _groups(results: list[dict], split: str) -> dict[str, list[dict]]:
+    """Results of ``split`` by name: the runs of one agent with different training seeds share a name."""
+    out: dict[str, list[dict]] = {}
+    for r in results:
+        if r["split"] == split:
+            group = out.setdefault(r["name"], [])
+            twin = next((g for g in group if g.get("train_seed") == r.get("train_seed")), None)
+            if twin is not None:
+                raise SystemExit(
+                    f"{r['_path']}: same name, split and training seed as {twin['_path']} ({r['name']!r}); give one --name or remove one"
+                )
+            group.append(r)
+    return out
+
+
+def _cell(docs: list[dict], column: str) -> str:
+    vals = [d["metrics"].get(column) for d in docs]
+    vals = [v for v in vals if v is not None]
+    if not vals:
+        return "–"
+    scale = 100.0 if column in PERCENT else 1.0
+    mean = scale * sum(vals) / len(vals)
+    text = f"{mean:.1f}" if column in PERCENT else f"{mean:.2f}"
+    if len(vals) > 1:
+        spread = scale * (max(vals) - min(vals)) / 2
+        text += f" ± {spread:.1f}" if column in PERCENT else f" ± {spread:.2f}"
+    return text
+
+
+# The paper's Table 1 rows, in its order (the waypoint baselines and the expert bound it).
+TABLE1 = ("random", "forward", "cma", "law", "bg-cma", "graph-cma", "expert")
+
+
+def table(results: list[dict], names=None, exclude=(), title: str = "") -> str:
+    """One Markdown table per split; rates in percent, lengths in metres.
+
+    Runs of one agent with several training seeds (the same name) are one row: the mean, ± half
+    the range over the seeds, and the number of seeds. ``names`` picks the rows and their order
+    (default: every name, sorted); ``exclude`` drops rows.
+    """
+    lines = []
+    for split in sorted({r["split"] for r in results}):
+        groups = _groups(results, split)
+        order = [n for n in (names if names is not None else sorted(groups)) if n in groups and n not in exclude]
+        if not order:
+            continue
+        lines.append(f"**{title}{split}**\n")
+        lines.append("| agent | " + " | ".join(COLUMNS) + " | seeds | episodes | files |")
+        lines.append("|---|" + "---|" * (len(COLUMNS) + 3))
+        for name, docs in ((n, groups[n]) for n in order):
+            files = ", ".join(f"`{d['_path']}`" for d in docs)
+            episodes = "/".join(sorted({str(len(d.get("episodes", []))) for d in docs}))
+            cells = " | ".join(_cell(docs, c) for c in COLUMNS)
+            lines.append(f"| {name} | {cells} | {len(docs)} | {episodes} | {files} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+ERG_PAIRS = tuple((spec.erg_of, name) for name, spec in MODELS.items() if spec.erg_of)  # Table 3: each model and its +ERG
+
+
+def erg_table(results: list[dict], split: str = "val_unseen") -> str:
+    """The paper's Table 3: SR and SPL of each agent without and with the ERG, and the gains (points)."""
+    groups = _groups(results, split)
+    lines = ["| agent | SR | SPL | + ERG | SR | SPL | ΔSR | ΔSPL |", "|---|---|---|---|---|---|---|---|"]
+    found = False
+    for base, erg in ERG_PAIRS:
+        if base not in groups or erg not in groups:
+            continue
+        found = True
+
+        def mean(docs, c):
+            vals = [d["metrics"].get(c) for d in docs if d["metrics"].get(c) is not None]
+            return 100.0 * sum(vals) / len(vals) if vals else float("nan")
+
+        b, e = groups[base], groups[erg]
+        d_sr, d_spl = mean(e, "SR") - mean(b, "SR"), mean(e, "SPL") - mean(b, "SPL")
+        lines.append(
+            f"| {base} | {_cell(b, 'SR')} | {_cell(b, 'SPL')} | {erg} | {_cell(e, 'SR')} | {_cell(e, 'SPL')} | {d_sr:+.1f} | {d_spl:+.1f} |"
+        )
+    return "\n".join(lines) + "\n" if found else ""
+
+
+def main(args: Args) -> str:
+    """Print (and optionally write) the table."""
+    results = load_results(args.folder)
+    if not results:
+        raise SystemExit(f"{args.folder}: no eval JSON files (write them with python -m tinav.eval)")
+    text = table(results, names=TABLE1, title="Table 1, ")
+    erg = erg_table(results)
+    if erg:
+        text += f"\n**Table 3: with and without the ERG (val_unseen)**\n\n{erg}"
+    rest = table(results, exclude=TABLE1, title="Ablations and other agents, ")
+    if rest:
+        text += "\n" + rest
+    print(text)
+    if args.readme is not None:
+        replace_section(args.readme, "results", f"`python -m tinav.results {args.folder} --readme {args.readme}`:\n\n{text}")
+    return text
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
