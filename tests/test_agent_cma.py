@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from tinav.agent.actors import LowLevelBaseline, rollout
-from tinav.agent.cma import INFLECTION_WEIGHT, CMAPolicy, FollowerOracle, dagger_beta, inflection_weights
+from tinav.agent.cma import CMAPolicy
+from tinav.agent.oracles import INFLECTION_WEIGHT, FollowerOracle, dagger_beta, inflection_weights
 from tinav.envs.vlnce import VLNCEVectorEnv
 
 
@@ -104,7 +105,7 @@ def test_follower_oracle_renews_its_follower_at_episode_starts(episodes, store):
 
 
 def test_law_oracle_follows_the_reference_path_node_by_node(episodes, store):
-    from tinav.envs.core import STOP
+    from tinav.actions import STOP
 
     env = _env(episodes[:1], store, 1)
     env.reset(seed=0, options={"episode_id": episodes[0].episode_id})

@@ -103,7 +103,7 @@ def test_minilm_features_are_cached_and_meaningful(tmp_path):
 def test_predictor_shapes_and_neighbour_attention():
     import torch
 
-    from tinav.agent.models import WaypointPredictor, neighbour_mask
+    from tinav.agent.encoders import WaypointPredictor, neighbour_mask
 
     m = neighbour_mask()
     assert m.shape == (12, 12) and not m[0, 11] and not m[0, 1] and m[0, 2]  # circular ±1
@@ -118,12 +118,10 @@ def test_predictor_shapes_and_neighbour_attention():
     assert d[60].item() == 0.0 and d[0].item() > 0.0
 
 
-def test_pretraining_smoke_learns_and_writes_a_checkpoint(tmp_path):
+def test_pretraining_smoke_learns_and_writes_a_checkpoint(tiny_dataset, tmp_path):
     from tinav.agent.pretrain import PretrainConfig, pretrain
-    from tinav.data.generate import generate_dataset
 
-    data = tmp_path / "data"
-    generate_dataset(data, "tiny", workers=1, progress=False)
+    data = tiny_dataset
     cfg = PretrainConfig(data=data, out=tmp_path / "run", poses_per_house=6, eval_poses_per_house=3, view_size=32, epochs=3, batch_size=4)
     res = pretrain(cfg, progress=False)
     assert (tmp_path / "run" / "waypoint_predictor.pt").exists() and (tmp_path / "run" / "metrics.json").exists()
@@ -167,15 +165,14 @@ def test_waypoint_cma_shapes_masks_and_ablation():
     torch.testing.assert_close(la, lb)
 
 
-def test_oracle_over_ground_truth_candidates_reaches_goals(tmp_path):
+def test_oracle_over_ground_truth_candidates_reaches_goals(tiny_dataset, tmp_path):
     import gymnasium as gym
 
     import tinav.envs  # noqa: F401
-    from tinav.agent.bgcma import oracle, propose_ground_truth, to_env_actions
-    from tinav.data.generate import generate_dataset
+    from tinav.agent.candidates import propose_ground_truth, to_env_actions
+    from tinav.agent.oracles import waypoint_oracle as oracle
 
-    data = tmp_path / "data"
-    generate_dataset(data, "tiny", workers=1, progress=False)
+    data = tiny_dataset
     n = 3
     env = gym.make_vec(
         "tinav/VLNCE-Waypoint-v0", num_envs=n, vectorization_mode="vector_entry_point", data=data, split="train", width=16, height=16
@@ -204,15 +201,13 @@ def test_average_precision_by_hand():
     assert average_precision(scores, labels) == pytest.approx(((1 + 2 / 3) / 2 + 1.0) / 2)
 
 
-def test_rgb_pretraining_learns_room_and_categories_and_train_loads_it(tmp_path):
+def test_rgb_pretraining_learns_room_and_categories_and_train_loads_it(tiny_dataset, tmp_path):
     import subprocess
     import sys
 
     from tinav.agent.pretrain_rgb import RGBPretrainConfig, pretrain_rgb
-    from tinav.data.generate import generate_dataset
 
-    data = tmp_path / "tiny"
-    generate_dataset(data, "tiny", workers=1, progress=False)
+    data = tiny_dataset
     res = pretrain_rgb(RGBPretrainConfig(data=data, out=tmp_path / "rgb", poses_per_house=40, eval_poses_per_house=20, epochs=3), False)
     m = res["val_unseen"]
     assert m["category_map"] > m["category_map_chance"]  # it learnt something about what is in view

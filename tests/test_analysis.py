@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from tinav.analysis import (
+from tinav.report.analysis import (
     Compare,
     attention_shares,
     compare,
@@ -74,7 +74,7 @@ def test_word_selectivity_is_one_for_uniform_rows_and_ignores_the_padding():
 def test_recorder_keeps_the_word_rows_of_real_decisions_without_an_erg():
     import torch
 
-    from tinav.analysis import _Recorder
+    from tinav.report.analysis import _Recorder
 
     class Actor:  # a bg-cma actor: word attention, no ERG
         last: dict = {}

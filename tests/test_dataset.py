@@ -10,29 +10,22 @@ import pytest
 from tinav.data import load_split, save_split
 from tinav.data.generate import HOUSE_OPTIONS, PRESETS, SPLITS, generate_dataset, house_seeds
 from tinav.data.instructions import FORBIDDEN_OBJECT_WORDS
-from tinav.data.stats import replay_expert, split_stats
+from tinav.data.stats import split_stats
 from tinav.scene.categories import CATEGORY_NAMES
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tiny")
-    summary = generate_dataset(out, "tiny", seed=0, workers=1, progress=False)
-    return out, summary
-
-
-def test_layout_and_counts(tiny):
-    out, summary = tiny
+def test_layout_and_counts(tiny_dataset):
+    out = tiny_dataset
     for split in SPLITS:
         assert (out / split / f"{split}.json.gz").exists()
-        assert summary[split] == 3 * PRESETS["tiny"].trajectories[split]
+        assert len(load_split(out / split / f"{split}.json.gz")[0]) == 3 * PRESETS["tiny"].trajectories[split]
     assert (out / "val_unseen" / "val_unseen_gt.json.gz").exists()
     assert not (out / "test" / "test_gt.json.gz").exists()
     assert len(list((out / "scenes").glob("*.scene.json.gz"))) == 4
 
 
-def test_three_instructions_per_trajectory_all_different(tiny):
-    out, _ = tiny
+def test_three_instructions_per_trajectory_all_different(tiny_dataset):
+    out = tiny_dataset
     eps, _ = load_split(out / "train" / "train.json.gz")
     by_traj = {}
     for e in eps:
@@ -43,8 +36,8 @@ def test_three_instructions_per_trajectory_all_different(tiny):
         assert len({tuple(e.start_position) for e in group}) == 1
 
 
-def test_houses_of_unseen_and_test_are_disjoint_from_train(tiny):
-    out, _ = tiny
+def test_houses_of_unseen_and_test_are_disjoint_from_train(tiny_dataset):
+    out = tiny_dataset
     scenes = {s: {e.scene_id for e in load_split(out / s / f"{s}.json.gz")[0]} for s in SPLITS}
     assert scenes["val_seen"] <= scenes["train"]
     assert not scenes["val_unseen"] & scenes["train"]
@@ -53,16 +46,16 @@ def test_houses_of_unseen_and_test_are_disjoint_from_train(tiny):
     assert not set(seeds["val_unseen"]) & set(seeds["train"]) and not set(seeds["test"]) & set(seeds["train"])
 
 
-def test_test_split_hides_goals_paths_and_info(tiny):
-    out, _ = tiny
+def test_test_split_hides_goals_paths_and_info(tiny_dataset):
+    out = tiny_dataset
     with gzip.open(out / "test" / "test.json.gz", "rt") as f:
         raw = json.load(f)
     for e in raw["episodes"]:
         assert "goals" not in e and "reference_path" not in e and "info" not in e and "tinav" not in e
 
 
-def test_round_trip(tiny, tmp_path):
-    out, _ = tiny
+def test_round_trip(tiny_dataset, tmp_path):
+    out = tiny_dataset
     eps, vocab = load_split(out / "val_seen" / "val_seen.json.gz")
     save_split(tmp_path / "x" / "x.json.gz", eps, vocab)
     again, vocab2 = load_split(tmp_path / "x" / "x.json.gz")
@@ -73,8 +66,8 @@ def test_round_trip(tiny, tmp_path):
         assert a.gt_actions == b.gt_actions
 
 
-def test_paths_are_room_to_room_and_r2r_shaped(tiny):
-    out, _ = tiny
+def test_paths_are_room_to_room_and_r2r_shaped(tiny_dataset):
+    out = tiny_dataset
     from tinav.scene import Scene
 
     for split in ("train", "val_unseen"):
@@ -89,8 +82,8 @@ def test_paths_are_room_to_room_and_r2r_shaped(tiny):
             assert e.gt_actions[-1] == 0 and len(e.gt_locations) == len(e.gt_actions)
 
 
-def test_instruction_words_are_category_words(tiny):
-    out, _ = tiny
+def test_instruction_words_are_category_words(tiny_dataset):
+    out = tiny_dataset
     eps, vocab = load_split(out / "train" / "train.json.gz")
     words = set(vocab.words)
     assert not words & FORBIDDEN_OBJECT_WORDS
@@ -100,16 +93,19 @@ def test_instruction_words_are_category_words(tiny):
             assert m["category"] in e.instruction_text.lower()
 
 
-def test_landmarks_are_visible_and_stop_landmark_seen_from_goal(tiny):
-    out, _ = tiny
+def test_landmarks_are_visible_and_stop_landmark_seen_from_goal(tiny_dataset):
+    out = tiny_dataset
     row = split_stats(out, "val_unseen")
     assert row["share_two_visible_landmarks"] >= 0.95, row
     assert row["share_stop_landmark_visible_from_goal"] >= 0.95, row
 
 
-def test_expert_replay_succeeds_in_the_env(tiny):
-    out, _ = tiny
-    m = replay_expert(out, "val_unseen", progress=False)
+def test_expert_replay_succeeds_in_the_env(tiny_dataset):
+    out = tiny_dataset
+    from tinav.eval import EvalConfig, evaluate
+    from tinav.metrics import aggregate
+
+    m = aggregate(evaluate(EvalConfig(data=out, out=Path("-"), agent="replay", split="val_unseen"), progress=False)["episodes"])
     assert m["success"] >= 0.98 and m["spl"] >= 0.90, m
     assert m["ndtw"] > 0.99  # replaying the ground truth follows it exactly
 
@@ -121,14 +117,14 @@ def _assert_same_files(a: Path, b: Path) -> None:
         assert fa == fb, split
 
 
-def test_same_seed_same_dataset(tiny, tmp_path):
-    out, _ = tiny
+def test_same_seed_same_dataset(tiny_dataset, tmp_path):
+    out = tiny_dataset
     generate_dataset(tmp_path, "tiny", seed=0, workers=1, progress=False)
     _assert_same_files(out, tmp_path)
 
 
-def test_cli_stats_and_errors(tiny, tmp_path):
-    out, _ = tiny
+def test_cli_stats_and_errors(tiny_dataset, tmp_path):
+    out = tiny_dataset
     r = subprocess.run([sys.executable, "-m", "tinav.data", "stats", str(out), "--no-visibility"], capture_output=True, text=True)
     assert r.returncode == 0 and "| val_unseen |" in r.stdout, r.stderr
     bad = tmp_path / "bad" / "train"
@@ -142,12 +138,12 @@ def test_cli_stats_and_errors(tiny, tmp_path):
     assert "train.json.gz" in last and "episode 1" in last and "trajectory_id" in last and "Traceback" not in r.stderr
 
 
-def test_env_reads_the_dataset(tiny):
+def test_env_reads_the_dataset(tiny_dataset):
     import gymnasium as gym
 
     import tinav.envs  # noqa: F401
 
-    out, _ = tiny
+    out = tiny_dataset
     env = gym.make("tinav/VLNCE-v0", data=Path(out), split="val_seen", width=16, height=16)
     obs, info = env.reset(seed=0)
     assert obs["instruction"].max() > 1 and info["distance_to_goal"] > 3.0
@@ -157,13 +153,13 @@ def test_house_options_stay_within_the_generator_rules():
     assert 3 <= HOUSE_OPTIONS["min_rooms"] <= HOUSE_OPTIONS["max_rooms"] <= 9
 
 
-def test_parallel_generation_gives_the_same_files(tiny, tmp_path):
-    out, _ = tiny
+def test_parallel_generation_gives_the_same_files(tiny_dataset, tmp_path):
+    out = tiny_dataset
     generate_dataset(tmp_path, "tiny", seed=0, workers=2, progress=False)
     _assert_same_files(out, tmp_path)
 
 
-def test_every_start_and_goal_fits_the_agent_by_the_exact_collider(tiny):
+def test_every_start_and_goal_fits_the_agent_by_the_exact_collider(tiny_dataset):
     # The env refuses a start inside geometry; a thin wall-mounted box once slipped between the
     # navigability grid's cell centres and left 30 r2r starts 6 cm from it.
     from tinav.data import SceneStore
@@ -180,7 +176,7 @@ def test_every_start_and_goal_fits_the_agent_by_the_exact_collider(tiny):
             assert (clearance >= collider.radius - 1e-4).all(), (split, e.episode_id, clearance)
 
 
-def test_chance_success_is_the_share_of_reachable_floor_near_the_goal(tiny):
+def test_chance_success_is_the_share_of_reachable_floor_near_the_goal(tiny_dataset):
     from tinav.data import SceneStore
     from tinav.nav import distance_field
 

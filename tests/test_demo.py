@@ -12,18 +12,12 @@ import numpy as np
 import pytest
 
 from tinav import demo
+from tinav.agent.text import token_words, word_weights
+from tinav.viz.panels import TextPanel, erg_panel, layout, region_size
+from tinav.viz.video import VideoOutput
 
 REPO = Path(__file__).resolve().parents[1]
 W, H = 320, 180
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    from tinav.data.generate import generate_dataset
-
-    out = tmp_path_factory.mktemp("tiny_demo")
-    generate_dataset(out, "tiny", workers=1, progress=False)
-    return out
 
 
 def run(*args, script=None):
@@ -45,10 +39,10 @@ def read_video(path: Path) -> tuple[list[np.ndarray], str]:
 
 
 @pytest.fixture(scope="module")
-def expert_video(tiny, tmp_path_factory):
+def expert_video(tiny_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("video") / "expert.mp4"
     # fmt: off
-    r = run("--data", tiny, "--split", "val_unseen", "--agent", "expert", "--out", out, "--fps", 10, "--max-frames", 30,
+    r = run("--data", tiny_dataset, "--split", "val_unseen", "--agent", "expert", "--out", out, "--fps", 10, "--max-frames", 30,
             "--size", f"{W}x{H}", "--threads", 1, "--png-every", 15)
     # fmt: on
     assert r.returncode == 0, r.stderr
@@ -63,7 +57,7 @@ def test_expert_video_is_30_h264_frames_with_every_panel_drawn(expert_video):
     assert len(frames) == 30
     assert frames[0].shape == (H, W, 3)
     mid = frames[15].astype(np.float64)
-    regions = demo.layout(W, H)
+    regions = layout(W, H)
     assert {"rgb", "depth", "map", "text"} <= set(regions)
     for name, (x0, y0, x1, y1) in regions.items():
         assert 0 <= x0 < x1 <= W and 0 <= y0 < y1 <= H, name
@@ -77,11 +71,11 @@ def test_expert_video_is_30_h264_frames_with_every_panel_drawn(expert_video):
     assert sorted(p.name for p in (out.parent / "expert_frames").iterdir()) == ["frame_00000.png", "frame_00015.png"]
 
 
-def test_gif_and_png_frames_and_determinism(tiny, expert_video, tmp_path):
+def test_gif_and_png_frames_and_determinism(tiny_dataset, expert_video, tmp_path):
     from PIL import Image
 
     out = tmp_path / "clip.mp4"  # the suffix decides nothing: --gif writes a GIF
-    r = run("--data", tiny, "--agent", "expert", "--out", out, "--size", f"{W}x{H}", "--max-frames", 16, "--gif", "--png-every", 15,
+    r = run("--data", tiny_dataset, "--agent", "expert", "--out", out, "--size", f"{W}x{H}", "--max-frames", 16, "--gif", "--png-every", 15,
             "--threads", 1)  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert out.read_bytes()[:6] == b"GIF89a"
@@ -105,9 +99,9 @@ def test_gif_and_png_frames_and_determinism(tiny, expert_video, tmp_path):
         ("size", ["--size", "321x180"], "--size 321x180"),
     ],
 )
-def test_one_line_errors(tiny, tmp_path, case, args, message):
+def test_one_line_errors(tiny_dataset, tmp_path, case, args, message):
     out = tmp_path / "x.mp4"
-    r = run("--data", tiny, "--out", out, "--threads", 1, *args)
+    r = run("--data", tiny_dataset, "--out", out, "--threads", 1, *args)
     assert r.returncode != 0
     assert "Traceback" not in r.stderr
     assert message in r.stderr.strip().splitlines()[-1]
@@ -132,14 +126,14 @@ def test_house_tour_smoke(tmp_path):
 @pytest.mark.parametrize("erg", [False, True])
 def test_layout_regions_are_inside_and_disjoint(size, erg):
     w, h = size
-    regions = demo.layout(w, h, erg)
+    regions = layout(w, h, erg)
     assert ("erg" in regions) == erg
     mask = np.zeros((h, w), int)
     for x0, y0, x1, y1 in regions.values():
         assert 0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h
         mask[y0:y1, x0:x1] += 1
     assert mask.max() == 1
-    assert demo.region_size(regions["rgb"]) == demo.region_size(regions["depth"])
+    assert region_size(regions["rgb"]) == region_size(regions["depth"])
 
 
 def test_parse_size():
@@ -158,7 +152,7 @@ def test_video_output_falls_back_to_opencv_and_is_atomic(tmp_path, monkeypatch, 
     monkeypatch.setattr(imageio_ffmpeg, "write_frames", broken)
     out = tmp_path / "fallback.mp4"
     frame = np.zeros((72, 128, 3), np.uint8)
-    with demo.VideoOutput(out, (128, 72), 10) as v:
+    with VideoOutput(out, (128, 72), 10) as v:
         for k in range(3):
             frame[:, :] = 40 * k
             v.write(frame)
@@ -168,14 +162,14 @@ def test_video_output_falls_back_to_opencv_and_is_atomic(tmp_path, monkeypatch, 
     assert len(read_video(out)[0]) == 3
     failed = tmp_path / "failed.mp4"
     with pytest.raises(KeyError):
-        with demo.VideoOutput(failed, (128, 72), 10) as v:
+        with VideoOutput(failed, (128, 72), 10) as v:
             v.write(frame)
             raise KeyError("boom")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fallback.mp4"]
 
 
 def test_snapshot_places_waypoints_in_the_world_frame():
-    from tinav.agent.bgcma import Candidates
+    from tinav.agent.candidates import Candidates
 
     # Heading 0 looks along -z; a waypoint 90 degrees to the left at 2 m lies at -x.
     mask = np.array([[True, True, False]])
@@ -188,14 +182,14 @@ def test_snapshot_places_waypoints_in_the_world_frame():
 
 def test_token_words_and_panels_draw():
     text = "Walk past the sofa and stop at the door."
-    tw = demo.token_words(text, 18)  # no tokenizer: spread proportionally over 9 words
+    tw = token_words(text, 18)  # no tokenizer: spread proportionally over 9 words
     assert tw[0] == 0 and tw[-1] == 8 and np.all(np.diff(tw) >= 0)
-    weights = demo.word_weights(np.linspace(0, 1, 18), tw, 9)
+    weights = word_weights(np.linspace(0, 1, 18), tw, 9)
     assert weights.shape == (9,) and weights.argmax() == 8
-    panel = demo.TextPanel(300, 120, "header", text, 360)
+    panel = TextPanel(300, 120, "header", text, 360)
     img = panel.draw(weights, "step 3", ["SUCCESS", "SR 1", "SPL 1.00"])
     assert img.shape == (120, 300, 3) and img.std() > 0
-    strip = demo.erg_panel(200, 80, ["sofa", "door", "bed"], np.array([[0.2, 0.7, 0.1]]), 360)
+    strip = erg_panel(200, 80, ["sofa", "door", "bed"], np.array([[0.2, 0.7, 0.1]]), 360)
     assert strip.shape == (80, 200, 3) and strip.std() > 0
 
 

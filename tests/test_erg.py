@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from tinav.agent.detect import NUM_CATEGORIES, Detection, Detector, DetectorConfig
+from tinav.agent.detect import Detection, Detector, DetectorConfig
 from tinav.agent.erg import ERG, GCN, NODE_DIM, detected_pairs, edge_features, erg_nodes, info_nce
 from tinav.agent.policy import GraphCMA
+from tinav.scene import NUM_CATEGORIES
 from tinav.scene.categories import CATEGORY_INDEX, look_alikes
 
 
@@ -192,15 +193,13 @@ def test_noisy_detector_confuses_only_look_alikes_and_is_deterministic_per_key()
     assert len({len(r) for r in runs}) > 1  # and vary with the step
 
 
-def test_explain_dumps_the_erg_and_attention_of_every_decision(tmp_path):
+def test_explain_dumps_the_erg_and_attention_of_every_decision(tiny_dataset, tmp_path):
     import json
 
-    from tinav.agent.explain import ExplainConfig, explain
-    from tinav.data.generate import generate_dataset
+    from tinav.report.explain import ExplainConfig, explain
     from tinav.train import TrainConfig, train
 
-    data = tmp_path / "tiny"
-    generate_dataset(data, "tiny", workers=1, progress=False)
+    data = tiny_dataset
     train(TrainConfig(data=data, out=tmp_path / "run", model="graph-cma", preset="quick", epochs=1))
     doc = explain(ExplainConfig(checkpoint=tmp_path / "run" / "last.pt", data=data, out=tmp_path / "x"))
     n = len(doc["decisions"])
@@ -212,7 +211,7 @@ def test_explain_dumps_the_erg_and_attention_of_every_decision(tmp_path):
     assert len(d0["text_attention"]) == len(doc["instruction"].split())
     assert all(0 < d["confidence"] <= 1 for d in d0["detected"])
     # the attention analysis plays the same checkpoint: one word row and one object row per real decision
-    from tinav.analysis import Attention, attention
+    from tinav.report.analysis import Attention, attention
 
     att = attention(Attention(checkpoint=tmp_path / "run" / "last.pt", data=data, episodes=2, num_envs=2))
     assert att["model"] == "graph-cma" and att["word_decisions"] == att["decisions"] >= 1

@@ -5,18 +5,15 @@ import time
 import numpy as np
 import pytest
 
-from tinav import nav
+from tinav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from tinav.nav import (
-    MOVE_FORWARD,
-    STOP,
-    TURN_LEFT,
-    TURN_RIGHT,
     DistanceField,
     ShortestPathFollower,
     distance_field,
     geodesic_distance,
     segments_free,
 )
+from tinav.nav import geodesic as nav
 from tinav.scene import generate_scene
 
 TURN = math.radians(15)

@@ -7,33 +7,25 @@ import numpy as np
 import pytest
 import torch
 
-from tinav.data.generate import generate_dataset
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tiny")
-    generate_dataset(out, "tiny", workers=1, progress=False)
-    return out
-
-
-@pytest.fixture(scope="module")
-def predictor(tiny, tmp_path_factory):
+def predictor(tiny_dataset, tmp_path_factory):
     """One quick waypoint predictor shared by the tests (pretraining itself is tested by the bg-cma smoke run)."""
     from tinav.agent.pretrain import PretrainConfig, pretrain
 
     out = tmp_path_factory.mktemp("predictor")
-    pretrain(PretrainConfig(data=tiny, out=out, poses_per_house=4, eval_poses_per_house=2, epochs=1), progress=False)
+    pretrain(PretrainConfig(data=tiny_dataset, out=out, poses_per_house=4, eval_poses_per_house=2, epochs=1), progress=False)
     return out / "waypoint_predictor.pt"
 
 
 @pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma", "law+erg"])
-def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, predictor, tmp_path, model):
+def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny_dataset, predictor, tmp_path, model):
     run = tmp_path / "run"
     # bg-cma pretrains its own predictor (the default path); the others share one.
     extra = [] if model == "bg-cma" else ["--predictor", str(predictor)]
     r = subprocess.run(
-        [sys.executable, "-m", "tinav.train", "--model", model, "--data", str(tiny), "--out", str(run), "--preset", "quick", *extra],
+        [sys.executable, "-m", "tinav.train", "--model", model, "--data", str(tiny_dataset), "--out", str(run), "--preset", "quick", *extra],
         capture_output=True,
         text=True,
     )
@@ -47,11 +39,11 @@ def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny, predictor, tmp_p
 
 
 @pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma"])
-def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, predictor, tmp_path, model):
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_dataset, predictor, tmp_path, model):
     from tinav.train import TrainConfig, train
 
     def run(out, **kw):
-        return TrainConfig(data=tiny, out=out, model=model, preset="quick", chunk=4, predictor=predictor, **kw)
+        return TrainConfig(data=tiny_dataset, out=out, model=model, preset="quick", chunk=4, predictor=predictor, **kw)
 
     full = run(tmp_path / "full", epochs=2)
     full.out.mkdir()
@@ -59,8 +51,8 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, predictor, 
     # The first run is "killed" after epoch 1: only its epoch-1 checkpoint survives.
     train(run(tmp_path / "half", epochs=1))
     train(run(tmp_path / "half", epochs=2, resume=True))
-    ck_a = torch.load(full.out / "last.pt", weights_only=False)
-    ck_b = torch.load(tmp_path / "half" / "last.pt", weights_only=False)
+    ck_a = torch.load(full.out / "last.pt", weights_only=True)
+    ck_b = torch.load(tmp_path / "half" / "last.pt", weights_only=True)
     for part in ck_a["agent"]:
         a, b = ck_a["agent"][part], ck_b["agent"][part]
         assert a.keys() == b.keys()
@@ -68,22 +60,22 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny, predictor, 
             torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
     assert ck_a["epoch"] == ck_b["epoch"] == 2
     # Training moved the weights (the equality above is not between two untouched inits).
-    init = TrainConfig(data=tiny, out=tmp_path / "x", model=model, preset="quick")
-    from tinav.agent.models import WaypointPredictor
-    from tinav.train import make_agent
+    init = TrainConfig(data=tiny_dataset, out=tmp_path / "x", model=model, preset="quick")
+    from tinav.agent.encoders import WaypointPredictor
+    from tinav.agent.registry import model_spec
 
     torch.manual_seed(init.seed)
-    fresh = make_agent(init, WaypointPredictor()).policy.state_dict()
+    fresh = model_spec(model).build(init.agent_config(), WaypointPredictor()).policy.state_dict()
     assert any(not torch.equal(fresh[k], ck_a["agent"]["policy"][k]) for k in fresh)
 
 
-def test_two_rank_ddp_keeps_the_weights_identical(tiny, predictor, tmp_path):
+def test_two_rank_ddp_keeps_the_weights_identical(tiny_dataset, predictor, tmp_path):
     import os
 
     run = tmp_path / "ddp"
     torchrun = Path(sys.executable).with_name("torchrun")
     r = subprocess.run(
-        [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "tinav.train", "--model", "cma", "--data", str(tiny)]
+        [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "tinav.train", "--model", "cma", "--data", str(tiny_dataset)]
         + ["--out", str(run), "--preset", "quick", "--chunk", "4", "--threads", "1", "--predictor", str(predictor)],
         capture_output=True,
         text=True,
@@ -98,10 +90,10 @@ def test_two_rank_ddp_keeps_the_weights_identical(tiny, predictor, tmp_path):
         a, b = x["rank_losses"]
         assert a != b  # each rank learnt from its own episodes...
         assert x["rank_weight_spread"] == 0.0  # ...and the averaged updates kept the weights equal
-    assert torch.load(run / "last.pt", weights_only=False)["world_size"] == 2
+    assert torch.load(run / "last.pt", weights_only=True)["world_size"] == 2
 
 
-def test_bad_checkpoint_is_a_one_line_error(tiny, tmp_path):
+def test_bad_checkpoint_is_a_one_line_error(tiny_dataset, tmp_path):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
     r = subprocess.run(
@@ -110,7 +102,7 @@ def test_bad_checkpoint_is_a_one_line_error(tiny, tmp_path):
             "-m",
             "tinav.train",
             "--data",
-            str(tiny),
+            str(tiny_dataset),
             "--out",
             str(tmp_path / "r"),
             "--preset",
@@ -127,7 +119,7 @@ def test_bad_checkpoint_is_a_one_line_error(tiny, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def quick_run(tiny, predictor, tmp_path_factory):
+def quick_run(tiny_dataset, predictor, tmp_path_factory):
     from tinav.train import TrainConfig, train
 
     runs = []
@@ -135,13 +127,13 @@ def quick_run(tiny, predictor, tmp_path_factory):
         out = tmp_path_factory.mktemp(f"quick_{model}")
         (out / "predictor").mkdir()
         (out / "predictor" / "waypoint_predictor.pt").write_bytes(predictor.read_bytes())  # found there, not pretrained again
-        train(TrainConfig(data=tiny, out=out, model=model, preset="quick"))
+        train(TrainConfig(data=tiny_dataset, out=out, model=model, preset="quick"))
         runs.append(out)
     return tuple(runs)
 
 
-def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny, quick_run, tmp_path):
-    from tinav.results import load_results, table
+def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny_dataset, quick_run, tmp_path):
+    from tinav.report.results import load_results, table
 
     bg, cma = quick_run
     res = tmp_path / "results"
@@ -157,7 +149,7 @@ def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny, quick_run, 
         "expert (low-level)": ["--agent", "expert", "--level", "low"],
     }
     for k, (name, extra) in enumerate(runs.items()):
-        args = [*extra, "--data", str(tiny), "--split", "val_unseen", "--out", str(res / f"{k}.json")]
+        args = [*extra, "--data", str(tiny_dataset), "--split", "val_unseen", "--out", str(res / f"{k}.json")]
         r = subprocess.run([sys.executable, "-m", "tinav.eval", *args], capture_output=True, text=True)
         assert r.returncode == 0, (name, r.stderr[-2000:])
     docs = {d["name"]: d for d in load_results(res)}
@@ -177,11 +169,11 @@ def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny, quick_run, 
     assert "| expert |" in md and "| random |" in md and "| cma |" in md
 
 
-def test_eval_refuses_a_bad_checkpoint(tiny, tmp_path):
+def test_eval_refuses_a_bad_checkpoint(tiny_dataset, tmp_path):
     bad = tmp_path / "x.pt"
     bad.write_bytes(b"junk")
     r = subprocess.run(
-        [sys.executable, "-m", "tinav.eval", "--checkpoint", str(bad), "--data", str(tiny), "--out", str(tmp_path / "o.json")],
+        [sys.executable, "-m", "tinav.eval", "--checkpoint", str(bad), "--data", str(tiny_dataset), "--out", str(tmp_path / "o.json")],
         capture_output=True,
         text=True,
     )
@@ -190,7 +182,7 @@ def test_eval_refuses_a_bad_checkpoint(tiny, tmp_path):
 
 
 def test_results_table_groups_seeds_and_the_erg_table_gives_the_gains(tmp_path):
-    from tinav.results import erg_table, load_results, table
+    from tinav.report.results import erg_table, load_results, table
 
     def doc(name, seed, sr, spl):
         m = {"TL": 10.0, "NE": 5.0, "nDTW": 0.5, "SDTW": 0.3, "OSR": 0.5, "SR": sr, "SPL": spl}
@@ -208,7 +200,7 @@ def test_results_table_groups_seeds_and_the_erg_table_gives_the_gains(tmp_path):
 
 
 def test_results_refuse_two_files_of_the_same_agent_and_seed(tmp_path):
-    from tinav.results import load_results, table
+    from tinav.report.results import load_results, table
 
     doc = {"name": "bg-cma", "split": "val_unseen", "metrics": {"SR": 0.3}, "episodes": [], "train_seed": 0}
     for k in range(2):
@@ -217,20 +209,20 @@ def test_results_refuse_two_files_of_the_same_agent_and_seed(tmp_path):
         table(load_results(tmp_path))
 
 
-def test_resume_refuses_a_run_with_other_settings(tiny, quick_run, tmp_path):
+def test_resume_refuses_a_run_with_other_settings(tiny_dataset, quick_run, tmp_path):
     run = tmp_path / "r"
     run.mkdir()
     (run / "last.pt").write_bytes((quick_run[0] / "last.pt").read_bytes())
     (run / "predictor").mkdir()
     (run / "predictor" / "waypoint_predictor.pt").write_bytes((quick_run[0] / "predictor" / "waypoint_predictor.pt").read_bytes())
-    args = ["--data", str(tiny), "--out", str(run), "--preset", "quick", "--resume", "--lr", "0.001", "--epochs", "3"]
+    args = ["--data", str(tiny_dataset), "--out", str(run), "--preset", "quick", "--resume", "--lr", "0.001", "--epochs", "3"]
     r = subprocess.run([sys.executable, "-m", "tinav.train", *args], capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "config.lr" in r.stderr.strip().splitlines()[-1]
 
 
 def test_a_non_finite_loss_stops_training_with_a_message(tmp_path):
-    from tinav.train import Dist, TrainConfig, _Updater
+    from tinav.train import Dist, TrainConfig, Updater
 
     cfg = TrainConfig(data=tmp_path, out=tmp_path, preset="quick")
     w = torch.nn.Parameter(torch.ones(2))
@@ -238,14 +230,14 @@ def test_a_non_finite_loss_stops_training_with_a_message(tmp_path):
     class _Agent:
         params = [w]
 
-    upd = _Updater(cfg, _Agent(), torch.optim.SGD([w], lr=0.1), Dist("cpu"), epoch=3)
+    upd = Updater(cfg, _Agent(), torch.optim.SGD([w], lr=0.1), Dist("cpu"), epoch=3)
     assert upd.add((w * 2).sum(), 0) is False  # finite: accumulated
     with pytest.raises(SystemExit, match=r"loss became nan at epoch 4, step 1; lower --lr"):
         upd.add(w.sum() * float("nan"), 1)
 
 
 def test_results_put_table1_rows_in_the_papers_order_and_the_rest_after(tmp_path):
-    from tinav.results import TABLE1, load_results, table
+    from tinav.report.results import TABLE1, load_results, table
 
     def doc(name):
         return {"name": name, "split": "val_unseen", "metrics": {"SR": 0.1}, "episodes": [{}], "train_seed": 0}

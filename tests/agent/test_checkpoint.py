@@ -1,0 +1,83 @@
+import collections
+
+import pytest
+import torch
+
+from tinav.agent.agents import AgentConfig
+from tinav.agent.checkpoint import load_agent, load_predictor, save_checkpoint
+from tinav.agent.encoders import WaypointPredictor
+from tinav.agent.registry import model_spec
+
+
+def _agent(model: str, seed: int = 0):
+    torch.manual_seed(seed)
+    return model_spec(model).build(AgentConfig(model=model, label_embedding=False), WaypointPredictor())
+
+
+def test_a_checkpoint_of_the_pre_registry_layout_loads(tmp_path):
+    # What tinav.train wrote before the agent package moved out of it: the run's TrainConfig as a dict
+    # (Paths as strings, the preset sizes as a dict) beside the agent's parts.
+    agent = _agent("cma+erg")
+    config = {
+        "data": "DATA", "out": "runs/x", "model": "cma+erg", "preset": "quick", "seed": 0, "device": "cpu", "view_size": 64,
+        "max_candidates": 5, "lr": 2.5e-4, "chunk": 25, "predictor": None, "rgb_init": None, "ablate_instruction": False,
+        "ablate_rgb": False, "ablate_depth": False, "detector": "semantic", "lambda_g": 1.0, "tau": 0.1, "label_embedding": False,
+        "resume": False, "epochs": None, "threads": 1,
+        "sizes": {"epochs": 2, "steps_per_epoch": 12, "num_envs": 2, "eval_episodes": 2},
+    }  # fmt: skip
+    opt = torch.optim.Adam(agent.params)
+    torch.save({"agent": agent.state_dict(), "optimizer": opt.state_dict(), "epoch": 2, "best_spl": 0.0, "config": config,
+                "world_size": 1}, tmp_path / "old.pt")  # fmt: skip
+    loaded, cfg = load_agent(tmp_path / "old.pt")
+    assert cfg.model == "cma+erg" and loaded.spec.with_erg and loaded.spec.level == "low"
+    for part, state in agent.state_dict().items():
+        for k, v in state.items():
+            assert torch.equal(v, loaded.state_dict()[part][k]), (part, k)
+
+
+def test_save_and_load_round_trip(tmp_path):
+    agent = _agent("graph-cma")
+    save_checkpoint(tmp_path / "c.pt", agent, torch.optim.Adam(agent.params), 3, 0.5, {"model": "graph-cma", "label_embedding": False})
+    loaded, cfg = load_agent(tmp_path / "c.pt")
+    assert type(loaded) is type(agent) and cfg.model == "graph-cma"
+    for part, state in agent.state_dict().items():
+        assert all(torch.equal(v, loaded.state_dict()[part][k]) for k, v in state.items()), part
+
+
+class _Payload:
+    def __reduce__(self):
+        return (print, ("a checkpoint ran code",))
+
+
+@pytest.mark.parametrize(
+    "content, why",
+    [
+        (b"junk", "not a tinav training checkpoint"),
+        ({"agent": {}, "config": {"model": "sasra"}}, "model 'sasra': unknown"),
+        ({"agent": {}, "config": {}}, "config.model"),
+        ({"agent": {"rgb": {}}, "config": {"model": "cma"}}, "do not fit model 'cma'"),
+        ({"agent": {}, "config": {"model": "cma"}, "x": _Payload()}, "not a tinav training checkpoint"),
+    ],
+)
+def test_bad_checkpoints_are_one_line_errors_and_never_run_code(tmp_path, capsys, content, why):
+    path = tmp_path / "bad.pt"
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        torch.save(content, path)
+    with pytest.raises(SystemExit) as e:
+        load_agent(path)
+    msg = str(e.value)
+    assert why in msg and "\n" not in msg
+    assert "ran code" not in capsys.readouterr().out  # weights_only=True: the payload's reduce never ran
+
+
+def test_predictor_round_trip_and_bad_file(tmp_path):
+    model = WaypointPredictor()
+    torch.save({"model": model.state_dict(), "config": {"view_size": 32}}, tmp_path / "p.pt")
+    loaded, cfg = load_predictor(tmp_path / "p.pt")
+    assert cfg["view_size"] == 32 and not loaded.training
+    assert all(torch.equal(a, b) for a, b in zip(model.state_dict().values(), loaded.state_dict().values()))
+    torch.save(collections.OrderedDict(x=torch.zeros(1)), tmp_path / "q.pt")
+    with pytest.raises(SystemExit, match="q.pt: not a waypoint predictor"):
+        load_predictor(tmp_path / "q.pt")

@@ -1,0 +1,48 @@
+import typing
+
+import pytest
+import torch
+
+from tinav.agent.agents import AgentConfig, GraphAgent, LowLevelAgent, WaypointAgent
+from tinav.agent.encoders import WaypointPredictor
+from tinav.agent.registry import MODELS, ModelName, model_spec
+from tinav.report.results import ERG_PAIRS
+
+
+def test_the_cli_literal_lists_exactly_the_registered_models():
+    assert set(typing.get_args(ModelName)) == set(MODELS)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_each_spec_builds_its_family(name):
+    spec = model_spec(name)
+    torch.manual_seed(0)
+    agent = spec.build(AgentConfig(model=name, label_embedding=False), WaypointPredictor())
+    assert agent.spec is spec
+    expected = {"waypoint": GraphAgent if spec.with_erg else WaypointAgent, "low": LowLevelAgent}[spec.level]
+    assert type(agent) is expected
+    assert hasattr(agent, "erg") == spec.with_erg
+    assert spec.env_id == ("tinav/VLNCE-Waypoint-v0" if spec.level == "waypoint" else "tinav/VLNCE-v0")
+    assert spec.step_cap == (20 if spec.level == "waypoint" else 500)
+    assert set(spec.presets) == {"quick", "demo", "default"}
+    # The weights round-trip through the agent's state dict.
+    again = spec.build(AgentConfig(model=name, label_embedding=False), WaypointPredictor())
+    again.load_state_dict(agent.state_dict())
+    for part, state in agent.state_dict().items():
+        for k, v in state.items():
+            assert torch.equal(v, again.state_dict()[part][k]), (part, k)
+
+
+def test_the_erg_pairs_come_from_the_registry():
+    assert ERG_PAIRS == (("cma", "cma+erg"), ("law", "law+erg"), ("bg-cma", "graph-cma"))
+    assert model_spec("law").along_path and model_spec("law+erg").along_path and not model_spec("cma").along_path
+
+
+def test_an_unknown_model_is_one_line():
+    with pytest.raises(SystemExit, match=r"model 'sasra': unknown \(known: cma, law"):
+        model_spec("sasra")
+
+
+def test_agent_config_keeps_only_its_fields():
+    cfg = AgentConfig.from_dict({"model": "cma", "seed": 3, "lr": 1.0, "out": "x"})
+    assert cfg.model == "cma" and cfg.seed == 3 and not hasattr(cfg, "lr")
