@@ -16,7 +16,7 @@ from tinav.agent.text import token_words, word_weights
 from tinav.viz.panels import TextPanel, erg_panel, layout, region_size
 from tinav.viz.video import VideoOutput
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 W, H = 320, 180
 
 
