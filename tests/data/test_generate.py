@@ -165,7 +165,7 @@ def test_every_start_and_goal_fits_the_agent_by_the_exact_collider(tiny_dataset)
     from tinav.data import SceneStore
     from tinav.sim import Collider
 
-    root = tiny[0]
+    root = tiny_dataset
     store, collider = SceneStore(root / "scenes"), Collider()
     for split in ("train", "val_seen", "val_unseen", "test"):
         eps, _ = load_split(root / split / f"{split}.json.gz")
@@ -180,7 +180,7 @@ def test_chance_success_is_the_share_of_reachable_floor_near_the_goal(tiny_datas
     from tinav.data import SceneStore
     from tinav.nav import distance_field
 
-    root = tiny[0]
+    root = tiny_dataset
     row = split_stats(root, "val_unseen", check_visibility=False)
     assert 0.0 < row["chance_success_mean"] < 1.0 and row["reachable_area_mean"] > 1.0
     # By hand, per episode: reachable cells within 3 m of the goal over reachable cells.
