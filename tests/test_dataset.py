@@ -134,7 +134,7 @@ def test_cli_stats_and_errors(tiny, tmp_path):
     bad = tmp_path / "bad" / "train"
     bad.mkdir(parents=True)
     (bad / "train.json.gz").write_bytes(
-        gzip.compress(b'{"episodes": [{"episode_id": 1}], "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}}')
+        gzip.compress(b'{"format_version": 2, "episodes": [{"episode_id": 1}], "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}}')
     )
     r = subprocess.run([sys.executable, "-m", "tinav.data", "stats", str(tmp_path / "bad")], capture_output=True, text=True)
     assert r.returncode != 0

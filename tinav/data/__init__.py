@@ -1,6 +1,7 @@
 """R2R-CE episodes: the file format, its loader and vocabulary, shared by envs and training."""
 
 from tinav.data.episodes import (
+    FORMAT_VERSION,
     DatasetFormatError,
     Episode,
     SceneStore,
@@ -13,6 +14,7 @@ from tinav.data.episodes import (
 )
 
 __all__ = [
+    "FORMAT_VERSION",
     "DatasetFormatError",
     "Episode",
     "SceneStore",

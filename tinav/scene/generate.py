@@ -20,6 +20,7 @@ WALL_HALF = 0.05  # each room owns a 5 cm half of every wall it touches
 JAMB = 0.06  # door-frame jamb width, each side of the opening
 DOOR_CLEARANCE = 1.0  # furniture keeps this far from a doorway, on both sides
 MAX_ROOMS = 30
+MAX_ROOMS_BUILT = 34  # a building's spurs may add a few hallways to the rooms drawn
 BUILDING_ROOMS = 10  # from this many rooms on, a house is laid out as a building along corridors
 _PUBLIC = {"living room", "dining room", "kitchen", "family room"}
 # Wall tones any room may take in a building, so that two rooms of one type differ in colour.
@@ -151,12 +152,13 @@ class _HouseBuilder:
     def _building(self, n: int) -> tuple[list[tuple[float, float, float, float]], list[int]]:
         """Strips of rooms along ``c`` corridors (south to north: strip, corridor, strip, ...).
 
-        With two corridors the middle strip is cut by a short hallway joining them, so the plan
-        branches: corridor, connector, corridor, and rooms off each.
+        Strips are cut by connector hallways (two across a middle strip, a loop between the
+        corridors; sometimes a spur across an outer strip), and rooms of one strip often open into
+        each other, so the plan is a grid of passages with loops rather than one line.
         """
         rng, o = self.rng, self.opts
         c = 1 if n <= 14 else 2
-        n_strip_rooms = n - c - (c - 1)
+        n_strip_rooms = n - c - 2 * (c - 1) - 1  # corridors, middle connectors, about one spur
         depths = [round(float(rng.uniform(3.4, 5.4)), 3) for _ in range(c + 1)]
         halls_w = [round(float(rng.uniform(1.5, 2.1)), 3) for _ in range(c)]
         mean_area = float(rng.uniform(*o.room_area))
@@ -167,18 +169,16 @@ class _HouseBuilder:
         rects, halls, z = [], [], 0.0
         for s in range(c + 1):
             z1 = z + depths[s]
-            if 0 < s < c:
-                # The connector: a hallway across the middle strip, rooms on both of its sides.
-                cw = round(float(rng.uniform(1.5, 2.0)), 3)
-                k = int(counts[s])
-                left = int(rng.integers(1, k)) if k >= 2 else 0
-                xc = round(float(np.clip(w * (left + 0.5) / max(k, 1) + rng.normal(0, 0.5), 2.3 * left + 0.1, w - cw - 2.3 * (k - left) - 0.1)), 3)
-                rects += self._strip((0.0, z, xc, z1), left) if left else []
-                rects.append((xc, z, xc + cw, z1))
-                halls.append(len(rects) - 1)
-                rects += self._strip((xc + cw, z, w, z1), k - left) if k - left else []
-            else:
-                rects += self._strip((0.0, z, w, z1), int(counts[s]))
+            # Connectors: hallways across a strip. Two across a middle strip close a loop between
+            # the corridors; one across an outer strip is a spur. So the plan is a grid of
+            # passages, not one line, and a goal at 9 m lies in many directions.
+            m = 2 if 0 < s < c else int(rng.random() < 0.5)
+            k = int(counts[s])
+            m = min(m, max(k - 1, 0), int((w - 2.3 * k) / 2.0))
+            for r, is_hall in self._cut_strip((0.0, z, w, z1), k, m):
+                rects.append(r)
+                if is_hall:
+                    halls.append(len(rects) - 1)
             z = round(z1, 3)
             if s < c:
                 rects.append((0.0, z, w, z + halls_w[s]))
@@ -186,6 +186,25 @@ class _HouseBuilder:
                 z = round(z + halls_w[s], 3)
         self.width, self.depth = w, round(z, 3)
         return [tuple(round(v, 4) for v in r) for r in rects], halls
+
+    def _cut_strip(self, rect, k: int, m: int) -> list[tuple[tuple[float, float, float, float], bool]]:
+        """``k`` rooms and ``m`` connector hallways across a strip, west to east, as ``(rect, is_hallway)``."""
+        x0, z0, x1, z1 = rect
+        if m <= 0:
+            return [(r, False) for r in self._strip(rect, k)]
+        groups = np.full(m + 1, k // (m + 1))
+        groups[: k % (m + 1)] += 1
+        out, x = [], x0
+        cw = 1.8
+        room_width = (x1 - x0) - cw * m
+        for g in range(m + 1):
+            xe = x1 if g == m else round(x + room_width * groups[g] / k, 3)
+            if groups[g]:
+                out += [(r, False) for r in self._strip((x, z0, xe, z1), int(groups[g]))]
+            if g < m:
+                out.append(((xe, z0, round(xe + cw, 3), z1), True))
+                x = round(xe + cw, 3)
+        return out
 
     def _strip(self, rect, k: int) -> list:
         """Cut a strip next to the hallway into ``k`` rooms, each touching the hallway."""
@@ -242,12 +261,24 @@ class _HouseBuilder:
 
     # A building repeats bedrooms and bathrooms, as real homes do.
     _BUILDING_BASE = ["living room", "kitchen", "bedroom", "bedroom", "bathroom", "bathroom", "dining room"]
-    _BUILDING_EXTRA = {"bedroom": 3.0, "bathroom": 1.6, "office": 1.5, "family room": 0.8, "laundry room": 0.8, "closet": 0.8, "dining room": 0.5}
+    _BUILDING_EXTRA = {
+        "bedroom": 3.0,
+        "bathroom": 1.6,
+        "office": 1.5,
+        "family room": 0.8,
+        "laundry room": 0.8,
+        "closet": 0.8,
+        "dining room": 0.5,
+    }
 
     def _room_types(self, rects, halls: list[int]) -> list[str]:
         rng = self.rng
         idx = [i for i in range(len(rects)) if i not in halls]
-        base, extra = (self._BUILDING_BASE, self._BUILDING_EXTRA) if self.building else (["living room", "kitchen", "bedroom", "bathroom"], self._EXTRA)
+        base, extra = (
+            (self._BUILDING_BASE, self._BUILDING_EXTRA)
+            if self.building
+            else (["living room", "kitchen", "bedroom", "bathroom"], self._EXTRA)
+        )
         types = base[: len(idx)]
         names, weights = zip(*extra.items(), strict=True)
         p = np.array(weights) / sum(weights)
@@ -314,11 +345,12 @@ class _HouseBuilder:
             if ra != rb:
                 parent[ra] = rb
                 chosen.append(e)
-            elif rooms[e[0]].type not in private and rooms[e[1]].type not in private and rng.random() < 0.2:
+            elif rooms[e[0]].type not in private and rooms[e[1]].type not in private and rng.random() < (0.5 if self.building else 0.2):
                 chosen.append(e)
         doorways = []
         for a, b, (axis, line, s0, s1) in chosen:
-            width = float(min(rng.uniform(*o.door_width), s1 - s0 - 2 * JAMB - 0.6))
+            # (A building's narrowest walls are exactly a connector wide: keep float rounding off the jambs.)
+            width = float(min(rng.uniform(*o.door_width), s1 - s0 - 2 * JAMB - (0.62 if self.building else 0.6)))
             if self.building and {rooms[a].type, rooms[b].type} <= _PUBLIC | {"hallway"} and rng.random() < o.open_plan:
                 # Open plan: a wide opening, a public room flowing into the next or into the corridor.
                 width = float(min(rng.uniform(2.2, 3.6), s1 - s0 - 2 * JAMB - 0.62))
@@ -670,7 +702,7 @@ class _PathChecker:
 def check_invariants(scene: Scene) -> None:
     """Assert what every generated house guarantees.
 
-    - 3 to 30 rooms tile the house rectangle without overlap;
+    - 3 to 34 rooms (30 drawn, plus a building's spurs) tile the house rectangle without overlap;
     - the doorways connect every room;
     - no furniture obstacle stands in a doorway's clearance;
     - every doorway and every room is reachable on the navigability grid from every other;
@@ -684,7 +716,7 @@ def check_invariants(scene: Scene) -> None:
         if not ok:
             raise SceneInvariantError(f"scene {scene.scene_id}: {what}")
 
-    require(3 <= len(scene.rooms) <= MAX_ROOMS, f"{len(scene.rooms)} rooms, expected 3..{MAX_ROOMS}")
+    require(3 <= len(scene.rooms) <= MAX_ROOMS_BUILT, f"{len(scene.rooms)} rooms, expected 3..{MAX_ROOMS_BUILT}")
     total = sum(r.area for r in scene.rooms)
     require(abs(total - scene.width * scene.depth) < 1e-3, "rooms do not tile the house")
     for a in scene.rooms:
