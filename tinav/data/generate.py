@@ -34,6 +34,7 @@ from tinav.data.instructions import Event, Landmark, Route, generate_instruction
 from tinav.data.sample import ORDINALS, ROOMS_CROSSED, GoalSampler, goal_acceptable, twin_doors_passed
 from tinav.scene import Scene, generate_scene
 from tinav.scene.categories import DOOR_CATEGORY
+from tinav.scene.generate import BUILDING_ROOMS
 
 SPLITS = ("train", "val_seen", "val_unseen", "val_select", "test")
 VIEW_SIZE = 64  # semantic views for the visibility checks
@@ -48,6 +49,15 @@ STOP_RANGE = 2.0  # metres from the goal
 MAX_PASSES = 1  # landmarks passed on the way, at most, per route
 NODE_SPACING = (2.5, 4.0)  # metres between reference-path nodes
 MIN_GAP = 1.3  # metres: nodes closer than this are merged where possible
+# Starts are kept where the goals drawn from them spread over enough floor: at least this many
+# m² lie at a geodesic distance in START_BAND (the central part of the distance distribution).
+# A start in a dead-end room at the end of a building has all its goals down one corridor,
+# where a blind agent's one stopping point covers a third of them; this keeps such starts out
+# of the buildings (benchmark v2; at most 40 % of a small building's free floor), and is off for
+# the v1 houses, which have no such floor.
+START_BAND = (5.5, 11.5)
+MIN_BAND_AREA = 100.0
+KEEP_HEADING = math.radians(15)  # the expert walks on within 15 degrees of its wanted heading
 
 
 @dataclass(frozen=True)
@@ -143,7 +153,10 @@ class _TrajectoryMaker:
         self.grid = scene.navigability(radius=0.05)
         # Short segments at corners are merged when the line clears the furniture itself.
         self.thin_grid = scene.navigability(radius=0.0)
-        self.follower = ShortestPathFollower(scene)
+        self.follower = ShortestPathFollower(scene, keep_heading=KEEP_HEADING)
+        # A small building has less such floor anywhere: there the bar is 40 % of its free floor.
+        free_area = float(self.grid.free.sum() * self.grid.resolution**2)
+        self.min_band = min(MIN_BAND_AREA, 0.4 * free_area) if len(scene.rooms) >= BUILDING_ROOMS else 0.0
         self.mover = Mover()
         self.renderer = Renderer(VIEW_SIZE, VIEW_SIZE, hfov=90.0)
         self.objects = {o.instance_id: o for o in scene.objects}
@@ -160,7 +173,10 @@ class _TrajectoryMaker:
         # The start first, then a goal from the start's own distribution (GoalSampler), so that
         # the blind bound of `stats` samples exactly the goals this draws.
         start = scene.sample_navigable(rng)
-        goal = GoalSampler(distance_field(scene, start)).draw(rng)
+        sampler = GoalSampler(distance_field(scene, start))
+        if sampler.area_within(*START_BAND) < self.min_band:
+            return None  # from here the goal would be guessable (see MIN_BAND_AREA)
+        goal = sampler.draw(rng)
         if goal is None:
             return None
         ok, _ = goal_acceptable(scene, distance_field(scene, start), goal)

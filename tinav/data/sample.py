@@ -65,7 +65,7 @@ def random_episode(
 # =============================================================================================
 GEODESIC_RANGE = (4.0, 20.0)  # metres, start to goal; R2R-CE's minimum on val_unseen is 3.85 m
 GEODESIC_MEDIAN = 8.4  # R2R-CE val_unseen: median 8.4 m, mean 8.9 m
-GEODESIC_SIGMA = 0.3
+GEODESIC_SIGMA = 0.34  # with the median, gives R2R-CE's mean: 8.4 exp(0.34² / 2) = 8.9
 SHELL = 0.25  # metres: half-width of the band of cells a drawn distance picks from
 ROOMS_CROSSED = (2, 5)  # a route crosses this many rooms, the start's and the goal's included
 
@@ -91,6 +91,11 @@ class GoalSampler:
         order = np.argsort(values.ravel()[flat], kind="stable")
         self.cells = flat[order]
         self.dist = values.ravel()[self.cells]
+
+    def area_within(self, lo: float, hi: float) -> float:
+        """Free floor (m²) at a geodesic distance in ``[lo, hi)`` from the start."""
+        a, b = np.searchsorted(self.dist, [lo, hi])
+        return float((b - a) * self.field.grid.resolution**2)
 
     def draw(self, rng: np.random.Generator) -> np.ndarray | None:
         """Return a goal ``[x, 0, z]``, or None when no cell lies at the drawn distance."""
