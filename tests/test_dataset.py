@@ -28,7 +28,7 @@ def test_layout_and_counts(tiny):
         assert summary[split] == 3 * PRESETS["tiny"].trajectories[split]
     assert (out / "val_unseen" / "val_unseen_gt.json.gz").exists()
     assert not (out / "test" / "test_gt.json.gz").exists()
-    assert len(list((out / "scenes").glob("*.scene.json.gz"))) == 4
+    assert len(list((out / "scenes").glob("*.scene.json.gz"))) == 5  # 2 train, 1 val_unseen, 1 val_select, 1 test
 
 
 def test_three_instructions_per_trajectory_all_different(tiny):
@@ -49,8 +49,12 @@ def test_houses_of_unseen_and_test_are_disjoint_from_train(tiny):
     assert scenes["val_seen"] <= scenes["train"]
     assert not scenes["val_unseen"] & scenes["train"]
     assert not scenes["test"] & (scenes["train"] | scenes["val_unseen"])
+    assert not scenes["val_select"] & (scenes["train"] | scenes["val_unseen"] | scenes["test"])
     seeds = house_seeds(PRESETS["r2r"], 0)
     assert not set(seeds["val_unseen"]) & set(seeds["train"]) and not set(seeds["test"]) & set(seeds["train"])
+    others = set(seeds["train"]) | set(seeds["val_unseen"]) | set(seeds["test"])
+    assert len(seeds["val_select"]) == 8 and not set(seeds["val_select"]) & others
+    assert 3 * PRESETS["r2r"].trajectories["val_select"] >= 500
 
 
 def test_test_split_hides_goals_paths_and_info(tiny):
