@@ -106,6 +106,8 @@ def split_stats(data: Path, split: str, check_visibility: bool = True, blind_sta
     trajectories, evenly spread over the split (``blind_bound_starts`` says how many).
     """
     episodes, vocab = load_split(Path(data) / split / f"{split}.json.gz")
+    if not episodes:
+        return {"split": split, "episodes": 0}
     words = np.array([_words(e.instruction_text) for e in episodes])
     row = {
         "split": split,
