@@ -93,3 +93,22 @@ def test_the_goal_room_twin_is_resolved_in_every_instruction(seed):
     for text in texts:
         assert "second bedroom" in text.lower(), text
         assert object_words_ok(text, route), text
+
+
+@pytest.mark.slow
+def test_generated_v2_instructions_name_the_goal_room_by_its_order():
+    from tinav.data.generate import BUILDING_OPTIONS, house_trajectories
+    from tinav.data.sample import ORDINALS, twin_doors_passed
+
+    checked = 0
+    for house in (1500, 1501, 1502):
+        scene = generate_scene(house, **BUILDING_OPTIONS)
+        for t in house_trajectories((house, 12, 0, BUILDING_OPTIONS)):
+            twins = twin_doors_passed(scene, t.nodes)
+            if not twins:
+                continue
+            kind = scene.rooms[scene.room_at(t.goal[0], t.goal[2])].type
+            phrase = f"{ORDINALS[len(twins) + 1]} {kind}"
+            assert all(phrase in text.lower() for text in t.instructions), (phrase, t.instructions)
+            checked += 1
+    assert checked >= 1
