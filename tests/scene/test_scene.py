@@ -19,7 +19,8 @@ from tinav.scene import (
     generate_scene,
 )
 from tinav.scene.categories import CATEGORIES, COLORS, category, look_alikes
-from tinav.scene.generate import DOOR_CLEARANCE, _boxes_overlap
+from tinav.scene.generate import DOOR_CLEARANCE
+from tinav.scene.geometry import boxes_overlap
 
 
 @pytest.fixture(scope="module")
@@ -122,7 +123,7 @@ def _check_independently(scene: Scene, max_rooms: int = 9) -> None:
             if o.category in ("door", "rug", "mat"):
                 continue
             for p in o.parts:
-                assert not (p.is_obstacle() and _boxes_overlap(p, clear)), f"{o.category} blocks a doorway"
+                assert not (p.is_obstacle() and boxes_overlap(p, clear)), f"{o.category} blocks a doorway"
     # All free space near doorways is one connected component.
     grid = scene.navigability()
     labels, _ = ndimage.label(grid.free)
