@@ -21,7 +21,7 @@ def test_layout_and_counts(tiny_dataset):
         assert len(load_split(out / split / f"{split}.json.gz")[0]) == 3 * PRESETS["tiny"].trajectories[split]
     assert (out / "val_unseen" / "val_unseen_gt.json.gz").exists()
     assert not (out / "test" / "test_gt.json.gz").exists()
-    assert len(list((out / "scenes").glob("*.scene.json.gz"))) == 5  # 2 train, 1 val_unseen, 1 val_select, 1 test
+    assert len(list((out / "scenes").glob("*.scene.json.gz"))) == 4
 
 
 def test_three_instructions_per_trajectory_all_different(tiny_dataset):
@@ -42,12 +42,8 @@ def test_houses_of_unseen_and_test_are_disjoint_from_train(tiny_dataset):
     assert scenes["val_seen"] <= scenes["train"]
     assert not scenes["val_unseen"] & scenes["train"]
     assert not scenes["test"] & (scenes["train"] | scenes["val_unseen"])
-    assert not scenes["val_select"] & (scenes["train"] | scenes["val_unseen"] | scenes["test"])
     seeds = house_seeds(PRESETS["r2r"], 0)
     assert not set(seeds["val_unseen"]) & set(seeds["train"]) and not set(seeds["test"]) & set(seeds["train"])
-    others = set(seeds["train"]) | set(seeds["val_unseen"]) | set(seeds["test"])
-    assert len(seeds["val_select"]) == 8 and not set(seeds["val_select"]) & others
-    assert 3 * PRESETS["r2r"].trajectories["val_select"] >= 500
 
 
 def test_test_split_hides_goals_paths_and_info(tiny_dataset):
@@ -134,7 +130,7 @@ def test_cli_stats_and_errors(tiny_dataset, tmp_path):
     bad = tmp_path / "bad" / "train"
     bad.mkdir(parents=True)
     (bad / "train.json.gz").write_bytes(
-        gzip.compress(b'{"format_version": 2, "episodes": [{"episode_id": 1}], "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}}')
+        gzip.compress(b'{"episodes": [{"episode_id": 1}], "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}}')
     )
     r = subprocess.run([sys.executable, "-m", "tinav.data", "stats", str(tmp_path / "bad")], capture_output=True, text=True)
     assert r.returncode != 0

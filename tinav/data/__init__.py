@@ -1,7 +1,6 @@
 """R2R-CE episodes: the file format, its loader and vocabulary, shared by envs and training."""
 
 from tinav.data.episodes import (
-    FORMAT_VERSION,
     DatasetFormatError,
     Episode,
     SceneStore,
@@ -16,7 +15,6 @@ from tinav.data.episodes import (
 )
 
 __all__ = [
-    "FORMAT_VERSION",
     "DatasetFormatError",
     "Episode",
     "SceneStore",

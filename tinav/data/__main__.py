@@ -85,7 +85,6 @@ def main(cmd: Generate | Stats | Replay) -> None:
             )
         elif isinstance(cmd, Stats):
             rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in SPLITS if split_path(cmd.data, s).exists()]
-            rows = [r for r in rows if r["episodes"]]  # a subset of a preset leaves some splits empty
             if not rows:
                 raise SystemExit(f"{cmd.data}: no split files found (expected e.g. {cmd.data}/train/train.json.gz)")
             if cmd.json:
