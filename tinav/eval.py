@@ -95,8 +95,7 @@ def make_actor(cfg: EvalConfig, episodes, progress: bool) -> tuple[object, str, 
         sizes = {"width": acfg.view_size, "height": acfg.view_size}
         return actors.PolicyActor(agent, feats), agent.spec.env_id, {**sizes, "semantic": agent.spec.with_erg}
     if cfg.agent == "replay":
-        # The ground-truth actions need no sensors: the smallest views, no RGB.
-        return actors.ReplayActor(episodes), LOW_LEVEL_ENV, {"width": 8, "height": 8, "rgb": False}
+        return actors.ReplayActor(episodes), LOW_LEVEL_ENV, actors.ReplayActor.ENV
     if cfg.level == "waypoint":
         if cfg.predictor is None and cfg.checkpoint is not None:
             agent, acfg = load_agent(cfg.checkpoint)
@@ -120,7 +119,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     except DatasetFormatError as e:
         raise SystemExit(f"{e} (--data {cfg.data} --split {cfg.split})") from None
     if cfg.agent == "replay":
-        episodes = [e for e in episodes if e.gt_actions is not None]
+        episodes = actors.ReplayActor.playable(episodes)
         if not episodes:
             raise SystemExit(f"--agent replay: split {cfg.split!r} of {cfg.data} has no ground-truth actions ({cfg.split}_gt.json.gz)")
     torch.set_num_threads(init_taichi(cfg.threads))

@@ -8,7 +8,6 @@ import pytest
 import torch
 
 
-
 @pytest.fixture(scope="module")
 def predictor(tiny_dataset, tmp_path_factory):
     """One quick waypoint predictor shared by the tests (pretraining itself is tested by the bg-cma smoke run)."""
@@ -25,7 +24,8 @@ def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny_dataset, predicto
     # bg-cma pretrains its own predictor (the default path); the others share one.
     extra = [] if model == "bg-cma" else ["--predictor", str(predictor)]
     r = subprocess.run(
-        [sys.executable, "-m", "tinav.train", "--model", model, "--data", str(tiny_dataset), "--out", str(run), "--preset", "quick", *extra],
+        [sys.executable, "-m", "tinav.train", "--model", model, "--data", str(tiny_dataset), "--out", str(run), "--preset", "quick"]
+        + extra,
         capture_output=True,
         text=True,
     )

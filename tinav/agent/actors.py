@@ -129,11 +129,22 @@ class LowLevelBaseline:
 
 
 class ReplayActor:
-    """The expert's replay: each episode's ground-truth actions (``{split}_gt.json.gz``), then STOP."""
+    """The expert's replay: each episode's ground-truth actions (``{split}_gt.json.gz``), then STOP.
+
+    It plays only the episodes that have ground-truth actions (:meth:`playable`), in
+    ``tinav/VLNCE-v0`` with the smallest views and no RGB (:attr:`ENV`): the actions need no sensors.
+    """
+
+    ENV = {"width": 8, "height": 8, "rgb": False}
 
     def __init__(self, episodes):
         self.actions = {e.episode_id: list(e.gt_actions or []) for e in episodes}
         self.count: np.ndarray | None = None
+
+    @staticmethod
+    def playable(episodes) -> list:
+        """The episodes with ground-truth actions."""
+        return [e for e in episodes if e.gt_actions is not None]
 
     def act(self, env, obs, info, fresh: np.ndarray) -> np.ndarray:
         n = len(fresh)

@@ -18,9 +18,10 @@ from typing import Annotated
 
 import tyro
 
-from tinav.data.episodes import DatasetFormatError, split_path
+from tinav.data.episodes import DatasetFormatError, read_split, split_path
 from tinav.data.generate import PRESETS, SPLITS, generate_dataset
 from tinav.data.stats import split_stats
+from tinav.envs import make_vec
 from tinav.io import replace_section
 from tinav.metrics import aggregate
 from tinav.scene import SceneFormatError
@@ -98,11 +99,17 @@ def main(cmd: Generate | Stats | Replay) -> None:
                 if cmd.readme is not None:
                     replace_section(cmd.readme, "data", f"`python -m tinav.data stats {cmd.data} --readme {cmd.readme}`:\n\n{table}")
         else:
-            # The replay is an eval agent; this command is its short form.
-            from tinav.eval import EvalConfig, evaluate  # lazy: pulls torch, which generate and stats never need
+            # The short form of ``python -m tinav.eval --agent replay``: the same actor, printed rather than written.
+            from tinav.agent.actors import ReplayActor, rollout  # lazy: pulls torch, which generate and stats never need
 
-            doc = evaluate(EvalConfig(data=cmd.data, out=Path("-"), agent="replay", split=cmd.split, num_envs=cmd.num_envs))
-            print(json.dumps({"split": cmd.split, **aggregate(doc["episodes"])}, indent=1))
+            episodes = ReplayActor.playable(read_split(cmd.data, cmd.split)[0])
+            if not episodes:
+                raise SystemExit(f"{split_path(cmd.data, cmd.split)}: no ground-truth actions to replay ({cmd.split}_gt.json.gz)")
+            if cmd.num_envs < 1:
+                raise SystemExit(f"--num-envs must be >= 1, got {cmd.num_envs}")
+            env = make_vec("tinav/VLNCE-v0", min(cmd.num_envs, len(episodes)), data=cmd.data, split=cmd.split, **ReplayActor.ENV)
+            rows = rollout(env, [e.episode_id for e in episodes], ReplayActor(episodes), progress=True, desc=f"replay {cmd.split}")
+            print(json.dumps({"split": cmd.split, **aggregate(rows)}, indent=1))
     except (DatasetFormatError, SceneFormatError) as e:
         raise SystemExit(f"error: {e}") from None
 
