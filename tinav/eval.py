@@ -1,9 +1,10 @@
 """Evaluation with the VLN-CE metrics: ``python -m tinav.eval --agent checkpoint --checkpoint CKPT ...``.
 
-Agents: ``checkpoint`` (a trained ``bg-cma`` or ``cma``, from its checkpoint's config), and the
-baselines ``random``, ``forward`` and ``expert`` (see :mod:`tinav.agent.actors`), in BG-CMA's
-waypoint action space (``--level waypoint``, candidates from a waypoint predictor: the
-checkpoint's or ``--predictor``) or in VLN-CE's low-level one (``--level low``).
+Agents: ``checkpoint`` (a trained agent of any model in ``tinav.agent.registry``, rebuilt from
+its checkpoint's config), ``replay`` (the split's ground-truth actions), and the baselines
+``random``, ``forward`` and ``expert`` (see :mod:`tinav.agent.actors`), in BG-CMA's waypoint
+action space (``--level waypoint``, candidates from a waypoint predictor: the checkpoint's or
+``--predictor``) or in VLN-CE's low-level one (``--level low``).
 
 Episodes run batched, ``--num-envs`` at a time, through the env's episode queue, so each is
 played exactly once, from its start, whatever the batch size.
@@ -150,8 +151,9 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
 
 def _training(actor) -> dict:
     """The model and training seed of a checkpoint agent (for grouping seeds in the results table)."""
-    tcfg = getattr(getattr(actor, "agent", None), "cfg", None)
-    return {} if tcfg is None else {"model": tcfg.model, "train_seed": tcfg.seed}
+    if not isinstance(actor, actors.PolicyActor):
+        return {}
+    return {"model": actor.agent.cfg.model, "train_seed": actor.agent.cfg.seed}
 
 
 def main(cfg: EvalConfig) -> dict:
