@@ -21,6 +21,7 @@ from gymnasium.vector.utils import batch_space
 
 from tinav.data import Episode, SceneStore
 from tinav.envs.core import BatchCore, EpisodeSource, VLNCEConfig
+from tinav.errors import InputError
 
 
 def configure(name: str, config: VLNCEConfig | None, overrides: dict[str, Any], render_mode: str | None) -> VLNCEConfig:
@@ -31,7 +32,7 @@ def configure(name: str, config: VLNCEConfig | None, overrides: dict[str, Any], 
             raise TypeError(f"{name}: unknown option {k!r}")
         setattr(cfg, k, v)
     if render_mode not in (None, "rgb_array"):
-        raise ValueError(f"{name}: render_mode must be None or 'rgb_array', got {render_mode!r}")
+        raise InputError(f"{name}: render_mode must be None or 'rgb_array', got {render_mode!r}")
     return cfg
 
 
@@ -153,7 +154,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
     ):
         name = type(self).__name__
         if num_envs < 1:
-            raise ValueError(f"{name}: num_envs must be >= 1, got {num_envs}")
+            raise InputError(f"{name}: num_envs must be >= 1, got {num_envs}")
         self.cfg = configure(name, config, overrides, render_mode)
         self.num_envs = num_envs
         self.render_mode = render_mode
@@ -176,7 +177,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         if seed is not None:
             seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
             if len(seeds) != self.num_envs:
-                raise ValueError(f"reset: got {len(seeds)} seeds for {self.num_envs} envs")
+                raise InputError(f"reset: got {len(seeds)} seeds for {self.num_envs} envs")
             self._rngs = [gym.utils.seeding.np_random(s)[0] for s in seeds]
         options = dict(options or {})
         queue = options.pop("episode_queue", None)
@@ -184,7 +185,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         if queue is not None:
             missing = [q for q in queue if q not in self.source.by_id]
             if missing:
-                raise ValueError(f"reset: options['episode_queue'] holds ids not in this split: {missing[:5]}")
+                raise InputError(f"reset: options['episode_queue'] holds ids not in this split: {missing[:5]}")
             self._queue.extend(queue)
         infos: dict = {}
         for i in range(self.num_envs):

@@ -16,6 +16,7 @@ import numpy as np
 
 from tinav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 from tinav.data import Episode, SceneStore, load_split
+from tinav.errors import InputError
 from tinav.metrics import EpisodeMetrics
 from tinav.nav import distance_field
 from tinav.render import Renderer
@@ -88,7 +89,7 @@ class EpisodeSource:
     def __init__(self, config: VLNCEConfig, episodes: list[Episode] | None = None, scenes: SceneStore | None = None):
         if episodes is None:
             if config.data is None:
-                raise ValueError("VLNCE env: give either episodes=[...] or config.data (a dataset folder)")
+                raise InputError("VLNCE env: give either episodes=[...] or config.data (a dataset folder)")
             path = Path(config.data) / config.split / f"{config.split}.json.gz"
             episodes, self.vocab = load_split(path)
             scenes = scenes or SceneStore(Path(config.data) / "scenes")
@@ -97,7 +98,7 @@ class EpisodeSource:
             if scenes is None and config.data is not None:
                 scenes = SceneStore(Path(config.data) / "scenes")  # the dataset's own house files
         if not episodes:
-            raise ValueError("VLNCE env: the episode list is empty")
+            raise InputError("VLNCE env: the episode list is empty")
         self.episodes = list(episodes)
         self.by_id = {e.episode_id: i for i, e in enumerate(self.episodes)}
         self.scenes = scenes or SceneStore()
@@ -111,12 +112,12 @@ class EpisodeSource:
         if "episode_id" in options:
             k = self.by_id.get(options["episode_id"])
             if k is None:
-                raise ValueError(f"reset: options['episode_id']={options['episode_id']!r} is not in this split")
+                raise InputError(f"reset: options['episode_id']={options['episode_id']!r} is not in this split")
             return self.episodes[k]
         if "episode_index" in options:
             k = int(options["episode_index"])
             if not 0 <= k < len(self.episodes):
-                raise ValueError(f"reset: options['episode_index']={k} is out of range [0, {len(self.episodes)})")
+                raise InputError(f"reset: options['episode_index']={k} is out of range [0, {len(self.episodes)})")
             return self.episodes[k]
         return self.episodes[int(rng.integers(len(self.episodes)))]
 
@@ -154,15 +155,15 @@ class BatchCore:
         start = np.asarray(episode.start_position, dtype=np.float64)
         where = f"episode {episode.episode_id} ({episode.scene_id})"
         if not (0.0 <= start[0] <= scene.width and 0.0 <= start[2] <= scene.depth):
-            raise ValueError(f"{where}: field 'start_position' {start.tolist()} is outside the house")
+            raise InputError(f"{where}: field 'start_position' {start.tolist()} is outside the house")
         slot = self.mover.collider.slot(scene)
         if not self.mover.collider.is_free(np.array([slot]), start[None, [0, 2]])[0]:
-            raise ValueError(f"{where}: field 'start_position' {start.tolist()} is inside geometry")
+            raise InputError(f"{where}: field 'start_position' {start.tolist()} is inside geometry")
         field = None
         if episode.goal_position is not None:
             goal = np.asarray(episode.goal_position, dtype=np.float64)
             if not (0.0 <= goal[0] <= scene.width and 0.0 <= goal[2] <= scene.depth):
-                raise ValueError(f"{where}: field 'goals[0].position' {goal.tolist()} is outside the house")
+                raise InputError(f"{where}: field 'goals[0].position' {goal.tolist()} is outside the house")
             field = distance_field(scene, goal, self.cfg.agent_radius)
         # Checked: only now does the row switch to the new episode.
         self.episode[row] = episode

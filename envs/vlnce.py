@@ -18,6 +18,7 @@ from gymnasium import spaces
 from tinav.actions import STOP, wrap_angle
 from tinav.envs.base import EpisodeEnv, EpisodeVectorEnv
 from tinav.envs.core import BatchCore, VLNCEConfig
+from tinav.errors import InputError
 
 
 def observation_space(cfg: VLNCEConfig, vocab_size: int, views: int | None = None) -> spaces.Dict:
@@ -66,7 +67,7 @@ class _LowLevel:
 
     def _parse(self, action: Any, where: str) -> int:
         if not spaces.Discrete(4).contains(action):
-            raise ValueError(f"{where}: action {action!r} is outside Discrete(4) (0 STOP, 1 FORWARD, 2 LEFT, 3 RIGHT)")
+            raise InputError(f"{where}: action {action!r} is outside Discrete(4) (0 STOP, 1 FORWARD, 2 LEFT, 3 RIGHT)")
         return int(action)
 
     def _apply(self, rows: np.ndarray, actions: list) -> np.ndarray:
@@ -101,5 +102,5 @@ class VLNCEVectorEnv(_LowLevel, EpisodeVectorEnv):
     def _split_actions(self, actions: Any) -> list:
         actions = np.asarray(actions)
         if actions.shape != (self.num_envs,):
-            raise ValueError(f"VLNCEVectorEnv.step: actions must be {self.num_envs} ids in 0..3, got shape {actions.shape}")
+            raise InputError(f"VLNCEVectorEnv.step: actions must be {self.num_envs} ids in 0..3, got shape {actions.shape}")
         return actions.tolist()

@@ -19,6 +19,7 @@ from tinav.actions import wrap_angles
 from tinav.envs.base import EpisodeEnv, EpisodeVectorEnv
 from tinav.envs.core import BatchCore, VLNCEConfig
 from tinav.envs.vlnce import observation_space, row_observation
+from tinav.errors import InputError
 
 NUM_VIEWS = 12
 VIEW_OFFSETS = np.arange(NUM_VIEWS) * (2 * np.pi / NUM_VIEWS)
@@ -49,21 +50,21 @@ class _Waypoints:
 
     def _parse(self, action: Any, where: str) -> tuple[bool, float, float]:
         if not isinstance(action, dict) or set(action) != {"stop", "heading", "distance"}:
-            raise ValueError(f"{where}: action must be a dict with keys stop, heading, distance; got {action!r}")
+            raise InputError(f"{where}: action must be a dict with keys stop, heading, distance; got {action!r}")
         raw_stop = np.asarray(action["stop"])
         if raw_stop.shape != () or raw_stop.dtype.kind not in "biu":
-            raise ValueError(f"{where}: action['stop'] must be the integer 0 or 1, got {action['stop']!r}")
+            raise InputError(f"{where}: action['stop'] must be the integer 0 or 1, got {action['stop']!r}")
         try:
             stop = int(raw_stop)
             heading, distance = float(np.asarray(action["heading"])), float(np.asarray(action["distance"]))
         except (TypeError, ValueError):
-            raise ValueError(f"{where}: action values must be numbers, got {action!r}") from None
+            raise InputError(f"{where}: action values must be numbers, got {action!r}") from None
         if stop not in (0, 1):
-            raise ValueError(f"{where}: action['stop'] must be 0 or 1, got {action['stop']!r}")
+            raise InputError(f"{where}: action['stop'] must be 0 or 1, got {action['stop']!r}")
         if not (np.isfinite(heading) and -np.pi - 1e-6 <= heading <= np.pi + 1e-6):
-            raise ValueError(f"{where}: action['heading'] must be in [-pi, pi], got {heading!r}")
+            raise InputError(f"{where}: action['heading'] must be in [-pi, pi], got {heading!r}")
         if not (np.isfinite(distance) and 0.0 <= distance <= MAX_DISTANCE + 1e-6):
-            raise ValueError(f"{where}: action['distance'] must be in [0, {MAX_DISTANCE}], got {distance!r}")
+            raise InputError(f"{where}: action['distance'] must be in [0, {MAX_DISTANCE}], got {distance!r}")
         return bool(stop), heading, distance
 
     def _apply(self, rows: np.ndarray, actions: list) -> np.ndarray:
@@ -113,4 +114,4 @@ class WaypointVectorEnv(_Waypoints, EpisodeVectorEnv):
         try:
             return [{k: np.asarray(v)[i] for k, v in actions.items()} for i in range(n)]
         except (AttributeError, IndexError, TypeError):
-            raise ValueError(f"WaypointVectorEnv.step: actions must be a dict of {n}-long arrays stop, heading, distance") from None
+            raise InputError(f"WaypointVectorEnv.step: actions must be a dict of {n}-long arrays stop, heading, distance") from None

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tinav.errors import InputError
 from tinav.runtime import init_taichi
 from tinav.scene import Scene
 
@@ -104,11 +105,11 @@ class Renderer:
         threads: int | None = None,
     ):
         if width < 1 or height < 1:
-            raise ValueError(f"Renderer: width and height must be >= 1, got {width}x{height}")
+            raise InputError(f"Renderer: width and height must be >= 1, got {width}x{height}")
         if not 0.0 < hfov < 180.0:
-            raise ValueError(f"Renderer: hfov must be in (0, 180) degrees, got {hfov}")
+            raise InputError(f"Renderer: hfov must be in (0, 180) degrees, got {hfov}")
         if max_depth <= 0:
-            raise ValueError(f"Renderer: max_depth must be > 0, got {max_depth}")
+            raise InputError(f"Renderer: max_depth must be > 0, got {max_depth}")
         self.width, self.height = int(width), int(height)
         self.hfov = float(hfov)
         self.sensor_height = float(sensor_height)
@@ -177,20 +178,20 @@ class Renderer:
         if pos.ndim == 1 and pos.shape == (3,):
             pos = pos[None]
         if pos.ndim != 2 or pos.shape[1] != 3:
-            raise ValueError(f"render: positions must have shape (N, 3), got {pos.shape}")
+            raise InputError(f"render: positions must have shape (N, 3), got {pos.shape}")
         n = len(pos)
         head = np.asarray(headings, dtype=np.float64)
         if head.shape not in ((), (n,), (1,)):
-            raise ValueError(f"render: headings must have shape ({n},), got {head.shape}")
+            raise InputError(f"render: headings must have shape ({n},), got {head.shape}")
         head = np.broadcast_to(head.reshape(-1) if head.ndim else head, (n,))
         if isinstance(scenes, Scene):
             idx = np.full(n, self._slot(scenes), dtype=np.int32)
         else:
             if len(scenes) != n:
-                raise ValueError(f"render: got {len(scenes)} scenes for {n} positions")
+                raise InputError(f"render: got {len(scenes)} scenes for {n} positions")
             idx = np.array([self._slot(s) for s in scenes], dtype=np.int32)
         if not np.all(np.isfinite(pos)) or not np.all(np.isfinite(head)):
-            raise ValueError("render: positions and headings must be finite")
+            raise InputError("render: positions and headings must be finite")
         pose = np.empty((n, 4), dtype=np.float32)
         pose[:, 0] = pos[:, 0]
         pose[:, 1] = pos[:, 2]

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from tinav.actions import FORWARD_STEP, TURN_ANGLE, wrap_angles
+from tinav.errors import InputError
 from tinav.runtime import init_taichi
 from tinav.scene import AGENT_RADIUS, Scene
 
@@ -43,7 +44,7 @@ class Collider:
 
     def __init__(self, radius: float = AGENT_RADIUS, threads: int | None = None):
         if radius <= 0:
-            raise ValueError(f"Collider: radius must be > 0, got {radius}")
+            raise InputError(f"Collider: radius must be > 0, got {radius}")
         self.radius = float(radius)
         init_taichi(threads)
         from tinav.kernels import collision  # lazy: taichi compiles the kernel on first use; importing the mover stays cheap

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from tinav.errors import InputError
 from tinav.scene import Scene, generate_scene
 
 PAD, UNK = "<pad>", "<unk>"
@@ -28,7 +29,7 @@ INSTRUCTION_LENGTH = 200
 _SPLIT_RE = re.compile(r"([^\w-]+)")
 
 
-class DatasetFormatError(ValueError):
+class DatasetFormatError(InputError):
     """A dataset file is malformed; the message names the file, the episode and the field."""
 
 

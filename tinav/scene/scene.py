@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from tinav.errors import InputError
 from tinav.scene.categories import CATEGORY_INDEX
 
 SCENE_FORMAT = "tinav-scene"
@@ -31,7 +32,7 @@ AGENT_HEIGHT = 1.5
 STEP_HEIGHT = 0.1
 
 
-class SceneFormatError(ValueError):
+class SceneFormatError(InputError):
     """A scene file is malformed or of another version. The message names file and field."""
 
 
