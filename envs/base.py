@@ -33,6 +33,7 @@ def configure(name: str, config: VLNCEConfig | None, overrides: dict[str, Any], 
         setattr(cfg, k, v)
     if render_mode not in (None, "rgb_array"):
         raise InputError(f"{name}: render_mode must be None or 'rgb_array', got {render_mode!r}")
+    cfg.check(name)
     return cfg
 
 
@@ -175,9 +176,16 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         if seed is not None:
-            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+                seeds = [int(seed) + i for i in range(self.num_envs)]
+            elif isinstance(seed, (list, tuple, np.ndarray)):
+                seeds = list(seed)
+            else:
+                raise InputError(f"reset: seed must be None, an integer or a list of {self.num_envs} integers, got {seed!r}")
             if len(seeds) != self.num_envs:
                 raise InputError(f"reset: got {len(seeds)} seeds for {self.num_envs} envs")
+            if any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds):
+                raise InputError(f"reset: seeds must be integers >= 0, got {seeds!r}")
             self._rngs = [gym.utils.seeding.np_random(s)[0] for s in seeds]
         options = dict(options or {})
         queue = options.pop("episode_queue", None)

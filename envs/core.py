@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from tinav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
-from tinav.data import Episode, SceneStore, load_split
+from tinav.data import Episode, SceneStore, check_episodes, read_split, split_path
 from tinav.errors import InputError
 from tinav.metrics import EpisodeMetrics
 from tinav.nav import distance_field
@@ -82,16 +82,39 @@ class VLNCEConfig:
     success_reward: float = 2.5
     threads: int | None = None
 
+    def check(self, name: str) -> None:
+        """Refuse a field of the wrong type or out of range, naming it (an :class:`InputError`)."""
+        ints = {"width": 1, "height": 1, "depth_width": 1, "depth_height": 1, "instruction_length": 1, "max_steps": 1, "threads": 1}
+        for key, low in ints.items():
+            v = getattr(self, key)
+            if v is None and key in ("depth_width", "depth_height", "threads"):
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise InputError(f"{name}: {key} must be an integer >= {low}, got {v!r}")
+        positive = ("sensor_height", "max_depth", "forward_step", "turn_angle", "agent_radius", "success_distance")
+        for key in (*positive, "hfov", "success_reward"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+                raise InputError(f"{name}: {key} must be a finite number, got {v!r}")
+            if key in positive and v <= 0:
+                raise InputError(f"{name}: {key} must be > 0, got {v!r}")
+        if not 0.0 < self.hfov < 180.0:
+            raise InputError(f"{name}: hfov must be in (0, 180) degrees, got {self.hfov!r}")
+        for key in ("normalize_depth", "rgb", "depth", "semantic", "heading", "compass", "allow_sliding"):
+            if not isinstance(getattr(self, key), (bool, np.bool_)):
+                raise InputError(f"{name}: {key} must be True or False, got {getattr(self, key)!r}")
+
 
 class EpisodeSource:
     """Episodes and their houses: from a dataset split, or from a list built in memory."""
 
     def __init__(self, config: VLNCEConfig, episodes: list[Episode] | None = None, scenes: SceneStore | None = None):
+        source = "episodes"
         if episodes is None:
             if config.data is None:
                 raise InputError("VLNCE env: give either episodes=[...] or config.data (a dataset folder)")
-            path = Path(config.data) / config.split / f"{config.split}.json.gz"
-            episodes, self.vocab = load_split(path)
+            episodes, self.vocab = read_split(config.data, config.split)
+            source = str(split_path(config.data, config.split))
             scenes = scenes or SceneStore(Path(config.data) / "scenes")
         else:
             self.vocab = None
@@ -99,9 +122,11 @@ class EpisodeSource:
                 scenes = SceneStore(Path(config.data) / "scenes")  # the dataset's own house files
         if not episodes:
             raise InputError("VLNCE env: the episode list is empty")
+        self.scenes = scenes or SceneStore()
+        # Every episode against its house, before any is played: a bad one fails now, by id, not minutes into a run.
+        check_episodes(episodes, self.scenes, source, config.agent_radius)
         self.episodes = list(episodes)
         self.by_id = {e.episode_id: i for i, e in enumerate(self.episodes)}
-        self.scenes = scenes or SceneStore()
         self.vocab_size = (
             len(self.vocab) if self.vocab is not None else max(1 + max(max(e.instruction_tokens, default=0) for e in self.episodes), 2)
         )
@@ -115,7 +140,9 @@ class EpisodeSource:
                 raise InputError(f"reset: options['episode_id']={options['episode_id']!r} is not in this split")
             return self.episodes[k]
         if "episode_index" in options:
-            k = int(options["episode_index"])
+            k = options["episode_index"]
+            if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+                raise InputError(f"reset: options['episode_index'] must be an integer, got {k!r}")
             if not 0 <= k < len(self.episodes):
                 raise InputError(f"reset: options['episode_index']={k} is out of range [0, {len(self.episodes)})")
             return self.episodes[k]

@@ -112,6 +112,8 @@ class WaypointVectorEnv(_Waypoints, EpisodeVectorEnv):
     def _split_actions(self, actions: Any) -> list:
         n = self.num_envs
         try:
+            if any(np.shape(v) != (n,) for v in actions.values()):
+                raise IndexError
             return [{k: np.asarray(v)[i] for k, v in actions.items()} for i in range(n)]
         except (AttributeError, IndexError, TypeError):
             raise InputError(f"WaypointVectorEnv.step: actions must be a dict of {n}-long arrays stop, heading, distance") from None

@@ -104,12 +104,14 @@ class Renderer:
         max_depth: float = 10.0,
         threads: int | None = None,
     ):
-        if width < 1 or height < 1:
-            raise InputError(f"Renderer: width and height must be >= 1, got {width}x{height}")
-        if not 0.0 < hfov < 180.0:
+        for key, v in (("width", width), ("height", height)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise InputError(f"Renderer: {key} must be an integer >= 1, got {v!r}")
+        for key, v in (("hfov", hfov), ("sensor_height", sensor_height), ("max_depth", max_depth)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v) or v <= 0:
+                raise InputError(f"Renderer: {key} must be a finite number > 0, got {v!r}")
+        if not hfov < 180.0:
             raise InputError(f"Renderer: hfov must be in (0, 180) degrees, got {hfov}")
-        if max_depth <= 0:
-            raise InputError(f"Renderer: max_depth must be > 0, got {max_depth}")
         self.width, self.height = int(width), int(height)
         self.hfov = float(hfov)
         self.sensor_height = float(sensor_height)
@@ -123,6 +125,7 @@ class Renderer:
         self._slots: dict[int, int] = {}  # id(scene) -> slot in the packed arrays
         self._scenes: list[Scene] = []  # keeps registered scenes alive, so ids stay unique
         self._packed: list[PackedScene] = []
+        self._ceilings = np.zeros(0)  # per slot
         self._arrays: tuple[np.ndarray, ...] | None = None
         self._dummy_rgb = np.zeros((1, 1, 1, 3), dtype=np.uint8)
         self._scratch: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -134,6 +137,7 @@ class Renderer:
             slot = len(self._scenes)
             self._slots[id(scene)] = slot
             self._scenes.append(scene)
+            self._ceilings = np.append(self._ceilings, scene.ceiling_height)
             self._packed.append(pack_scene(scene))
             self._arrays = None
         return slot
@@ -192,6 +196,16 @@ class Renderer:
             idx = np.array([self._slot(s) for s in scenes], dtype=np.int32)
         if not np.all(np.isfinite(pos)) or not np.all(np.isfinite(head)):
             raise InputError("render: positions and headings must be finite")
+        # Depth is only defined between the floor (y = 0) and the ceiling: outside, the planes face away.
+        camera = pos[:, 1] + self.sensor_height
+        ceiling = self._ceilings[idx]
+        bad = np.flatnonzero(~((camera > 0.0) & (camera < ceiling)))
+        if len(bad):
+            k = int(bad[0])
+            raise InputError(
+                f"render: view {k}: the camera (position y {pos[k, 1]:g} + sensor_height {self.sensor_height:g} = {camera[k]:g} m) "
+                f"must lie between the floor (0) and the ceiling ({ceiling[k]:g} m) of {self._scenes[idx[k]].scene_id}"
+            )
         pose = np.empty((n, 4), dtype=np.float32)
         pose[:, 0] = pos[:, 0]
         pose[:, 1] = pos[:, 2]

@@ -203,16 +203,15 @@ def test_episode_starting_inside_geometry_is_refused(episodes, store, houses):
     scene = store.get(ep.scene_id)
     obj = next(o for o in scene.objects if o.box.is_obstacle() and o.category != "door")
     bad = _with_start(ep, [obj.box.cx, 0.0, obj.box.cz])
-    env = gym.make("tinav/VLNCE-v0", episodes=[bad], scenes=store, width=16, height=16)
-    with pytest.raises(ValueError, match=r"episode 999 .*start_position.*inside geometry"):
-        env.reset(seed=0)
+    # Refused when the env loads its episodes (off the free floor), or at the latest on reset (exact shapes).
+    with pytest.raises(ValueError, match=r"episode 999 .*start_position.*(inside geometry|not on free floor)"):
+        gym.make("tinav/VLNCE-v0", episodes=[bad], scenes=store, width=16, height=16).reset(seed=0)
 
 
 def test_episode_starting_outside_the_house_is_refused(episodes, store):
     bad = _with_start(episodes[0], [-5.0, 0.0, 1.0])
-    env = gym.make("tinav/VLNCE-v0", episodes=[bad], scenes=store, width=16, height=16)
-    with pytest.raises(ValueError, match="outside the house"):
-        env.reset(seed=0)
+    with pytest.raises(ValueError, match="episode 999 .*outside the house"):
+        gym.make("tinav/VLNCE-v0", episodes=[bad], scenes=store, width=16, height=16)
 
 
 def test_topdown_and_render(episodes, store):

@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 
 from tinav.errors import InputError
-from tinav.scene import Scene, generate_scene
+from tinav.nav import reachable
+from tinav.scene import AGENT_RADIUS, Scene, generate_scene
 
 PAD, UNK = "<pad>", "<unk>"
 INSTRUCTION_LENGTH = 200
@@ -342,6 +343,55 @@ def save_split(path: str | os.PathLike, episodes: list[Episode], vocab: Vocabula
         _write_json_gz(gt_path, gt)
 
 
+FLOOR_TOLERANCE = 0.1
+"""Metres: an episode's start and goal lie on the floor (y = 0), within a step's height."""
+
+
+def check_episodes(episodes: list[Episode], scenes: SceneStore, source: str, radius: float = AGENT_RADIUS) -> None:
+    """Check every episode against its house: start and goal on the floor, inside, on free floor, and the goal reachable.
+
+    "Free" and "reachable" use the navigability grid's rule (a point snaps onto a free cell
+    within 0.3 m; both ends in one connected component), so a goal inside furniture or in a
+    closed-off pocket is refused here rather than giving an infinite navigation error later.
+    One connected-components pass per house, so a whole split is checked in about the time its
+    houses take to load.
+
+    Raises:
+        DatasetFormatError: naming ``source``, the episode id, the field and the reason.
+    """
+    by_scene: dict[str, list[Episode]] = {}
+    for e in episodes:
+        by_scene.setdefault(e.scene_id, []).append(e)
+    for scene_id, group in by_scene.items():
+        scene = scenes.get(scene_id)
+        for e in group:
+            for name, p in (("start_position", e.start_position), ("goals[0].position", e.goal_position)):
+                if p is None:
+                    continue
+                where = f"{source}: episode {e.episode_id} ({scene_id}): field {name!r} {[round(float(v), 3) for v in p]}"
+                if not (0.0 <= p[0] <= scene.width and 0.0 <= p[2] <= scene.depth):
+                    raise DatasetFormatError(f"{where} is outside the house ({scene.width:g} x {scene.depth:g} m)")
+                if abs(p[1]) > FLOOR_TOLERANCE:
+                    raise DatasetFormatError(f"{where} is not on the floor (y must be within {FLOOR_TOLERANCE} m of 0)")
+        starts = np.stack([e.start_position for e in group])
+        ok = reachable(scene, starts, starts, radius)
+        if not ok.all():
+            e = group[int(np.flatnonzero(~ok)[0])]
+            raise DatasetFormatError(
+                f"{source}: episode {e.episode_id} ({scene_id}): field 'start_position' {e.start_position.tolist()} is not on free floor"
+            )
+        with_goal = [e for e in group if e.goal_position is not None]
+        if with_goal:
+            goals = np.stack([e.goal_position for e in with_goal])
+            ok = reachable(scene, np.stack([e.start_position for e in with_goal]), goals, radius)
+            if not ok.all():
+                e = with_goal[int(np.flatnonzero(~ok)[0])]
+                raise DatasetFormatError(
+                    f"{source}: episode {e.episode_id} ({scene_id}): field 'goals[0].position' {e.goal_position.tolist()} "
+                    "cannot be reached from the start (inside geometry, or in another part of the house)"
+                )
+
+
 class SceneStore:
     """Scenes by ``scene_id``: loaded from ``{scenes_dir}/{scene_id}.scene.json.gz``, or generated.
 
@@ -357,7 +407,6 @@ class SceneStore:
         """Return the scene called ``scene_id``."""
         scene = self._scenes.get(scene_id)
         if scene is None:
-
             if self.scenes_dir is not None:
                 scene = Scene.load(self.scenes_dir / f"{scene_id}.scene.json.gz")
             else:

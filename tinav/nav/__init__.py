@@ -5,6 +5,15 @@
 """
 
 from tinav.nav.follower import ShortestPathFollower
-from tinav.nav.geodesic import SNAP_DISTANCE, DistanceField, clear_cache, distance_field, geodesic_distance, segments_free
+from tinav.nav.geodesic import SNAP_DISTANCE, DistanceField, clear_cache, distance_field, geodesic_distance, reachable, segments_free
 
-__all__ = ["SNAP_DISTANCE", "DistanceField", "ShortestPathFollower", "clear_cache", "distance_field", "geodesic_distance", "segments_free"]
+__all__ = [
+    "SNAP_DISTANCE",
+    "DistanceField",
+    "ShortestPathFollower",
+    "clear_cache",
+    "distance_field",
+    "geodesic_distance",
+    "reachable",
+    "segments_free",
+]

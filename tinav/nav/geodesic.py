@@ -44,7 +44,7 @@ from scipy.sparse import csgraph
 
 from tinav.scene.scene import AGENT_RADIUS, NavGrid, Scene
 
-__all__ = ["SNAP_DISTANCE", "DistanceField", "clear_cache", "distance_field", "geodesic_distance", "segments_free"]
+__all__ = ["SNAP_DISTANCE", "DistanceField", "clear_cache", "distance_field", "geodesic_distance", "reachable", "segments_free"]
 
 
 SNAP_DISTANCE = 0.3
@@ -101,6 +101,7 @@ class _GridTables:
     cells: np.ndarray  # (n, 2) int32: row, column of each node
     nearest: np.ndarray  # (rows, cols) int32: node of the nearest free cell of every cell, -1 if none
     block: np.ndarray  # (rows, cols) int8, see above
+    graph_component: np.ndarray | None = None  # (n,) connected component of each node, filled by reachable()
 
     def centers(self, nodes: np.ndarray) -> np.ndarray:
         """Return the ``(..., 2)`` ``(x, z)`` cell centres of ``nodes``."""
@@ -361,21 +362,7 @@ class DistanceField:
         The node is the point's own cell when that is free, else the nearest free cell if its
         centre is within ``snap_distance``.
         """
-        g = self.grid
-        rows, cols = g.free.shape
-        fj = (xz[:, 0] - g.origin[0]) / g.resolution
-        fi = (xz[:, 1] - g.origin[1]) / g.resolution
-        inside = (fi >= 0) & (fi < rows) & (fj >= 0) & (fj < cols)  # False for nan too
-        i = np.floor(np.where(inside, fi, 0)).astype(np.intp)
-        j = np.floor(np.where(inside, fj, 0)).astype(np.intp)
-        node = self._tables.nearest[i, j]
-        if len(self._tables.cells) == 0:  # no free cell at all
-            return np.full(len(xz), -1), np.full(len(xz), np.inf), np.zeros(len(xz), dtype=bool)
-        c = self._tables.centers(node)
-        off = np.hypot(xz[:, 0] - c[:, 0], xz[:, 1] - c[:, 1])
-        own = inside & g.free[i, j]
-        node = np.where(inside & (node >= 0) & (own | (off <= self.snap_distance)), node, -1)
-        return node, off, own
+        return _snap(self._tables, xz, self.snap_distance)
 
     def _entries(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(m, 25)`` entry nodes of points (-1 for none), their distances, and ``own``.
@@ -432,6 +419,54 @@ class DistanceField:
         if int(self._pred[cur]) == n and self._goal_in_cell:
             pts = np.concatenate([pts, self.goal[None, [0, 2]]])
         return pts
+
+
+def _snap(tables: _GridTables, xz: np.ndarray, snap_distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """See :meth:`DistanceField._snap`."""
+    rows, cols = tables.free.shape
+    fj = (xz[:, 0] - tables.origin[0]) / tables.resolution
+    fi = (xz[:, 1] - tables.origin[1]) / tables.resolution
+    inside = (fi >= 0) & (fi < rows) & (fj >= 0) & (fj < cols)  # False for nan too
+    i = np.floor(np.where(inside, fi, 0)).astype(np.intp)
+    j = np.floor(np.where(inside, fj, 0)).astype(np.intp)
+    node = tables.nearest[i, j]
+    if len(tables.cells) == 0:  # no free cell at all
+        return np.full(len(xz), -1), np.full(len(xz), np.inf), np.zeros(len(xz), dtype=bool)
+    c = tables.centers(node)
+    off = np.hypot(xz[:, 0] - c[:, 0], xz[:, 1] - c[:, 1])
+    own = inside & tables.free[i, j]
+    node = np.where(inside & (node >= 0) & (own | (off <= snap_distance)), node, -1)
+    return node, off, own
+
+
+def reachable(scene: Scene, a: npt.ArrayLike, b: npt.ArrayLike, radius: float = AGENT_RADIUS) -> np.ndarray:
+    """Return whether each ``b[k]`` can be reached from ``a[k]``: both snap onto free cells of one connected component.
+
+    The same rule as :func:`geodesic_distance` being finite (up to the cells a point in a free
+    cell sees around it), at the cost of one connected-components pass per grid instead of
+    one Dijkstra per goal: loaders use it to check thousands of episodes at once.
+
+    Args:
+        scene: the house.
+        a: ``(3,)`` or ``(K, 3)`` points ``[x, y, z]``.
+        b: the same shape as ``a``.
+        radius: the agent radius of the grid.
+
+    Returns:
+        ``(K,)`` bool (``(1,)`` for single points).
+    """
+    pa = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+    pb = np.asarray(b, dtype=np.float64).reshape(-1, 3)
+    if pa.shape != pb.shape:
+        raise ValueError(f"reachable: a and b must have the same shape, got {pa.shape} and {pb.shape}")
+    tables, graph = _grid_graph(scene.navigability(radius))
+    if tables.graph_component is None:
+        tables.graph_component = csgraph.connected_components(graph, directed=False)[1][:-1]  # the last node is the virtual goal
+    na = _snap(tables, pa[:, [0, 2]], SNAP_DISTANCE)[0]
+    nb = _snap(tables, pb[:, [0, 2]], SNAP_DISTANCE)[0]
+    comp = tables.graph_component
+    ok = (na >= 0) & (nb >= 0)
+    return ok & (comp[np.maximum(na, 0)] == comp[np.maximum(nb, 0)])
 
 
 def segments_free(grid: NavGrid, a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray:
