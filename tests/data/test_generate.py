@@ -7,10 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tinav.data import load_split, save_split
+from tinav.data import DATASET_MARKER, DATASET_VERSION, DatasetFormatError, load_split, read_split, save_split
 from tinav.data.generate import HOUSE_OPTIONS, PRESETS, SPLITS, generate_dataset, house_seeds
 from tinav.data.instructions import FORBIDDEN_OBJECT_WORDS
 from tinav.data.stats import split_stats
+from tinav.errors import InputError
 from tinav.scene.categories import CATEGORY_NAMES
 
 
@@ -117,10 +118,73 @@ def _assert_same_files(a: Path, b: Path) -> None:
         assert fa == fb, split
 
 
-def test_same_seed_same_dataset(tiny_dataset, tmp_path):
-    out = tiny_dataset
-    generate_dataset(tmp_path, "tiny", seed=0, workers=1, progress=False)
-    _assert_same_files(out, tmp_path)
+def test_same_seed_same_dataset_replacing_a_folder_as_a_whole(tiny_dataset, tmp_path):
+    # Regenerating over a folder with a truncated house, a split of another seed and a stray
+    # file gives exactly the fresh dataset: nothing of the old folder survives.
+    out = tmp_path / "data"
+    (out / "scenes").mkdir(parents=True)
+    scene = next((tiny_dataset / "scenes").iterdir())
+    (out / "scenes" / scene.name).write_bytes(scene.read_bytes()[:100])
+    (out / "stray.txt").write_text("old")
+    with pytest.raises(InputError, match="not empty; pass --force"):
+        generate_dataset(out, "tiny", seed=0, workers=1, progress=False)
+    assert (out / "stray.txt").exists(), "a refused regeneration must leave the folder as it was"
+    generate_dataset(out, "tiny", seed=0, workers=1, progress=False, force=True)
+    _assert_same_files(tiny_dataset, out)
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in tiny_dataset.iterdir())
+    assert (out / "scenes" / scene.name).read_bytes() == scene.read_bytes()
+    assert [p.name for p in tmp_path.iterdir()] == ["data"], "temporary folders left behind"
+    marker = json.loads((out / DATASET_MARKER).read_text())
+    assert marker["complete"] is True and marker["preset"] == "tiny" and marker["seed"] == 0 and marker["version"] == DATASET_VERSION
+    assert marker["episodes"] == {"train": 12, "val_seen": 6, "val_unseen": 6, "test": 6}
+
+
+def test_an_interrupted_generation_leaves_nothing(tmp_path, monkeypatch):
+    import tinav.data.generate as gen
+
+    calls = []
+
+    def interrupted(task):
+        calls.append(task)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return gen.house_trajectories(task)
+
+    monkeypatch.setattr(gen, "house_trajectories", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        gen.generate_dataset(tmp_path / "data", "tiny", seed=0, workers=1, progress=False)
+    assert list(tmp_path.iterdir()) == [], "an interrupted generation must leave no folder, partial or temporary"
+
+
+def test_a_folder_without_its_marker_is_refused(tiny_dataset, tmp_path):
+    import shutil
+
+    import gymnasium as gym
+
+    import tinav.envs  # noqa: F401
+
+    copy = tmp_path / "copy"
+    shutil.copytree(tiny_dataset, copy)
+    (copy / DATASET_MARKER).unlink()
+    with pytest.raises(DatasetFormatError, match=f"{DATASET_MARKER}: missing"):
+        read_split(copy, "val_unseen")
+    with pytest.raises(DatasetFormatError, match="not a complete tinav dataset"):
+        gym.make("tinav/VLNCE-v0", data=copy, split="val_unseen")
+    (copy / DATASET_MARKER).write_text(json.dumps({"complete": False, "version": DATASET_VERSION}))
+    with pytest.raises(DatasetFormatError, match="not marked complete"):
+        read_split(copy, "val_unseen")
+    (copy / DATASET_MARKER).write_text(json.dumps({"complete": True, "version": 99}))
+    with pytest.raises(DatasetFormatError, match="version 99"):
+        read_split(copy, "val_unseen")
+
+
+@pytest.mark.parametrize(
+    "kwargs,field", [({"seed": -5}, "seed: must be an integer >= 0, got -5"), ({"workers": 0}, "workers"), ({"preset": "huge"}, "huge")]
+)
+def test_bad_generation_options_are_refused_before_any_work(kwargs, field, tmp_path):
+    with pytest.raises(InputError, match=field):
+        generate_dataset(tmp_path / "data", **{"preset": "tiny", **kwargs})
+    assert not (tmp_path / "data").exists()
 
 
 def test_cli_stats_and_errors(tiny_dataset, tmp_path):

@@ -118,7 +118,7 @@ def _eval_doc(name, seed, success, spl, steps, model="bg-cma"):
 
 def _split(data, n):
     """A val_unseen split of ``n`` episodes, two instructions per path."""
-    from tinav.data.episodes import Episode, Vocabulary, save_split
+    from tinav.data.episodes import DATASET_MARKER, DATASET_VERSION, Episode, Vocabulary, save_split
 
     vocab = Vocabulary.build(["go"])
     eps = [
@@ -135,6 +135,7 @@ def _split(data, n):
     ]
     (data / "val_unseen").mkdir(parents=True)
     save_split(data / "val_unseen" / "val_unseen.json.gz", eps, vocab, with_gt=False)
+    (data / DATASET_MARKER).write_text(json.dumps({"complete": True, "version": DATASET_VERSION}))  # as the generator marks a dataset
 
 
 def test_compare_pairs_episodes_by_seed_and_counts_the_step_cap(tmp_path):

@@ -1,10 +1,13 @@
 """R2R-CE episodes: the file format, its loader and vocabulary, shared by envs and training."""
 
 from tinav.data.episodes import (
+    DATASET_MARKER,
+    DATASET_VERSION,
     DatasetFormatError,
     Episode,
     SceneStore,
     Vocabulary,
+    check_dataset,
     check_episodes,
     heading_to_quaternion,
     load_split,
@@ -16,10 +19,13 @@ from tinav.data.episodes import (
 )
 
 __all__ = [
+    "DATASET_MARKER",
+    "DATASET_VERSION",
     "DatasetFormatError",
     "Episode",
     "SceneStore",
     "Vocabulary",
+    "check_dataset",
     "check_episodes",
     "heading_to_quaternion",
     "load_split",

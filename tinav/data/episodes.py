@@ -198,12 +198,43 @@ def split_path(data: str | os.PathLike, split: str) -> Path:
     return Path(data) / split / f"{split}.json.gz"
 
 
-def read_split(data: str | os.PathLike, split: str) -> tuple[list[Episode], Vocabulary]:
-    """:func:`load_split` of ``split`` in the dataset folder ``data``.
+DATASET_MARKER = "tinav_dataset.json"
+"""Written last by the generator into a dataset folder: what made it, and that it is complete."""
+DATASET_VERSION = 1
+
+
+def check_dataset(data: str | os.PathLike) -> dict[str, Any]:
+    """Return a dataset folder's marker, refusing a folder that has none or an incomplete or foreign one.
 
     Raises:
-        DatasetFormatError: one line naming the file, if it is missing or malformed.
+        DatasetFormatError: one line naming the folder and what is wrong with it.
     """
+    folder = Path(data)
+    if not folder.is_dir():
+        raise DatasetFormatError(f"{folder}: no such dataset folder")
+    path = folder / DATASET_MARKER
+    again = f"regenerate it: python -m tinav.data generate --out {folder} --force"
+    if not path.is_file():
+        raise DatasetFormatError(f"{path}: missing, so {folder} is not a complete tinav dataset (interrupted generation?); {again}")
+    try:
+        marker = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DatasetFormatError(f"{path}: unreadable dataset marker ({e}); {again}") from None
+    if not isinstance(marker, dict) or marker.get("complete") is not True:
+        raise DatasetFormatError(f"{path}: the dataset is not marked complete; {again}")
+    if marker.get("version") != DATASET_VERSION:
+        raise DatasetFormatError(f"{path}: dataset format version {marker.get('version')!r}, this tinav reads {DATASET_VERSION}; {again}")
+    return marker
+
+
+def read_split(data: str | os.PathLike, split: str) -> tuple[list[Episode], Vocabulary]:
+    """:func:`load_split` of ``split`` in the dataset folder ``data``, once :func:`check_dataset` accepts the folder.
+
+    Raises:
+        DatasetFormatError: one line naming the file, if it is missing or malformed, or the
+            folder is not a complete dataset.
+    """
+    check_dataset(data)
     path = split_path(data, split)
     if not path.is_file():
         raise DatasetFormatError(f"{path}: no such split file (dataset {data}, split {split!r})")

@@ -21,17 +21,23 @@ Per trajectory (one house, one seeded generator):
 
 from __future__ import annotations
 
+import json
 import math
 import multiprocessing as mp
+import os
+import shutil
+import tempfile
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from tinav.actions import wrap_angle
-from tinav.data.episodes import Episode, Vocabulary, heading_to_quaternion, save_split
+from tinav.data.episodes import DATASET_MARKER, DATASET_VERSION, Episode, Vocabulary, heading_to_quaternion, save_split
 from tinav.data.instructions import Event, Landmark, Route, generate_instructions, mentioned_landmarks
+from tinav.errors import InputError
+from tinav.io import atomic_write
 from tinav.nav import ShortestPathFollower, distance_field, segments_free
 from tinav.render import Renderer
 from tinav.runtime import init_taichi
@@ -440,16 +446,62 @@ def _segment_distance(x: float, z: float, a: np.ndarray, b: np.ndarray) -> float
 # =============================================================================================
 # The whole dataset
 # =============================================================================================
-def generate_dataset(out: Path, preset: str | Preset, seed: int = 0, workers: int | None = None, progress: bool = True) -> dict:
-    """Generate every split of a preset under ``out`` (the R2R_VLNCE_v1-3 layout).
+def generate_dataset(
+    out: Path, preset: str | Preset, seed: int = 0, workers: int | None = None, progress: bool = True, force: bool = False
+) -> dict:
+    """Generate every split of a preset as the folder ``out`` (the R2R_VLNCE_v1-3 layout), all or nothing.
+
+    Everything is written into a fresh temporary folder beside ``out``, the marker
+    (:data:`~tinav.data.episodes.DATASET_MARKER`: preset, seed, version, episodes) last, and the
+    folder is then renamed into place. An interrupted run leaves ``out`` as it was, and
+    loaders refuse a folder without a complete marker. An existing non-empty ``out`` is
+    replaced as a whole with ``force``, else refused.
 
     Returns:
         A summary: episodes per split.
+
+    Raises:
+        InputError: a bad preset, seed or worker count, or an ``out`` that exists without ``force``.
     """
+    out = Path(out)
+    if isinstance(preset, str) and preset not in PRESETS:
+        raise InputError(f"preset: unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise InputError(f"seed: must be an integer >= 0, got {seed!r}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise InputError(f"workers: must be an integer >= 1, got {workers!r}")
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise InputError(f"{out}: the folder exists and is not empty; pass --force to replace it as a whole")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    try:
+        summary = _generate_into(tmp, preset, seed, workers, progress)
+        marker = {
+            "complete": True,
+            "version": DATASET_VERSION,
+            "preset": preset if isinstance(preset, str) else asdict(preset),
+            "seed": seed,
+        }
+        atomic_write(tmp / DATASET_MARKER, json.dumps({**marker, "episodes": summary}, indent=1) + "\n")
+        if out.is_dir() and any(out.iterdir()):
+            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+            os.replace(out, old / "data")
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)  # onto an empty folder too
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return summary
+
+
+def _generate_into(out: Path, preset: str | Preset, seed: int, workers: int | None, progress: bool) -> dict:
     from tqdm import tqdm
 
     p = PRESETS[preset] if isinstance(preset, str) else preset
-    out = Path(out)
     houses = house_seeds(p, seed)
     tasks = []
     for si, split in enumerate(SPLITS):
@@ -479,9 +531,7 @@ def generate_dataset(out: Path, preset: str | Preset, seed: int = 0, workers: in
     scenes_dir = out / "scenes"
     for h in sorted({h for hs in houses.values() for h in hs}):
         scene = generate_scene(h, **HOUSE_OPTIONS)
-        path = scenes_dir / f"{scene.scene_id}.scene.json.gz"
-        if not path.exists():
-            scene.save(path)
+        scene.save(scenes_dir / f"{scene.scene_id}.scene.json.gz")
     summary = {}
     for split in SPLITS:
         episodes = []
