@@ -22,6 +22,7 @@ from tinav.nav import distance_field
 from tinav.render import Renderer
 from tinav.scene import AGENT_RADIUS
 from tinav.sim import Mover
+from tinav.viz.colors import GOAL_RING, GREEN, RED
 from tinav.viz.topdown import topdown_map  # lazy: cv2, which only drawing needs
 
 
@@ -286,7 +287,7 @@ class BatchCore:
         e = self.episode[row]
         paths = []
         if e.reference_path is not None:
-            paths.append((e.reference_path, (60, 200, 60)))
-        paths.append((np.stack(self.path[row]), (230, 60, 60)))
-        points = [] if e.goal_position is None else [(e.goal_position, (60, 200, 60), self.cfg.success_distance)]
+            paths.append((e.reference_path, GREEN, True))
+        paths.append((np.stack(self.path[row]), RED))
+        points = [] if e.goal_position is None else [(e.goal_position, GOAL_RING, self.cfg.success_distance)]
         return topdown_map(self.scene[row], pixels_per_meter, paths=paths, points=points, agent=(self.position[row], self.heading[row]))

@@ -7,7 +7,8 @@ import numpy as np
 
 BACKGROUND = (16, 17, 22)  # between the panels of a frame
 PANEL = (30, 32, 40)  # panel fill
-GREEN = (60, 200, 60)  # the reference path, the goal radius, a success
+GREEN = (60, 200, 60)  # the reference path (through its nodes), a success
+GOAL_RING = (170, 235, 120)  # the goal's success radius, thin and clipped to the house: never mistaken for the path
 RED = (230, 60, 60)  # the trajectory so far
 CANDIDATE = (80, 200, 255)  # a candidate waypoint
 CHOSEN = (255, 210, 40)  # the chosen waypoint, a STOP ring, the ERG bars

@@ -21,8 +21,10 @@ def topdown_map(
     Args:
         scene: the house.
         pixels_per_meter: scale.
-        paths: polylines ``((n, 3) positions, rgb colour)``, drawn in order.
-        points: discs ``(position (3,), rgb colour, radius in metres)``, e.g. the goal radius.
+        paths: polylines ``((n, 3) positions, rgb colour)``, drawn in order; a third item ``True``
+            also marks every point (a reference path's nodes).
+        points: rings ``(position (3,), rgb colour, radius in metres)``, e.g. the goal radius, thin
+            and clipped to the house.
         agent: ``(position (3,), heading)``, drawn as an arrow.
         labels: write the room names.
 
@@ -57,13 +59,22 @@ def topdown_map(
             x, y = px(cx, cz)
             cv2.putText(img, room.type, (x - tw // 2, y + th // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 2, cv2.LINE_AA)
             cv2.putText(img, room.type, (x - tw // 2, y + th // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
-    for pos, color, radius in points or []:
-        cv2.circle(img, px(pos[0], pos[2]), max(int(radius * s), 2), color, 2, cv2.LINE_AA)
-    for path, color in paths or []:
+    if points:
+        # A success radius is wider than the house near a wall: drawn thin, and only inside the house.
+        rings = img.copy()
+        for pos, color, radius in points:
+            cv2.circle(rings, px(pos[0], pos[2]), max(int(radius * s), 2), color, 1, cv2.LINE_AA)
+        (x0, z0), (x1, z1) = px(0.0, 0.0), px(scene.width, scene.depth)
+        img[z0:z1, x0:x1] = rings[z0:z1, x0:x1]
+    for path, color, *nodes in paths or []:
+        # Straight segments through the points themselves: no curve, so no overshoot past a node.
         path = np.asarray(path)
+        pts = np.array([px(p[0], p[2]) for p in path], np.int32)
         if len(path) >= 2:
-            pts = np.array([px(p[0], p[2]) for p in path], np.int32)
             cv2.polylines(img, [pts], False, color, 2, cv2.LINE_AA)
+        if nodes and nodes[0]:
+            for q in pts:
+                cv2.circle(img, (int(q[0]), int(q[1])), 3, color, -1, cv2.LINE_AA)
     if agent is not None:
         pos, heading = agent
         tip = (pos[0] - 0.35 * np.sin(heading), pos[2] - 0.35 * np.cos(heading))
