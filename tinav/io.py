@@ -7,6 +7,7 @@ read with ``torch.load(..., weights_only=True)``: a file can never run code.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -19,8 +20,12 @@ def atomic_write(path: Path, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # never leave a stray temporary file
+        raise
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
@@ -30,8 +35,12 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def torch_load(path: Path, what: str, device: str = "cpu") -> Any:
@@ -65,16 +74,34 @@ def finite_or_none(x: Any) -> Any:
     return x
 
 
+def strict_json(x: Any, indent: int | None = None) -> str:
+    """``x`` as strict JSON: every non-finite float becomes ``null`` (never ``NaN`` or ``Infinity``)."""
+    return json.dumps(finite_or_none(x), indent=indent, allow_nan=False)
+
+
+def section_bounds(path: Path, name: str) -> tuple[str, str]:
+    """The start and end markers of section ``name``, checked to be in ``path``.
+
+    Raises:
+        SystemExit: one line, if the file is missing or has no such section.
+    """
+    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    if not Path(path).is_file():
+        raise SystemExit(f"{path}: no such file (a README with a {start} ... {end} section was expected)")
+    text = Path(path).read_text()
+    if start not in text or end not in text:
+        raise SystemExit(f"{path}: no {start} ... {end} section to replace")
+    return start, end
+
+
 def replace_section(path: Path, name: str, body: str) -> None:
     """Replace the text between the ``<!-- name:start -->`` and ``<!-- name:end -->`` markers of ``path`` with ``body``.
 
     Raises:
         SystemExit: if the file has no such section.
     """
-    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    start, end = section_bounds(path, name)
     text = Path(path).read_text()
-    if start not in text or end not in text:
-        raise SystemExit(f"{path}: no {start} ... {end} section to replace")
     head, rest = text.split(start, 1)
     _, tail = rest.split(end, 1)
     atomic_write(Path(path), head + start + "\n" + body.rstrip() + "\n" + end + tail)
