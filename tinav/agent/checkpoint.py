@@ -13,22 +13,40 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import torch
+
 from tinav.agent.agents import AgentConfig
 from tinav.agent.encoders import WaypointPredictor
 from tinav.agent.registry import model_spec
+from tinav.errors import InputError
 from tinav.io import atomic_torch_save, torch_load
 
 CHECKPOINT = "a tinav training checkpoint"
 PREDICTOR = "a waypoint predictor checkpoint (python -m tinav.agent.pretrain)"
 
 
+def check_finite(path: Path, state, prefix: str) -> None:
+    """Refuse weights holding NaN or inf (a diverged run): they would evaluate silently to nonsense.
+
+    Raises:
+        InputError: one line naming ``path`` and the first such tensor (``prefix.name``).
+    """
+    if isinstance(state, dict):
+        for k, v in state.items():
+            check_finite(path, v, f"{prefix}.{k}")
+    elif isinstance(state, torch.Tensor) and state.is_floating_point() and not bool(torch.isfinite(state).all()):
+        what = "NaN" if bool(torch.isnan(state).any()) else "inf"
+        raise InputError(f"{path}: tensor '{prefix}' holds {what} values (a diverged run?); refusing these weights")
+
+
 def read_checkpoint(path: Path, device: str = "cpu") -> dict:
-    """The checkpoint's dict, checked for its entries; a one-line ``SystemExit`` naming ``path`` otherwise."""
+    """The checkpoint's dict, checked for its entries and for finite weights; a one-line error naming ``path`` otherwise."""
     ck = torch_load(path, CHECKPOINT, device)
     if not isinstance(ck, dict) or not isinstance(ck.get("agent"), dict) or not isinstance(ck.get("config"), dict):
         raise SystemExit(f"{path}: not {CHECKPOINT} (no 'agent' and 'config' entries)")
     if "model" not in ck["config"]:
         raise SystemExit(f"{path}: not {CHECKPOINT} (field 'config.model' is missing)")
+    check_finite(path, ck["agent"], "agent")
     return ck
 
 
@@ -66,8 +84,11 @@ def load_predictor(path: Path, device: str = "cpu") -> tuple[WaypointPredictor, 
 
     Raises:
         SystemExit: one line naming ``path``, if it is not a predictor file.
+        InputError: one line naming ``path`` and the tensor, if a weight is NaN or inf.
     """
     state = torch_load(path, PREDICTOR, device)
+    if isinstance(state, dict):
+        check_finite(path, state.get("model"), "model")
     model = WaypointPredictor()
     try:
         model.load_state_dict(state["model"])
