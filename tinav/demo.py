@@ -27,25 +27,24 @@ turns its moments into frames (:class:`EpisodeRenderer`) and holds the CLI.
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import sys
-import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
-import tyro
 from tqdm import tqdm
 
 import tinav.envs
+from tinav import cli
 from tinav.actions import TURN_ANGLE, wrap_angle
 from tinav.agent.text import MiniLM, token_words, word_weights
 from tinav.data import DatasetFormatError, read_split, split_path
+from tinav.io import strict_json
 from tinav.metrics import METRIC_KEYS
 from tinav.runtime import init_taichi
 from tinav.viz.colors import GREEN, RED
@@ -55,6 +54,7 @@ from tinav.viz.video import VideoOutput
 TURN_STEP = TURN_ANGLE  # at most this much turn per frame
 UNIFORM_FREQ = (0.05, 0.65, 0.15, 0.15)  # random agent's action frequencies without a train split
 MIN_SIZE = (128, 72)
+MAX_SIZE = (3840, 2160)  # 4K UHD: the frame buffers and panels grow with it
 
 
 @dataclass
@@ -73,19 +73,19 @@ class DemoConfig:
     """Trained checkpoint (``last.pt`` or ``best.pt``), for ``--agent checkpoint``."""
     out: Path = Path("demo.mp4")
     """The video to write: H.264 MP4, or GIF with ``--gif`` (the suffix is not looked at)."""
-    fps: int = 10
-    """Frames per second."""
+    fps: Annotated[int, cli.at_least(1, 120)] = 10
+    """Frames per second (1 to 120)."""
     size: str = "1280x720"
-    """Video size ``WxH`` in pixels, both even."""
+    """Video size ``WxH`` in pixels, both even, from 128x72 up to 3840x2160."""
     gif: bool = False
     """Write a GIF instead of an MP4."""
-    png_every: int | None = None
+    png_every: Annotated[int | None, cli.at_least(1)] = None
     """Also write every N-th frame as a PNG into ``<out stem>_frames/``."""
-    max_frames: int | None = None
+    max_frames: Annotated[int | None, cli.at_least(1)] = None
     """Stop after this many frames."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of the env reset and of the random agent."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi, torch and encoder threads (default: every core)."""
 
 
@@ -93,7 +93,7 @@ class DemoConfig:
 # Arguments and output checks
 # ---------------------------------------------------------------------------------------------
 def parse_size(size: str) -> tuple[int, int]:
-    """``"WxH"`` as ``(W, H)``; a one-line ``SystemExit`` unless both are even and large enough."""
+    """``"WxH"`` as ``(W, H)``; a one-line ``SystemExit`` unless both are even and within ``MIN_SIZE`` .. ``MAX_SIZE``."""
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", str(size))
     if m is None:
         raise SystemExit(f"--size {size!r}: expected WxH, e.g. 1280x720")
@@ -102,22 +102,9 @@ def parse_size(size: str) -> tuple[int, int]:
         raise SystemExit(f"--size {size}: width and height must both be even (H.264 with yuv420p)")
     if w < MIN_SIZE[0] or h < MIN_SIZE[1]:
         raise SystemExit(f"--size {size}: at least {MIN_SIZE[0]}x{MIN_SIZE[1]}")
+    if w > MAX_SIZE[0] or h > MAX_SIZE[1]:
+        raise SystemExit(f"--size {size}: at most {MAX_SIZE[0]}x{MAX_SIZE[1]}")
     return w, h
-
-
-def check_output(out: Path) -> None:
-    """A one-line ``SystemExit`` unless ``out`` can be written (checked before anything is rendered)."""
-    out = Path(out)
-    parent = out.parent if str(out.parent) else Path(".")
-    if out.is_dir():
-        raise SystemExit(f"{out}: is a folder, not an output file")
-    if not parent.is_dir():
-        raise SystemExit(f"{out}: cannot write the output, its folder {parent} does not exist")
-    try:
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=f".{out.name}.", suffix=".probe"):
-            pass
-    except OSError as e:
-        raise SystemExit(f"{out}: cannot write the output, its folder {parent} is not writable ({e.strerror})") from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -341,13 +328,8 @@ def make_actor(cfg: DemoConfig, episode) -> tuple[Any, str, int, bool, Any, bool
 def _validate(cfg: DemoConfig) -> tuple[tuple[int, int], Path, Any]:
     """Check every argument before anything heavy runs; the size, the split file and the episode."""
     size = parse_size(cfg.size)
-    if cfg.fps < 1:
-        raise SystemExit(f"--fps must be >= 1, got {cfg.fps}")
-    if cfg.max_frames is not None and cfg.max_frames < 1:
-        raise SystemExit(f"--max-frames must be >= 1, got {cfg.max_frames}")
-    if cfg.png_every is not None and cfg.png_every < 1:
-        raise SystemExit(f"--png-every must be >= 1, got {cfg.png_every}")
-    check_output(cfg.out)
+    cli.check_flags(cfg)
+    cli.check_output_file(cfg.out, "--out")
     if cfg.agent == "checkpoint":
         if cfg.checkpoint is None:
             raise SystemExit("--agent checkpoint needs --checkpoint PATH")
@@ -425,11 +407,14 @@ def render_demo(cfg: DemoConfig, progress: bool | None = None) -> dict:
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
-    """Parse ``argv`` (default: the command line), render the demo, print a one-line JSON summary."""
-    cfg = tyro.cli(DemoConfig, args=None if argv is None else list(argv))
-    summary = render_demo(cfg)
-    print(json.dumps(summary))
-    return summary
+    """Parse ``argv`` (default: the command line), render the demo, print a one-line JSON summary (in the error boundary)."""
+
+    def demo(cfg: DemoConfig) -> dict:
+        summary = render_demo(cfg)
+        print(strict_json(summary))
+        return summary
+
+    return cli.run(demo, DemoConfig, argv)
 
 
 if __name__ == "__main__":

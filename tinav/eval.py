@@ -11,20 +11,21 @@ played exactly once, from its start, whatever the batch size.
 
 The output JSON holds the aggregated TL, NE, nDTW, SDTW, OSR, SR and SPL, one row per episode,
 the commit, the configuration and the seed; ``python -m tinav.results`` turns a folder of them
-into the README table.
+into the README table. Every flag and the output path are checked before anything runs. If an
+episode fails part-way (a bad house file, a refused episode), the episodes finished so far are
+written with ``"partial": true`` and the ``"error"``, and the command exits 2 with that error.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
-import tyro
 
+from tinav import cli
 from tinav.agent import actors
 from tinav.agent.agents import text_features
 from tinav.agent.checkpoint import load_agent, load_predictor
@@ -32,7 +33,7 @@ from tinav.agent.registry import LOW_LEVEL_ENV, WAYPOINT_ENV
 from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split
 from tinav.envs import make_vec
-from tinav.io import atomic_write, commit_id, finite_or_none
+from tinav.io import atomic_write, commit_id, finite_or_none, strict_json
 from tinav.metrics import METRIC_KEYS, SHORT_NAMES, aggregate
 from tinav.runtime import init_taichi
 
@@ -55,15 +56,15 @@ class EvalConfig:
     """Waypoint predictor for the waypoint baselines (default: the checkpoint's)."""
     split: str = "val_unseen"
     """Which split."""
-    episodes: int | None = None
+    episodes: Annotated[int | None, cli.at_least(1)] = None
     """Evaluate only the first N episodes."""
-    num_envs: int = 8
+    num_envs: Annotated[int, cli.at_least(1)] = 8
     """Episodes run at a time."""
     name: str | None = None
     """Row name in the results table (default: the agent, or the checkpoint's run folder)."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of the random baseline."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads."""
 
 
@@ -111,10 +112,24 @@ def make_actor(cfg: EvalConfig, episodes, progress: bool) -> tuple[object, str, 
     return actors.LowLevelBaseline(cfg.agent, freq, forward_steps, cfg.seed), LOW_LEVEL_ENV, {"width": 64, "height": 64}
 
 
-def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
-    """Run the agent on the split and return the result document."""
-    if cfg.num_envs < 1:
-        raise SystemExit(f"--num-envs must be >= 1, got {cfg.num_envs}")
+def check(cfg: EvalConfig) -> None:
+    """Check the flags, the named files and the output before any work (one-line errors)."""
+    cli.check_flags(cfg)
+    cli.check_output_file(cfg.out, "--out")
+    cli.check_input_file(cfg.checkpoint, "--checkpoint")
+    cli.check_input_file(cfg.predictor, "--predictor")
+
+
+def evaluate(cfg: EvalConfig, progress: bool = True, on_partial=None) -> dict:
+    """Run the agent on the split and return the result document.
+
+    Args:
+        cfg: the evaluation.
+        progress: show a progress bar.
+        on_partial: called with the document of the episodes finished so far (``"partial": true``,
+            ``"error"``) if an episode fails after at least one has finished; the error is then re-raised.
+    """
+    cli.check_flags(cfg)
     try:
         episodes = read_split(cfg.data, cfg.split)[0][: cfg.episodes]
     except DatasetFormatError as e:
@@ -128,7 +143,20 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     n = max(1, min(cfg.num_envs, len(episodes)))
     env = make_vec(env_id, n, data=cfg.data, split=cfg.split, **env_options)
     desc = f"{cfg.agent} on {cfg.split}"
-    rows = actors.rollout(env, [e.episode_id for e in episodes], actor, seed=cfg.seed, progress=progress, desc=desc)
+    ids = [e.episode_id for e in episodes]
+    finished: dict[int, dict] = {}
+    try:
+        rows = actors.rollout(env, ids, actor, seed=cfg.seed, progress=progress, desc=desc, finished=finished)
+    except Exception as e:
+        if on_partial is not None and finished:
+            rows = [finished[i] for i in ids if i in finished]
+            on_partial({**_document(cfg, actor, rows), "partial": True, "error": cli.one_line(e) or type(e).__name__})
+        raise
+    return _document(cfg, actor, rows)
+
+
+def _document(cfg: EvalConfig, actor, rows: list[dict]) -> dict:
+    """The result document of the evaluated ``rows``."""
     summary = aggregate(rows)
     if cfg.name:
         name = cfg.name
@@ -157,12 +185,17 @@ def _training(actor) -> dict:
 
 
 def main(cfg: EvalConfig) -> dict:
-    """Evaluate and write the JSON."""
-    result = finite_or_none(evaluate(cfg))
-    atomic_write(cfg.out, json.dumps(result, indent=1, allow_nan=False) + "\n")
-    print(json.dumps({"name": result["name"], "split": cfg.split, **result["metrics"]}))
+    """Check everything, evaluate and write the JSON (what finished, marked partial, if an episode fails)."""
+    check(cfg)
+
+    def write(result: dict) -> None:
+        atomic_write(cfg.out, strict_json(result, indent=1) + "\n")
+
+    result = finite_or_none(evaluate(cfg, on_partial=write))
+    write(result)
+    print(strict_json({"name": result["name"], "split": cfg.split, **result["metrics"]}))
     return result
 
 
 if __name__ == "__main__":
-    main(tyro.cli(EvalConfig))
+    cli.run(main, EvalConfig)

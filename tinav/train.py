@@ -29,17 +29,16 @@ Scale-out: under ``torchrun --nproc_per_node N`` each rank owns its own vector e
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
-import tyro
 from tqdm import tqdm
 
+from tinav import cli
 from tinav.agent.actors import PolicyActor, rollout
 from tinav.agent.agents import AgentConfig, text_features
 from tinav.agent.checkpoint import load_predictor, read_checkpoint, save_checkpoint
@@ -49,7 +48,7 @@ from tinav.agent.registry import ModelName, Preset, model_spec
 from tinav.agent.text import MiniLM
 from tinav.data import read_split
 from tinav.distributed import Dist
-from tinav.io import atomic_write, torch_load
+from tinav.io import atomic_write, strict_json, torch_load
 from tinav.metrics import aggregate
 from tinav.runtime import init_taichi
 from tinav.viz.plots import learning_curve
@@ -68,17 +67,17 @@ class TrainConfig:
     BG-CMA over predicted waypoints, or Graph-CMA (BG-CMA with the ERG)."""
     preset: Literal["default", "demo", "quick"] = "default"
     """Run size (``demo``: a few minutes, for ``make demo``; ``quick``: a smoke run of seconds)."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of everything."""
     device: Literal["cpu", "cuda"] = "cpu"
     """Torch device."""
-    view_size: int = 64
-    """Panorama view size in pixels."""
-    max_candidates: int = 5
+    view_size: Annotated[int, cli.at_least(16, 512)] = 64
+    """Panorama view size in pixels (16 to 512)."""
+    max_candidates: Annotated[int, cli.at_least(1)] = 5
     """Candidate waypoints kept by NMS (the Graph-CMA paper: 6)."""
-    lr: float = 2.5e-4
+    lr: Annotated[float, cli.above(0.0)] = 2.5e-4
     """Adam learning rate (VLN-CE's)."""
-    chunk: int | None = None
+    chunk: Annotated[int | None, cli.at_least(1)] = None
     """Steps per update (truncated backpropagation through time); default: the model's (10 waypoint, 25 low-level)."""
     predictor: Path | None = None
     """Pretrained waypoint predictor (``python -m tinav.agent.pretrain``); None: pretrain it first."""
@@ -92,17 +91,17 @@ class TrainConfig:
     """Train without depth features in the policy."""
     detector: Literal["semantic", "oracle"] = "semantic"
     """Graph-CMA's detector: the noisy one built from the semantic sensor, or the noiseless oracle."""
-    lambda_g: float = 1.0
+    lambda_g: Annotated[float, cli.at_least(0.0)] = 1.0
     """Weight of Graph-CMA's consistency loss L_G (0: without L_G)."""
-    tau: float = 0.1
+    tau: Annotated[float, cli.above(0.0)] = 0.1
     """Temperature of L_G."""
     label_embedding: bool = True
     """Graph-CMA's ``O = ReLU(Z · D_lab)`` with MiniLM label embeddings (False: one-hot ``D_lab``)."""
     resume: bool = False
     """Continue from ``out/last.pt``."""
-    epochs: int | None = None
+    epochs: Annotated[int | None, cli.at_least(1)] = None
     """Override the preset's number of epochs."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads (default: every core)."""
     sizes: Preset = field(init=False)
 
@@ -113,8 +112,6 @@ class TrainConfig:
         if self.chunk is None:
             self.chunk = spec.chunk
         if self.epochs is not None:
-            if self.epochs < 1:
-                raise ValueError(f"--epochs must be >= 1, got {self.epochs}")
             self.sizes = replace(self.sizes, epochs=self.epochs)
 
     def agent_config(self) -> AgentConfig:
@@ -284,19 +281,30 @@ def _resume(cfg: TrainConfig, agent, opt, last: Path, log_path: Path, dist: Dist
     return start, best
 
 
-def train(cfg: TrainConfig) -> dict:
-    """Run (or resume) training; return the last log row."""
+def check(cfg: TrainConfig) -> None:
+    """Check the flags, the named files and the run folder before any work (one-line errors)."""
+    cli.check_flags(cfg)
     if cfg.device == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: torch sees no CUDA device here")
+    cli.check_output_folder(cfg.out, "--out")
+    cli.check_input_file(cfg.predictor, "--predictor")
+    cli.check_input_file(cfg.rgb_init, "--rgb-init")
+    if cfg.resume and not (cfg.out / "last.pt").exists():
+        raise SystemExit(f"--resume: {cfg.out / 'last.pt'} does not exist")
+
+
+def train(cfg: TrainConfig) -> dict:
+    """Run (or resume) training; return the last log row."""
+    check(cfg)
     dist = Dist(cfg.device)
     torch.set_num_threads(init_taichi(cfg.threads))
     cfg.out.mkdir(parents=True, exist_ok=True)
     spec = model_spec(cfg.model)
     # --- data and models --------------------------------------------------------------------
+    train_eps, _ = read_split(cfg.data, "train")  # before pretraining: a bad dataset fails at once
+    val_eps, _ = read_split(cfg.data, "val_unseen")
     predictor = _predictor(cfg, dist)
     minilm = MiniLM()
-    train_eps, _ = read_split(cfg.data, "train")
-    val_eps, _ = read_split(cfg.data, "val_unseen")
     # Episode ids restart in every split: keep one feature table per split.
     train_feats = text_features(minilm, train_eps, progress=dist.main)
     val_feats = text_features(minilm, val_eps[: cfg.sizes.eval_episodes], progress=dist.main)
@@ -328,9 +336,8 @@ def train(cfg: TrainConfig) -> dict:
         if dist.main:
             val = evaluate(cfg, agent, "val_unseen", cfg.sizes.eval_episodes, val_feats)
             row = {"epoch": epoch + 1, **stats, **{f"val_unseen_{k}": v for k, v in val.items()}, "seconds": round(time.time() - t0, 1)}
-            row = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
             with log_path.open("a") as f:
-                f.write(json.dumps(row) + "\n")
+                f.write(strict_json(row) + "\n")
             if val.get("spl", -1.0) > best:
                 best = val["spl"]
                 save_checkpoint(cfg.out / "best.pt", agent, opt, epoch + 1, best, _config_dict(cfg), dist.world)
@@ -346,7 +353,13 @@ def _config_dict(cfg: TrainConfig) -> dict:
     return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}
 
 
+def main(cfg: TrainConfig) -> dict:
+    """Train and print the last log row (on rank 0; the other ranks of a torchrun job print nothing)."""
+    last_row = train(cfg)
+    if last_row:
+        print(strict_json(last_row))
+    return last_row
+
+
 if __name__ == "__main__":
-    last_row = train(tyro.cli(TrainConfig))
-    if last_row:  # rank 0 (the other ranks of a torchrun job return nothing)
-        print(json.dumps(last_row))
+    cli.run(main, TrainConfig)

@@ -162,15 +162,21 @@ class ReplayActor:
     idle = staticmethod(_stop_low_level)
 
 
-def rollout(env, episode_ids: list[int], actor, seed: int = 0, progress: bool = False, desc: str = "eval") -> list[dict]:
-    """Play ``episode_ids`` with ``actor`` in the vector ``env``; one metrics row per episode, in the given order."""
+def rollout(
+    env, episode_ids: list[int], actor, seed: int = 0, progress: bool = False, desc: str = "eval", finished: dict[int, dict] | None = None
+) -> list[dict]:
+    """Play ``episode_ids`` with ``actor`` in the vector ``env``; one metrics row per episode, in the given order.
+
+    ``finished`` (if given) receives each episode's row as soon as it ends, so a caller still has
+    the finished episodes when a later one fails.
+    """
     n = env.num_envs
     if len(set(episode_ids)) != len(episode_ids):
         raise ValueError("rollout: episode_ids holds duplicates")
     obs, info = env.reset(seed=seed, options={"episode_queue": list(episode_ids)})
     fresh = np.ones(n, dtype=bool)
     pending = np.zeros(n, dtype=bool)
-    done_rows: dict[int, dict] = {}
+    done_rows: dict[int, dict] = {} if finished is None else finished
     steps = np.zeros(n, dtype=np.int64)
     bar = tqdm(total=len(episode_ids), desc=desc, disable=not progress, leave=False)
     while len(done_rows) < len(episode_ids):

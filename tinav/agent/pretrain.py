@@ -13,23 +13,23 @@ baseline (five evenly spread waypoints at 1.5 m), and written to ``metrics.json`
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
-import tyro
 from tqdm import tqdm
 
+from tinav import cli
 from tinav.agent.encoders import WaypointPredictor
 from tinav.agent.waypoints import ground_truth_waypoints, nms, target_heatmap, waypoint_metrics
 from tinav.data import SceneStore, read_split
 from tinav.envs.waypoint import VIEW_OFFSETS
-from tinav.io import atomic_torch_save, atomic_write
+from tinav.io import atomic_torch_save, atomic_write, strict_json
 from tinav.runtime import init_taichi
 
 
@@ -41,25 +41,25 @@ class PretrainConfig:
     """Dataset folder (its train and val_unseen houses are used)."""
     out: Path
     """Run folder: checkpoint, log and metrics."""
-    poses_per_house: int = 40
+    poses_per_house: Annotated[int, cli.at_least(1)] = 40
     """Training poses per train house."""
-    eval_poses_per_house: int = 20
+    eval_poses_per_house: Annotated[int, cli.at_least(1)] = 20
     """Evaluation poses per val_unseen house."""
-    view_size: int = 64
+    view_size: Annotated[int, cli.at_least(16, 512)] = 64
     """Depth view size in pixels."""
-    epochs: int = 8
+    epochs: Annotated[int, cli.at_least(1)] = 8
     """Passes over the training poses."""
-    batch_size: int = 32
+    batch_size: Annotated[int, cli.at_least(1)] = 32
     """Panoramas per update."""
-    lr: float = 1e-3
+    lr: Annotated[float, cli.above(0.0)] = 1e-3
     """Adam learning rate."""
-    max_candidates: int = 5
+    max_candidates: Annotated[int, cli.at_least(1)] = 5
     """NMS keeps at most this many candidates (BG-CMA: 5; the Graph-CMA paper: 6)."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of poses, initialisation and batches."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads (default: every core)."""
-    max_houses: int | None = None
+    max_houses: Annotated[int | None, cli.at_least(1)] = None
     """Use at most this many train houses (for quick runs)."""
 
 
@@ -109,7 +109,7 @@ def write_result(out: Path, checkpoint: str, state: dict, cfg, log: list[dict], 
     """Write ``out/checkpoint`` (``state`` plus the config) and ``out/metrics.json`` atomically; return the result."""
     result = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()}, "log": log, "val_unseen": metrics}
     atomic_torch_save({**state, "config": result["config"]}, out / checkpoint)
-    atomic_write(out / "metrics.json", json.dumps(result, indent=1) + "\n")
+    atomic_write(out / "metrics.json", strict_json(result, indent=1) + "\n")
     return result
 
 
@@ -152,6 +152,8 @@ def evaluate(model, depth: np.ndarray, poses: list, max_candidates: int) -> dict
 
 def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
     """Train the predictor; return (and write) the evaluation metrics."""
+    cli.check_flags(cfg)
+    cli.check_output_folder(cfg.out, "--out")
     threads = init_taichi(cfg.threads)
     torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
@@ -172,6 +174,12 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
     return write_result(cfg.out, "waypoint_predictor.pt", {"model": model.state_dict()}, cfg, log, metrics)
 
 
+def main(cfg: PretrainConfig) -> dict:
+    """Pretrain and print the val_unseen metrics."""
+    result = pretrain(cfg)
+    print(strict_json(result["val_unseen"], indent=1))
+    return result
+
+
 if __name__ == "__main__":
-    out = pretrain(tyro.cli(PretrainConfig))
-    print(json.dumps(out["val_unseen"], indent=1))
+    cli.run(main, PretrainConfig)

@@ -15,19 +15,20 @@ the chance levels (the most frequent room type; each category's frequency), and 
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
-import tyro
 from torch import nn
 
+from tinav import cli
 from tinav.agent.detect import scene_categories
 from tinav.agent.encoders import RGBEncoder
 from tinav.agent.pretrain import fit, split_houses, write_result
+from tinav.io import strict_json
 from tinav.runtime import init_taichi
 from tinav.scene.categories import NUM_CATEGORIES, ROOM_TYPES
 
@@ -40,25 +41,25 @@ class RGBPretrainConfig:
     """Dataset folder (its train and val_unseen houses are used)."""
     out: Path
     """Run folder: ``rgb_encoder.pt`` and ``metrics.json``."""
-    poses_per_house: int = 200
+    poses_per_house: Annotated[int, cli.at_least(1)] = 200
     """Training views per train house."""
-    eval_poses_per_house: int = 60
+    eval_poses_per_house: Annotated[int, cli.at_least(1)] = 60
     """Evaluation views per val_unseen house."""
-    view_size: int = 64
+    view_size: Annotated[int, cli.at_least(16, 512)] = 64
     """View size in pixels (the agents' default)."""
-    min_pixels: int = 12
+    min_pixels: Annotated[int, cli.at_least(1)] = 12
     """Pixels an instance must cover to count as in view."""
-    epochs: int = 6
+    epochs: Annotated[int, cli.at_least(1)] = 6
     """Passes over the training views."""
-    batch_size: int = 64
+    batch_size: Annotated[int, cli.at_least(1)] = 64
     """Views per update."""
-    lr: float = 1e-3
+    lr: Annotated[float, cli.above(0.0)] = 1e-3
     """Adam learning rate."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of poses, initialisation and batches."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads (default: every core)."""
-    max_houses: int | None = None
+    max_houses: Annotated[int | None, cli.at_least(1)] = None
     """Use at most this many train houses (for quick runs)."""
 
 
@@ -102,6 +103,8 @@ def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
 
 def pretrain_rgb(cfg: RGBPretrainConfig, progress: bool = True) -> dict:
     """Train the encoder and its heads; return (and write) the val_unseen metrics."""
+    cli.check_flags(cfg)
+    cli.check_output_folder(cfg.out, "--out")
     threads = init_taichi(cfg.threads)
     torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
@@ -136,5 +139,12 @@ def pretrain_rgb(cfg: RGBPretrainConfig, progress: bool = True) -> dict:
     return write_result(cfg.out, "rgb_encoder.pt", {"model": encoder.state_dict(), "heads": heads.state_dict()}, cfg, log, metrics)
 
 
+def main(cfg: RGBPretrainConfig) -> dict:
+    """Pretrain and print the val_unseen metrics."""
+    result = pretrain_rgb(cfg)
+    print(strict_json(result["val_unseen"], indent=1))
+    return result
+
+
 if __name__ == "__main__":
-    print(json.dumps(pretrain_rgb(tyro.cli(RGBPretrainConfig))["val_unseen"], indent=1))
+    cli.run(main, RGBPretrainConfig)

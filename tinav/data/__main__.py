@@ -9,8 +9,6 @@ Usage::
 
 from __future__ import annotations
 
-import json
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,13 +16,13 @@ from typing import Annotated
 
 import tyro
 
-from tinav.data.episodes import DatasetFormatError, read_split, split_path
+from tinav import cli
+from tinav.data.episodes import read_split, split_path
 from tinav.data.generate import PRESETS, SPLITS, generate_dataset
 from tinav.data.stats import split_stats
 from tinav.envs import make_vec
-from tinav.io import replace_section
+from tinav.io import replace_section, section_bounds, strict_json
 from tinav.metrics import aggregate
-from tinav.scene import SceneFormatError
 
 
 @dataclass
@@ -35,10 +33,10 @@ class Generate:
     """Output folder (the R2R_VLNCE_v1-3 layout)."""
     preset: str = "small"
     """tiny (tests, seconds), small (make demo, minutes) or r2r (R2R-CE sized)."""
-    seed: int = 0
-    """Dataset seed: the same seed gives the same dataset."""
-    workers: int | None = None
-    """Worker processes (default: one per core)."""
+    seed: Annotated[int, cli.at_least(0)] = 0
+    """Dataset seed (>= 0): the same seed gives the same dataset."""
+    workers: Annotated[int | None, cli.at_least(1)] = None
+    """Worker processes (>= 1; default: one per core)."""
 
 
 @dataclass
@@ -63,7 +61,7 @@ class Replay:
     """Dataset folder."""
     split: str = "val_unseen"
     """Which split to replay."""
-    num_envs: int = 8
+    num_envs: Annotated[int, cli.at_least(1)] = 8
     """Episodes replayed at a time."""
 
 
@@ -72,52 +70,50 @@ def _fmt(v) -> str:
 
 
 def main(cmd: Generate | Stats | Replay) -> None:
-    """Run one dataset command."""
-    try:
-        if isinstance(cmd, Generate):
-            if cmd.preset not in PRESETS:
-                raise SystemExit(f"--preset: unknown preset {cmd.preset!r}; choose from {', '.join(PRESETS)}")
-            t = time.time()
-            summary = generate_dataset(cmd.out, cmd.preset, cmd.seed, cmd.workers)
-            print(
-                json.dumps(
-                    {"out": str(cmd.out), "preset": cmd.preset, "seed": cmd.seed, "episodes": summary, "seconds": round(time.time() - t, 1)}
-                )
+    """Run one dataset command (its flags and output paths are checked first)."""
+    cli.check_flags(cmd)
+    if isinstance(cmd, Generate):
+        if cmd.preset not in PRESETS:
+            raise SystemExit(f"--preset: unknown preset {cmd.preset!r}; choose from {', '.join(PRESETS)}")
+        cli.check_output_folder(cmd.out, "--out")
+        t = time.time()
+        summary = generate_dataset(cmd.out, cmd.preset, cmd.seed, cmd.workers)
+        print(
+            strict_json(
+                {"out": str(cmd.out), "preset": cmd.preset, "seed": cmd.seed, "episodes": summary, "seconds": round(time.time() - t, 1)}
             )
-        elif isinstance(cmd, Stats):
-            rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in SPLITS if split_path(cmd.data, s).exists()]
-            if not rows:
-                raise SystemExit(f"{cmd.data}: no split files found (expected e.g. {cmd.data}/train/train.json.gz)")
-            if cmd.json:
-                print(json.dumps(rows, indent=1))
-            else:
-                keys = list(dict.fromkeys(k for r in rows for k in r))
-                lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-                lines += ["| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
-                table = "\n".join(lines)
-                print(table)
-                if cmd.readme is not None:
-                    replace_section(cmd.readme, "data", f"`python -m tinav.data stats {cmd.data} --readme {cmd.readme}`:\n\n{table}")
+        )
+    elif isinstance(cmd, Stats):
+        if cmd.readme is not None:
+            section_bounds(cmd.readme, "data")  # before the statistics: a README without the section fails at once
+            cli.check_output_file(cmd.readme, "--readme")
+        found = [s for s in SPLITS if split_path(cmd.data, s).exists()]
+        if not found:
+            raise SystemExit(f"{cmd.data}: no split files found (expected e.g. {cmd.data}/train/train.json.gz)")
+        rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in found]
+        if cmd.json:
+            print(strict_json(rows, indent=1))
         else:
-            # The short form of ``python -m tinav.eval --agent replay``: the same actor, printed rather than written.
-            from tinav.agent.actors import ReplayActor, rollout  # lazy: pulls torch, which generate and stats never need
+            keys = list(dict.fromkeys(k for r in rows for k in r))
+            lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+            lines += ["| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
+            table = "\n".join(lines)
+            print(table)
+            if cmd.readme is not None:
+                replace_section(cmd.readme, "data", f"`python -m tinav.data stats {cmd.data} --readme {cmd.readme}`:\n\n{table}")
+    else:
+        # The short form of ``python -m tinav.eval --agent replay``: the same actor, printed rather than written.
+        from tinav.agent.actors import ReplayActor, rollout  # lazy: pulls torch, which generate and stats never need
 
-            episodes = ReplayActor.playable(read_split(cmd.data, cmd.split)[0])
-            if not episodes:
-                raise SystemExit(f"{split_path(cmd.data, cmd.split)}: no ground-truth actions to replay ({cmd.split}_gt.json.gz)")
-            if cmd.num_envs < 1:
-                raise SystemExit(f"--num-envs must be >= 1, got {cmd.num_envs}")
-            env = make_vec("tinav/VLNCE-v0", min(cmd.num_envs, len(episodes)), data=cmd.data, split=cmd.split, **ReplayActor.ENV)
-            rows = rollout(env, [e.episode_id for e in episodes], ReplayActor(episodes), progress=True, desc=f"replay {cmd.split}")
-            print(json.dumps({"split": cmd.split, **aggregate(rows)}, indent=1))
-    except (DatasetFormatError, SceneFormatError) as e:
-        raise SystemExit(f"error: {e}") from None
+        episodes = ReplayActor.playable(read_split(cmd.data, cmd.split)[0])
+        if not episodes:
+            raise SystemExit(f"{split_path(cmd.data, cmd.split)}: no ground-truth actions to replay ({cmd.split}_gt.json.gz)")
+        env = make_vec("tinav/VLNCE-v0", min(cmd.num_envs, len(episodes)), data=cmd.data, split=cmd.split, **ReplayActor.ENV)
+        rows = rollout(env, [e.episode_id for e in episodes], ReplayActor(episodes), progress=True, desc=f"replay {cmd.split}")
+        print(strict_json({"split": cmd.split, **aggregate(rows)}, indent=1))
 
+
+COMMANDS = {"generate": Generate, "stats": Stats, "replay": Replay}
 
 if __name__ == "__main__":
-    main(
-        tyro.extras.subcommand_cli_from_dict(
-            {"generate": Generate, "stats": Stats, "replay": Replay}, description="tinav datasets in the R2R-CE format."
-        )
-    )
-    sys.stdout.flush()
+    cli.run(main, COMMANDS, description="tinav datasets in the R2R-CE format.")

@@ -57,31 +57,36 @@ class _Visibility:
 
 
 def split_stats(data: Path, split: str, check_visibility: bool = True) -> dict:
-    """Statistics of one split; with ``check_visibility``, re-render to check landmark grounding."""
+    """Statistics of one split; with ``check_visibility``, re-render to check landmark grounding.
+
+    Only what a split has is summarised: an empty split gives its counts alone, and the path,
+    chance and visibility columns count only the episodes with a reference path and a goal.
+    """
     episodes, vocab = load_split(Path(data) / split / f"{split}.json.gz")
-    words = np.array([_words(e.instruction_text) for e in episodes])
     row = {
         "split": split,
         "episodes": len(episodes),
         "trajectories": len({e.trajectory_id for e in episodes}),
         "houses": len({e.scene_id for e in episodes}),
-        "words_mean": float(words.mean()),
-        "words_std": float(words.std()),
-        "vocab_size": len(vocab),
     }
+    if episodes:
+        words = np.array([_words(e.instruction_text) for e in episodes])
+        row.update(words_mean=float(words.mean()), words_std=float(words.std()))
+    row["vocab_size"] = len(vocab)
     with_path = [e for e in episodes if e.reference_path is not None]
     if with_path:
         lengths = np.array([_path_length(e.reference_path) for e in with_path])
         nodes = np.array([len(e.reference_path) for e in with_path])
-        geo = np.array([e.geodesic_distance for e in with_path])
         row.update(
             path_length_mean=float(lengths.mean()),
             path_length_std=float(lengths.std()),
             nodes_mean=float(nodes.mean()),
             nodes_std=float(nodes.std()),
-            geodesic_mean=float(geo.mean()),
-            geodesic_std=float(geo.std()),
         )
+        geo = np.array([e.geodesic_distance for e in with_path if e.geodesic_distance is not None], dtype=np.float64)
+        if geo.size:
+            row.update(geodesic_mean=float(geo.mean()), geodesic_std=float(geo.std()))
+    with_path = [e for e in with_path if e.goal_position is not None]  # the rest needs a goal
     if with_path:
         # How much of the house a blind agent covers by stopping anywhere: the share of the
         # reachable floor within the success distance of the goal (geodesic), i.e. the SR of

@@ -28,7 +28,6 @@ attention is:
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,12 +36,13 @@ from typing import Annotated
 import numpy as np
 import tyro
 
+from tinav import cli
 from tinav.agent.actors import PolicyActor, rollout
 from tinav.agent.agents import text_features
 from tinav.agent.registry import MAX_LOW_LEVEL_STEPS, MODELS
 from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split, split_path
-from tinav.io import atomic_write, finite_or_none, replace_section
+from tinav.io import atomic_write, replace_section, strict_json
 from tinav.report.explain import waypoint_session
 from tinav.report.results import json_documents, load_results
 from tinav.scene.categories import CATEGORY_NAMES
@@ -64,7 +64,7 @@ class Compare:
     """Which split."""
     out: Path | None = None
     """Write the JSON here (atomically); it is always printed."""
-    bootstrap: int = 2000
+    bootstrap: Annotated[int, cli.at_least(1)] = 2000
     """Bootstrap resamples of the episodes."""
 
 
@@ -78,15 +78,15 @@ class Attention:
     """Dataset folder."""
     split: str = "val_unseen"
     """Which split."""
-    episodes: int = 200
+    episodes: Annotated[int, cli.at_least(1)] = 200
     """The split's first N episodes."""
-    num_envs: int = 8
+    num_envs: Annotated[int, cli.at_least(1)] = 8
     """Episodes run at a time."""
     name: str | None = None
     """Label of the result (default: the checkpoint's run folder)."""
     out: Path | None = None
     """Write the JSON here (atomically); it is always printed."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads."""
 
 
@@ -320,8 +320,7 @@ def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
 
 def attention(cfg: Attention) -> dict:
     """Play the episodes with the checkpoint and measure its word (and object) attention."""
-    if cfg.episodes < 1 or cfg.num_envs < 1:
-        raise SystemExit(f"--episodes and --num-envs must be >= 1, got {cfg.episodes} and {cfg.num_envs}")
+    cli.check_flags(cfg)
     agent, acfg, episodes, make_env = waypoint_session(cfg.checkpoint, cfg.data, cfg.split, cfg.threads, "attention", need_erg=False)
     episodes = episodes[: cfg.episodes]
     actor = _Recorder(PolicyActor(agent, text_features(MiniLM(), episodes, True)))
@@ -429,7 +428,7 @@ def render(folder: Path) -> str:
 
 def _emit(doc: dict, out: Path | None) -> dict:
 
-    text = json.dumps(finite_or_none(doc), indent=1, allow_nan=False) + "\n"
+    text = strict_json(doc, indent=1) + "\n"
     if out is not None:
         atomic_write(out, text)
     print(text, end="")
@@ -437,7 +436,10 @@ def _emit(doc: dict, out: Path | None) -> dict:
 
 
 def main(cmd: Compare | Attention | Readme):
-    """Run one subcommand."""
+    """Run one subcommand (its flags and output file are checked first)."""
+    cli.check_flags(cmd)
+    if getattr(cmd, "out", None) is not None:
+        cli.check_output_file(cmd.out, "--out")
     if isinstance(cmd, Compare):
         return _emit(compare(cmd), cmd.out)
     if isinstance(cmd, Attention):
@@ -450,9 +452,8 @@ def main(cmd: Compare | Attention | Readme):
 
 
 if __name__ == "__main__":
-    main(
-        tyro.extras.subcommand_cli_from_dict(
-            {"compare": Compare, "attention": Attention, "readme": Readme},
-            description="Why two agents differ: paired episode comparison, and how selective their word and object attention is.",
-        )
+    cli.run(
+        main,
+        {"compare": Compare, "attention": Attention, "readme": Readme},
+        description="Why two agents differ: paired episode comparison, and how selective their word and object attention is.",
     )

@@ -13,20 +13,20 @@ import json
 import os
 import platform
 import statistics
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import gymnasium as gym
 import numpy as np
-import tyro
 from gymnasium.vector import SyncVectorEnv
 
 import tinav.envs
+from tinav import cli
 from tinav.data import SceneStore, read_split, split_path
 from tinav.data.sample import random_episode
-from tinav.io import atomic_write, replace_section
+from tinav.io import atomic_write, replace_section, strict_json
 from tinav.runtime import init_taichi
 from tinav.scene import generate_scene
 
@@ -35,23 +35,23 @@ from tinav.scene import generate_scene
 class Render:
     """Renderer frames/s: the 2.5D column kernel against the naive per-pixel kernel."""
 
-    sizes: tuple[int, ...] = (256, 128)
+    sizes: Annotated[tuple[int, ...], cli.at_least(16, 2048)] = (256, 128)
     """Square image sizes."""
-    batches: tuple[int, ...] = (1, 8, 32, 64)
+    batches: Annotated[tuple[int, ...], cli.at_least(1)] = (1, 8, 32, 64)
     """Batch sizes (views per kernel launch)."""
-    houses: int = 4
+    houses: Annotated[int, cli.at_least(1)] = 4
     """Distinct houses in each batch (rows cycle through them)."""
-    repeats: int = 25
+    repeats: Annotated[int, cli.at_least(1)] = 25
     """Timed calls per configuration; the median is reported."""
-    naive_repeats: int = 3
+    naive_repeats: Annotated[int, cli.at_least(1)] = 3
     """Timed calls of the naive kernel (batch 4) per size."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of the houses and poses."""
     json: bool = False
     """Print one JSON object instead of a table."""
     out: Path | None = None
     """Also write the JSON result to this file (atomically)."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi threads (default: every core)."""
 
 
@@ -59,27 +59,27 @@ class Render:
 class Env:
     """Environment steps/s: tinav's native vector envs against gymnasium's SyncVectorEnv."""
 
-    sizes: tuple[int, ...] = (256, 128)
+    sizes: Annotated[tuple[int, ...], cli.at_least(16, 2048)] = (256, 128)
     """Square sensor sizes of the low-level env (rgb+depth)."""
-    num_envs: tuple[int, ...] = (1, 8, 32)
+    num_envs: Annotated[tuple[int, ...], cli.at_least(1)] = (1, 8, 32)
     """Low-level vector env sizes."""
-    waypoint_envs: int = 16
+    waypoint_envs: Annotated[int, cli.at_least(1)] = 16
     """Waypoint env size (12-view rgb+depth panorama at ``waypoint_size``)."""
-    waypoint_size: int = 128
+    waypoint_size: Annotated[int, cli.at_least(16, 2048)] = 128
     """Waypoint panorama view size."""
-    houses: int = 4
+    houses: Annotated[int, cli.at_least(1)] = 4
     """Distinct houses the episodes are drawn from."""
-    chunks: int = 5
+    chunks: Annotated[int, cli.at_least(1)] = 5
     """Timed chunks per configuration; the median chunk rate is reported."""
-    chunk_steps: int = 20
+    chunk_steps: Annotated[int, cli.at_least(1)] = 20
     """Vector steps per chunk (waypoint: decision steps)."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of houses, episodes and actions."""
     json: bool = False
     """Print one JSON object instead of a table."""
     out: Path | None = None
     """Also write the JSON result to this file (atomically)."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi threads (default: every core)."""
 
 
@@ -97,19 +97,19 @@ class Train:
     """Models to measure."""
     predictor: Path | None = None
     """Waypoint predictor (default: an untrained one; speed does not depend on its weights)."""
-    chunks: int = 5
+    chunks: Annotated[int, cli.at_least(1)] = 5
     """Timed chunks per model; the median rate is reported."""
-    chunk_steps: int = 20
+    chunk_steps: Annotated[int, cli.at_least(1)] = 20
     """Training steps per chunk."""
     epoch: bool = True
     """Also time one whole epoch of the default preset."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of the training run."""
     json: bool = False
     """Print one JSON object instead of a table."""
     out: Path | None = None
     """Also write the JSON result to this file (atomically)."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads (default: every core)."""
 
 
@@ -339,17 +339,21 @@ def update_readme(cfg: Readme) -> None:
 
 
 def main(cmd: Render | Env | Train | Readme) -> dict | None:
-    """Run the chosen benchmark and print its result."""
+    """Run the chosen benchmark and print its result (its flags and output file are checked first)."""
+    cli.check_flags(cmd)
     if isinstance(cmd, Readme):
         update_readme(cmd)
         return None
+    if cmd.out is not None:
+        cli.check_output_file(cmd.out, "--out")
+    if isinstance(cmd, Train):
+        cli.check_input_file(cmd.predictor, "--predictor")
     result = {Render: bench_render, Env: bench_env, Train: bench_train}[type(cmd)](cmd)
     if cmd.out is not None:
-        atomic_write(cmd.out, json.dumps(result, indent=1) + "\n")
-    print(json.dumps(result, indent=1) if cmd.json else _table(result))
+        atomic_write(cmd.out, strict_json(result, indent=1) + "\n")
+    print(strict_json(result, indent=1) if cmd.json else _table(result))
     return result
 
 
 if __name__ == "__main__":
-    main(tyro.extras.subcommand_cli_from_dict(COMMANDS, description="tinav benchmarks (JSON with --json)."))
-    sys.stdout.flush()
+    cli.run(main, COMMANDS, description="tinav benchmarks (JSON with --json).")

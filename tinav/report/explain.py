@@ -16,20 +16,20 @@ most attended object categories, and the instruction with its words shaded by te
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import torch
-import tyro
 
+from tinav import cli
 from tinav.agent.actors import PolicyActor
 from tinav.agent.agents import text_features
 from tinav.agent.checkpoint import load_agent
 from tinav.agent.text import MiniLM, token_words, word_weights
 from tinav.data import DatasetFormatError, read_split, split_path
-from tinav.io import atomic_write
+from tinav.io import atomic_write, strict_json
 from tinav.runtime import init_taichi
 from tinav.scene.categories import CATEGORY_NAMES
 from tinav.viz.plots import explain_figure
@@ -49,9 +49,9 @@ class ExplainConfig:
     """Which split."""
     episode: int | None = None
     """Episode id (default: the split's first)."""
-    top: int = 10
+    top: Annotated[int, cli.at_least(1)] = 10
     """Object categories shown per decision."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads."""
 
 
@@ -133,14 +133,21 @@ def explain(cfg: ExplainConfig) -> dict:
     metrics = {k: float(np.asarray(info[k])[0]) for k in ("success", "spl", "navigation_error", "trajectory_length") if k in info}
     doc = {"checkpoint": str(cfg.checkpoint), "split": cfg.split, "episode_id": ep.episode_id, "instruction": ep.instruction_text}
     doc.update(metrics=metrics, decisions=decisions)
-    atomic_write(cfg.out / "erg.json", json.dumps(doc, indent=1) + "\n")
+    atomic_write(cfg.out / "erg.json", strict_json(doc, indent=1) + "\n")
     tmp = cfg.out / ".erg.tmp.npz"
     np.savez_compressed(tmp, Z=np.stack(zs), beta=np.stack(betas), categories=np.array(CATEGORY_NAMES))
     tmp.replace(cfg.out / "erg.npz")
     return doc
 
 
+def main(cfg: ExplainConfig) -> dict:
+    """Check the output folder and the checkpoint, explain the episode and print a one-line summary."""
+    cli.check_output_folder(cfg.out, "--out")
+    cli.check_input_file(cfg.checkpoint, "--checkpoint")
+    doc = explain(cfg)
+    print(strict_json({"out": str(cfg.out), "decisions": len(doc["decisions"]), **doc["metrics"]}))
+    return doc
+
+
 if __name__ == "__main__":
-    args = tyro.cli(ExplainConfig)
-    out = explain(args)
-    print(json.dumps({"out": str(args.out), "decisions": len(out["decisions"]), **out["metrics"]}))
+    cli.run(main, ExplainConfig)

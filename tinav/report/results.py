@@ -13,8 +13,9 @@ from typing import Annotated
 
 import tyro
 
+from tinav import cli
 from tinav.agent.registry import MODELS
-from tinav.io import replace_section
+from tinav.io import replace_section, section_bounds
 
 COLUMNS = ("TL", "NE", "nDTW", "SDTW", "OSR", "SR", "SPL")
 PERCENT = {"nDTW", "SDTW", "OSR", "SR", "SPL"}
@@ -48,8 +49,15 @@ def json_documents(folder: Path, keep) -> list[tuple[Path, dict]]:
 
 
 def load_results(folder: Path) -> list[dict]:
-    """Every eval result under ``folder`` (files with ``metrics`` and ``split``)."""
+    """Every eval result under ``folder`` (files with ``metrics`` and ``split``).
+
+    Raises:
+        SystemExit: naming a partial result (an evaluation that stopped at a failed episode).
+    """
     docs = json_documents(folder, lambda doc: "metrics" in doc and "split" in doc)
+    for path, doc in docs:
+        if doc.get("partial"):
+            raise SystemExit(f"{path}: a partial evaluation ({doc.get('error')}); rerun it with python -m tinav.eval, or remove it")
     return [{**doc, "_path": str(path)} for path, doc in docs]
 
 
@@ -138,6 +146,10 @@ def erg_table(results: list[dict], split: str = "val_unseen") -> str:
 
 def main(args: Args) -> str:
     """Print (and optionally write) the table."""
+    if not args.folder.is_dir():
+        raise SystemExit(f"{args.folder}: no such folder")
+    if args.readme is not None:
+        section_bounds(args.readme, "results")
     results = load_results(args.folder)
     if not results:
         raise SystemExit(f"{args.folder}: no eval JSON files (write them with python -m tinav.eval)")
@@ -155,4 +167,4 @@ def main(args: Args) -> str:
 
 
 if __name__ == "__main__":
-    main(tyro.cli(Args))
+    cli.run(main, Args)

@@ -10,11 +10,12 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import cv2
 import numpy as np
-import tyro
 
+from tinav import cli
 from tinav.render import Renderer
 from tinav.scene import generate_scene
 from tinav.viz.colors import depth_to_rgb, semantic_to_rgb
@@ -27,13 +28,13 @@ class Args:
 
     out: Path = Path("out/views")
     """Folder for the PNG files."""
-    seed: int = 0
+    seed: Annotated[int, cli.at_least(0)] = 0
     """House seed."""
-    views: int = 4
+    views: Annotated[int, cli.at_least(1)] = 4
     """How many random poses to render."""
-    size: int = 256
+    size: Annotated[int, cli.at_least(16, 2048)] = 256
     """Image width and height in pixels."""
-    threads: int | None = None
+    threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi threads (default: every core)."""
     images_only: bool = False
     """Write only the PNG images (no house file or mesh)."""
@@ -41,6 +42,8 @@ class Args:
 
 def main(args: Args) -> list[Path]:
     """Write RGB | depth | semantic strips and a top-down map; return the written paths."""
+    cli.check_flags(args)
+    cli.check_output_folder(args.out, "--out")
     scene = generate_scene(args.seed)
     renderer = Renderer(args.size, args.size, threads=args.threads)
     rng = np.random.default_rng(args.seed)
@@ -64,10 +67,12 @@ def main(args: Args) -> list[Path]:
     return written
 
 
-if __name__ == "__main__":
-    try:
-        paths = main(tyro.cli(Args))
-    except (ValueError, OSError) as e:
-        raise SystemExit(f"error: {e}") from None
+def _cli(args: Args) -> list[Path]:
+    paths = main(args)
     print(f"wrote {len(paths)} images to {paths[0].parent}/:", ", ".join(p.name for p in paths), file=sys.stderr)
     print(paths[0].parent)
+    return paths
+
+
+if __name__ == "__main__":
+    cli.run(_cli, Args)
