@@ -70,6 +70,9 @@ def boundary() -> Iterator[None]:
 
 def _fail(message: str) -> typing.NoReturn:
     message = message.removeprefix("error: ")
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
+        bar.close()  # a progress bar left mid-line would swallow the start of the error line
     sys.stdout.flush()
     print(f"error: {message}", file=sys.stderr, flush=True)
     raise SystemExit(EXIT_INPUT) from None
@@ -187,20 +190,28 @@ def _probe(folder: Path, flag: str, path: Path) -> None:
         raise InputError(f"{flag} {path}: cannot be written, folder {folder} is not writable ({e.strerror})") from None
 
 
-def check_output_file(path: Path, flag: str = "--out") -> None:
+def check_output_file(path: Path, flag: str = "--out", parents: bool = True) -> None:
     """Refuse an output file that cannot be written: an existing folder, or one under a file or a read-only folder.
 
     Nothing is left behind: missing parent folders are created only when the output is written.
+
+    Args:
+        path: the output file.
+        flag: its flag, for the message.
+        parents: whether the writer creates missing parent folders (else the folder must exist).
 
     Raises:
         InputError: one line naming ``flag`` and ``path``.
     """
     path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise InputError(f"{flag} {path}: is a folder, not an output file")
     if path.exists() and not path.is_file():
         raise InputError(f"{flag} {path}: is not a regular file")
-    _probe(_existing_ancestor(path.parent if str(path.parent) else Path(".")), flag, path)
+    if not parents and not parent.is_dir():
+        raise InputError(f"{flag} {path}: cannot be written, its folder {parent} does not exist")
+    _probe(_existing_ancestor(parent), flag, path)
 
 
 def check_output_folder(path: Path, flag: str = "--out") -> None:

@@ -329,7 +329,7 @@ def _validate(cfg: DemoConfig) -> tuple[tuple[int, int], Path, Any]:
     """Check every argument before anything heavy runs; the size, the split file and the episode."""
     size = parse_size(cfg.size)
     cli.check_flags(cfg)
-    cli.check_output_file(cfg.out, "--out")
+    cli.check_output_file(cfg.out, "--out", parents=False)  # the video writer creates no folders
     if cfg.agent == "checkpoint":
         if cfg.checkpoint is None:
             raise SystemExit("--agent checkpoint needs --checkpoint PATH")

@@ -1,4 +1,5 @@
 import collections
+import math
 
 import pytest
 import torch
@@ -7,6 +8,7 @@ from tinav.agent.agents import AgentConfig
 from tinav.agent.checkpoint import load_agent, load_predictor, save_checkpoint
 from tinav.agent.encoders import WaypointPredictor
 from tinav.agent.registry import model_spec
+from tinav.errors import InputError
 
 
 def _agent(model: str, seed: int = 0):
@@ -81,3 +83,25 @@ def test_predictor_round_trip_and_bad_file(tmp_path):
     torch.save(collections.OrderedDict(x=torch.zeros(1)), tmp_path / "q.pt")
     with pytest.raises(SystemExit, match="q.pt: not a waypoint predictor"):
         load_predictor(tmp_path / "q.pt")
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_weights_are_refused_naming_the_file_and_the_tensor(tmp_path, bad):
+    agent = _agent("cma")
+    part, state = next(iter(agent.state_dict().items()))
+    name = next(k for k, v in state.items() if v.is_floating_point())
+    with torch.no_grad():
+        state[name].view(-1)[0] = bad  # the state dict shares the parameters' storage
+    save_checkpoint(tmp_path / "diverged.pt", agent, torch.optim.Adam(agent.params), 1, 0.0, {"model": "cma", "label_embedding": False})
+    with pytest.raises(InputError) as e:
+        load_agent(tmp_path / "diverged.pt")
+    msg = str(e.value)
+    assert "diverged.pt" in msg and f"agent.{part}.{name}" in msg and ("NaN" if math.isnan(bad) else "inf") in msg and "\n" not in msg
+
+    model = WaypointPredictor()
+    state = model.state_dict()
+    first = next(iter(state))
+    state[first].view(-1)[0] = bad
+    torch.save({"model": state, "config": {}}, tmp_path / "p.pt")
+    with pytest.raises(InputError, match=rf"p.pt: tensor 'model.{first}' holds"):
+        load_predictor(tmp_path / "p.pt")
