@@ -20,7 +20,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	test -f $(DATA)/val_unseen/val_unseen.json.gz || $(PY) -m tinav.data generate --out $(DATA) --preset small
+	# A folder without the marker is an interrupted or older generation: replaced as a whole.
+	test -f $(DATA)/tinav_dataset.json || $(PY) -m tinav.data generate --out $(DATA) --preset small --force
 	$(PY) -m tinav.data replay $(DATA) --split val_unseen
 	$(PY) -m tinav.views --out $(OUT)
 	test -f runs/demo/last.pt || $(PY) -m tinav.train --model bg-cma --data $(DATA) --out runs/demo --preset demo

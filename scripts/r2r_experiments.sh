@@ -108,7 +108,7 @@ step_quick() {
   # The quick variants: every model's --preset quick run on the small dataset, and its losses per epoch. A change that
   # must not alter behaviour (a refactor) gives the same numbers before and after, on the same seeds.
   local D=${QUICK_DATA:-DATA} O=${QUICK_OUT:-runs/quick}
-  test -f "$D/val_unseen/val_unseen.json.gz" || $PY -m tinav.data generate --out "$D" --preset small
+  test -f "$D/tinav_dataset.json" || $PY -m tinav.data generate --out "$D" --preset small --force
   $PY -m tinav.train --model bg-cma --data "$D" --out "$O/bg-cma" --preset quick $T >/dev/null
   for m in graph-cma cma law cma+erg law+erg; do
     $PY -m tinav.train --model "$m" --data "$D" --out "$O/$m" --preset quick --predictor "$O/bg-cma/predictor/waypoint_predictor.pt" $T >/dev/null

@@ -47,7 +47,7 @@ from tinav.data import DatasetFormatError, read_split, split_path
 from tinav.io import strict_json
 from tinav.metrics import METRIC_KEYS
 from tinav.runtime import init_taichi
-from tinav.viz.colors import GREEN, RED
+from tinav.viz.colors import GOAL_RING, GREEN, RED
 from tinav.viz.panels import MapPanel, TextPanel, ViewPanels, compose, erg_panel, layout, region_size
 from tinav.viz.video import VideoOutput
 
@@ -277,9 +277,9 @@ class EpisodeRenderer:
         e, dec = self.episode, m.decision
         regions = layout(self.w, self.h, erg="erg" in dec)
         rgb, depth = self.views(self.scene, m.position, m.heading)
-        paths = [] if e.reference_path is None else [(np.asarray(e.reference_path), GREEN)]
+        paths = [] if e.reference_path is None else [(np.asarray(e.reference_path), GREEN, True)]
         paths.append((m.trajectory, RED))
-        points = [] if e.goal_position is None else [(np.asarray(e.goal_position), GREEN, self.core.cfg.success_distance)]
+        points = [] if e.goal_position is None else [(np.asarray(e.goal_position), GOAL_RING, self.core.cfg.success_distance)]
         top = self.map.draw(paths, points, (m.position, m.heading), dec.get("waypoints"), dec.get("chosen"), bool(dec.get("stop")))
         dist = f"{m.distance:.2f} m" if math.isfinite(m.distance) else "n/a"
         if self.waypoint:

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python -m tinav.data generate --out DATA --preset small [--seed 0]
+    python -m tinav.data generate --out DATA --preset small [--seed 0] [--force]
     python -m tinav.data stats DATA
     python -m tinav.data replay DATA --split val_unseen
 """
@@ -21,6 +21,7 @@ from tinav.data.episodes import read_split, split_path
 from tinav.data.generate import PRESETS, SPLITS, generate_dataset
 from tinav.data.stats import split_stats
 from tinav.envs import make_vec
+from tinav.errors import InputError
 from tinav.io import replace_section, section_bounds, strict_json
 from tinav.metrics import aggregate
 
@@ -37,6 +38,8 @@ class Generate:
     """Dataset seed (>= 0): the same seed gives the same dataset."""
     workers: Annotated[int | None, cli.at_least(1)] = None
     """Worker processes (>= 1; default: one per core)."""
+    force: bool = False
+    """Replace an existing non-empty --out as a whole (without it, such a folder is refused)."""
 
 
 @dataclass
@@ -76,8 +79,10 @@ def main(cmd: Generate | Stats | Replay) -> None:
         if cmd.preset not in PRESETS:
             raise SystemExit(f"--preset: unknown preset {cmd.preset!r}; choose from {', '.join(PRESETS)}")
         cli.check_output_folder(cmd.out, "--out")
+        if cmd.out.is_dir() and any(cmd.out.iterdir()) and not cmd.force:
+            raise InputError(f"--out {cmd.out}: the folder exists and is not empty; pass --force to replace it as a whole")
         t = time.time()
-        summary = generate_dataset(cmd.out, cmd.preset, cmd.seed, cmd.workers)
+        summary = generate_dataset(cmd.out, cmd.preset, cmd.seed, cmd.workers, force=cmd.force)
         print(
             strict_json(
                 {"out": str(cmd.out), "preset": cmd.preset, "seed": cmd.seed, "episodes": summary, "seconds": round(time.time() - t, 1)}

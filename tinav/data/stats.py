@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tinav.data.episodes import SceneStore, load_split, tokenize
+from tinav.data.episodes import SceneStore, read_split, tokenize
 from tinav.nav import distance_field
 from tinav.render import Renderer
 
@@ -62,7 +62,7 @@ def split_stats(data: Path, split: str, check_visibility: bool = True) -> dict:
     Only what a split has is summarised: an empty split gives its counts alone, and the path,
     chance and visibility columns count only the episodes with a reference path and a goal.
     """
-    episodes, vocab = load_split(Path(data) / split / f"{split}.json.gz")
+    episodes, vocab = read_split(data, split)
     row = {
         "split": split,
         "episodes": len(episodes),
