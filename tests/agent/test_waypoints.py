@@ -73,16 +73,59 @@ def test_nms_keeps_separated_peaks_and_caps_the_count():
     assert out[0, 2] == pytest.approx(1.0)
 
 
-def test_waypoint_metrics_on_perfect_and_shifted_predictions(house):
+def _peaks(*cells: tuple[int, int, float]) -> np.ndarray:
+    heat = np.zeros((NUM_ANGLES, NUM_DISTANCES))
+    for k, i, v in cells:
+        heat[k, i] = v
+    return heat
+
+
+def _cell(k: int, i: int, v: float) -> list[float]:
+    return [k * 2 * math.pi / NUM_ANGLES, (i + 1) * 0.25, v]
+
+
+def test_nms_suppresses_across_the_angle_wrap_around():
+    """Bins 2 and 116 are 6 bins apart through bin 0 (within the radius of 7): the weaker is suppressed. Bins 2 and
+    110 are 12 apart, and 116 and 108 are 8 apart: both stay. Exact output, strongest first; the zero cells end the search."""
+    out = nms(_peaks((2, 5, 1.0), (116, 5, 0.9), (60, 3, 0.8)), max_candidates=5)
+    np.testing.assert_allclose(out, [_cell(2, 5, 1.0), _cell(60, 3, 0.8)], rtol=0, atol=1e-12)
+    out = nms(_peaks((116, 4, 1.0), (2, 4, 0.9), (108, 4, 0.8)), max_candidates=5)
+    np.testing.assert_allclose(out, [_cell(116, 4, 1.0), _cell(108, 4, 0.8)], rtol=0, atol=1e-12)
+    out = nms(_peaks((2, 5, 1.0), (110, 5, 0.9)), max_candidates=5)
+    np.testing.assert_allclose(out, [_cell(2, 5, 1.0), _cell(110, 5, 0.9)], rtol=0, atol=1e-12)
+
+
+def test_nms_suppresses_along_distance_at_the_same_angle():
+    """The distance radius (12 bins) covers the whole 12-bin axis: a second peak at the same angle bin, or a
+    neighbouring one, is suppressed wherever it lies along distance; one 8 bins away in angle is kept."""
+    out = nms(_peaks((30, 0, 1.0), (30, 11, 0.9), (33, 6, 0.85), (38, 11, 0.7)), max_candidates=5)
+    np.testing.assert_allclose(out, [_cell(30, 0, 1.0), _cell(38, 11, 0.7)], rtol=0, atol=1e-12)
+    out = nms(_peaks((30, 0, 1.0), (30, 11, 0.9)), max_candidates=5, distance_radius=5)
+    np.testing.assert_allclose(out, [_cell(30, 0, 1.0), _cell(30, 11, 0.9)], rtol=0, atol=1e-12)
+    out = nms(_peaks((30, 0, 1.0), (30, 5, 0.9), (30, 6, 0.8)), max_candidates=5, distance_radius=5)
+    np.testing.assert_allclose(out, [_cell(30, 0, 1.0), _cell(30, 6, 0.8)], rtol=0, atol=1e-12)
+
+
+def test_waypoint_metrics_on_perfect_predictions(house):
     p = house.sample_navigable(np.random.default_rng(2))
     gt = ground_truth_waypoints(house, p, 0.0)
     assert len(gt) > 0
     perfect = waypoint_metrics(house, p, 0.0, gt, gt)
     assert perfect["chamfer"] == pytest.approx(0.0, abs=1e-9) and perfect["open_space"] == 1.0
-    shifted = gt.copy()
-    shifted[:, 1] = np.maximum(shifted[:, 1] - 0.5, 0.25)
-    worse = waypoint_metrics(house, p, 0.0, shifted, gt)
-    assert worse["chamfer"] > 0.1
+
+
+def test_waypoint_metrics_exact_on_hand_placed_points(house):
+    """Truth 1 m ahead and 1 m behind (2 m apart), one prediction 1.5 m ahead: prediction to truth 0.5 m; truth to
+    prediction 0.5 and 2.5 m, mean 1.5; Chamfer = (0.5 + 1.5) / 2 = 1.0. The heading turns all points alike."""
+    p = house.sample_navigable(np.random.default_rng(2))
+    truth = np.array([[0.0, 1.0], [math.pi, 1.0]])
+    predicted = np.array([[0.0, 1.5]])
+    for heading in (0.0, 1.1):
+        m = waypoint_metrics(house, p, heading, predicted, truth)
+        assert m["nearest_gt"] == pytest.approx(0.5, abs=1e-12)
+        assert m["chamfer"] == pytest.approx(1.0, abs=1e-12)
+        swapped = waypoint_metrics(house, p, heading, truth, predicted)
+        assert swapped["chamfer"] == pytest.approx(1.0, abs=1e-12) and swapped["nearest_gt"] == pytest.approx(1.5, abs=1e-12)
 
 
 def test_minilm_features_are_cached_and_meaningful(tmp_path):
