@@ -176,6 +176,17 @@ def test_ndtw_dedups_consecutive_repeats():
     assert dtw(xs(0, 0, 1, 1, 1, 2, 2), gt) > dtw(xs(0, 1, 2), gt)
 
 
+def test_ndtw_keeps_every_forward_step():
+    """A 0.25 m MOVE_FORWARD is a move like any other: only exact repeats are dropped, never short steps."""
+    # Agent 0, 0.25, 0.5 against gt 0, 0.5: the warping path pairs 0-0 (0), 0.25-0.5 (0.25) and 0.5-0.5 (0),
+    # so DTW = 0.25 and nDTW = exp(-0.25 / (2 * 3)). Dropping the 0.25 m steps would leave the agent at 0 (DTW 0.5).
+    assert dtw(xs(0, 0.25, 0.5), xs(0, 0.5)) == pytest.approx(0.25)
+    assert ndtw(xs(0, 0.25, 0.5), xs(0, 0.5)) == pytest.approx(math.exp(-0.25 / 6.0))
+    assert ndtw(xs(0, 0.25, 0.25, 0.5, 0.5), xs(0, 0.5)) == pytest.approx(math.exp(-0.25 / 6.0))
+    # A 1 cm step is kept too: the path equals its reference (dropping the step would cost 0.01, nDTW exp(-0.01 / 6)).
+    assert ndtw(xs(0, 0.01), xs(0, 0.01)) == 1.0
+
+
 def test_ndtw_keeps_non_consecutive_revisits():
     """Only consecutive repeats are dropped, not revisits."""
     # Going 0 -> 1 -> 0 -> 1 revisits points, which is not a consecutive
