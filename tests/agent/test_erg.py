@@ -132,6 +132,30 @@ def test_edge_features_and_pairs_detected_at_both_steps():
     assert len(detected_pairs(now, np.zeros_like(nxt))) == 0
 
 
+def test_pairs_beyond_the_cap_are_a_uniform_sample_of_all_pairs():
+    """20 categories seen at both steps make 190 pairs; the cap keeps 64, drawn uniformly without replacement (each pair
+    with probability 64 / 190 = 0.337), in (u, v) order. Over 300 draws every pair is seen, about as often as any other
+    (binomial: 101 +- 8 draws; "the first 64" would never draw a pair of the 5th category and up)."""
+    now, nxt = np.zeros((NUM_CATEGORIES, NODE_DIM)), np.zeros((NUM_CATEGORIES, NODE_DIM))
+    seen = np.arange(4, NUM_CATEGORIES, 5)  # 4, 9, ..., 99
+    now[seen, 2], nxt[seen, 2] = 0.5, 0.6
+    everything = [(int(u), int(v)) for k, u in enumerate(seen) for v in seen[k + 1 :]]
+    assert len(everything) == 190
+    rng = np.random.default_rng(0)
+    counts = dict.fromkeys(everything, 0)
+    for _ in range(300):
+        pairs = detected_pairs(now, nxt, max_pairs=64, rng=rng)
+        rows = [tuple(p) for p in pairs.tolist()]
+        assert len(rows) == len(set(rows)) == 64 and rows == sorted(rows)
+        for row in rows:
+            counts[row] += 1
+    hits = np.array(list(counts.values()))
+    assert hits.sum() == 300 * 64
+    assert hits.min() >= 60 and hits.max() <= 145, (hits.min(), hits.max())
+    # Under the cap, every pair, in order.
+    assert len(detected_pairs(now, nxt, max_pairs=190)) == 190
+
+
 def test_graph_cma_tensor_shapes():
     torch.manual_seed(0)
     pol = GraphCMA(object_dim=384)
