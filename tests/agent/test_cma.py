@@ -7,7 +7,9 @@ import torch
 from tinav.agent.actors import LowLevelBaseline, rollout
 from tinav.agent.cma import CMAPolicy
 from tinav.agent.oracles import INFLECTION_WEIGHT, FollowerOracle, dagger_beta, inflection_weights
+from tinav.agent.policy import GraphCMA, WaypointCMA
 from tinav.envs.vlnce import VLNCEVectorEnv
+from tinav.scene import NUM_CATEGORIES
 
 
 def test_inflection_weights_by_hand():
@@ -47,19 +49,85 @@ def test_cma_shapes_state_reset_and_attention():
     assert not torch.allclose(a, logits)
 
 
-@pytest.mark.parametrize("flag", ["ablate_instruction", "ablate_rgb", "ablate_depth"])
-def test_cma_ablations_remove_their_input(flag):
-    torch.manual_seed(0)
-    pol = CMAPolicy(**{flag: True})
-    text, mask, rgb, depth, prev = _inputs()
-    text2, _, rgb2, depth2, _ = _inputs(seed=1)
-    changed = {"ablate_instruction": (text2, rgb, depth), "ablate_rgb": (text, rgb2, depth), "ablate_depth": (text, rgb, depth2)}[flag]
-    s = pol.initial_state(3)
-    a, _, _ = pol(text, mask, rgb, depth, prev, s, torch.ones(3))
-    b, _, _ = pol(changed[0], mask, changed[1], changed[2], prev, s, torch.ones(3))
-    torch.testing.assert_close(a, b)
-    c, _, _ = CMAPolicy()(text2, mask, rgb2, depth2, prev, s, torch.ones(3))
-    assert c.shape == a.shape
+# --- every input matters, and each ablate_* flag removes exactly its own ------------------------------------
+# The four policies: the low-level CMA with and without the ERG, BG-CMA (WaypointCMA) and Graph-CMA. Each row of a
+# batch is compared with the same row after one input was redrawn: un-ablated, every input moves the logits; with an
+# ``ablate_*`` flag the logits of its input are bit-identical and every other input still moves them.
+FLAGS = {"text": "ablate_instruction", "rgb": "ablate_rgb", "depth": "ablate_depth"}
+B, M, K = 3, 7, 4
+
+
+def _draw(seed: int, objects: bool) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    out = {"text": torch.randn(B, M, 256, generator=g), "rgb": torch.randn(B, K, 128, generator=g), "depth": torch.randn(B, K, 128, generator=g)}
+    if objects:
+        out["objects"] = torch.relu(torch.randn(B, NUM_CATEGORIES, 384, generator=g))
+    return out
+
+
+def _low_level(erg: bool):
+    def make(**flags):
+        torch.manual_seed(0)
+        return CMAPolicy(object_dim=384 if erg else None, **flags)
+
+    def run(pol, x):
+        mask = torch.ones(B, M, dtype=torch.bool)
+        logits, _, _ = pol(x["text"], mask, x["rgb"], x["depth"], torch.tensor([0, 2, 4]), pol.initial_state(B), torch.ones(B), x.get("objects"))
+        return logits
+
+    return make, run
+
+
+def _waypoint(graph: bool):
+    def make(**flags):
+        torch.manual_seed(0)
+        return GraphCMA(object_dim=384, rgb_dim=128, **flags) if graph else WaypointCMA(rgb_dim=128, **flags)
+
+    def run(pol, x):
+        cand = pol.candidates(x["rgb"], x["depth"], torch.linspace(-1.0, 1.0, K).expand(B, K))
+        args = (x["text"], torch.ones(B, M, dtype=torch.bool), cand, torch.ones(B, K, dtype=torch.bool), torch.zeros(B))
+        logits, _, _ = pol(*args, torch.zeros(B, pol.hidden), torch.ones(B), *([x["objects"]] if graph else []))
+        return logits
+
+    return make, run
+
+
+MODELS = {"cma": _low_level(False), "cma+erg": _low_level(True), "bg-cma": _waypoint(False), "graph-cma": _waypoint(True)}
+
+
+def _changed_rows(run, pol, base: dict, key: str) -> torch.Tensor:
+    """Per row, whether redrawing ``key`` changes the logits."""
+    other = {**base, key: _draw(1, "objects" in base)[key]}
+    with torch.no_grad():
+        a, b = run(pol, base), run(pol, other)
+    return (a - b).abs().amax(-1) > 1e-5
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_every_input_changes_the_output(model):
+    make, run = MODELS[model]
+    pol = make()
+    base = _draw(0, model in ("cma+erg", "graph-cma"))
+    for key in base:
+        assert _changed_rows(run, pol, base, key).all(), f"{model}: {key} does not change the logits"
+    if model == "cma":  # without the ERG, objects are ignored
+        with torch.no_grad():
+            assert torch.equal(run(pol, base), run(pol, {**base, "objects": _draw(1, True)["objects"]}))
+
+
+@pytest.mark.parametrize("flag", list(FLAGS.values()))
+@pytest.mark.parametrize("model", MODELS)
+def test_each_ablation_removes_its_input_and_only_its_input(model, flag):
+    make, run = MODELS[model]
+    pol = make(**{flag: True})
+    base = _draw(0, model in ("cma+erg", "graph-cma"))
+    for key in base:
+        if FLAGS.get(key) == flag:
+            other = {**base, key: _draw(1, "objects" in base)[key]}
+            with torch.no_grad():
+                assert torch.equal(run(pol, base), run(pol, other)), f"{model} {flag}: {key} still changes the logits"
+        else:
+            assert _changed_rows(run, pol, base, key).all(), f"{model} {flag}: {key} no longer changes the logits"
 
 
 def _env(episodes, store, n):
