@@ -59,7 +59,11 @@ B, M, K = 3, 7, 4
 
 def _draw(seed: int, objects: bool) -> dict[str, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
-    out = {"text": torch.randn(B, M, 256, generator=g), "rgb": torch.randn(B, K, 128, generator=g), "depth": torch.randn(B, K, 128, generator=g)}
+    out = {
+        "text": torch.randn(B, M, 256, generator=g),
+        "rgb": torch.randn(B, K, 128, generator=g),
+        "depth": torch.randn(B, K, 128, generator=g),
+    }
     if objects:
         out["objects"] = torch.relu(torch.randn(B, NUM_CATEGORIES, 384, generator=g))
     return out
@@ -72,7 +76,9 @@ def _low_level(erg: bool):
 
     def run(pol, x):
         mask = torch.ones(B, M, dtype=torch.bool)
-        logits, _, _ = pol(x["text"], mask, x["rgb"], x["depth"], torch.tensor([0, 2, 4]), pol.initial_state(B), torch.ones(B), x.get("objects"))
+        logits, _, _ = pol(
+            x["text"], mask, x["rgb"], x["depth"], torch.tensor([0, 2, 4]), pol.initial_state(B), torch.ones(B), x.get("objects")
+        )
         return logits
 
     return make, run

@@ -27,6 +27,42 @@ def test_quaternion_round_trip(heading):
     assert quaternion_to_heading(heading_to_quaternion(heading)) == pytest.approx(heading, abs=1e-9)
 
 
+# Habitat-lab's convention: [x, y, z, w], a rotation by theta about +y is [0, sin(theta/2), 0, cos(theta/2)],
+# heading 0 looks along -z and a positive heading turns left (seen from above, -z turns toward -x).
+C45, S45 = math.cos(math.pi / 4), math.sin(math.pi / 4)
+KNOWN = [
+    (0.0, [0.0, 0.0, 0.0, 1.0]),
+    (math.pi / 2, [0.0, S45, 0.0, C45]),
+    (-math.pi / 2, [0.0, -S45, 0.0, C45]),
+    (math.pi, [0.0, 1.0, 0.0, 0.0]),
+    (math.pi / 3, [0.0, 0.5, 0.0, math.sqrt(3) / 2]),
+]
+
+
+@pytest.mark.parametrize("heading,quaternion", KNOWN)
+def test_known_headings_give_known_quaternions(heading, quaternion):
+    np.testing.assert_allclose(heading_to_quaternion(heading), quaternion, atol=1e-12)
+    assert quaternion_to_heading(quaternion) == pytest.approx(heading, abs=1e-12)
+    # q and -q are the same rotation (habitat files hold either sign).
+    assert quaternion_to_heading([-v for v in quaternion]) == pytest.approx(heading, abs=1e-12)
+
+
+def _rotate(q, v) -> np.ndarray:
+    """v rotated by the unit quaternion q = [x, y, z, w]: v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)."""
+    u, w = np.asarray(q[:3], dtype=float), float(q[3])
+    t = 2.0 * np.cross(u, v)
+    return np.asarray(v, dtype=float) + w * t + np.cross(u, t)
+
+
+@pytest.mark.parametrize("heading", [0.0, 0.3, math.pi / 2, 2.0, -1.0, -math.pi / 2])
+def test_quaternion_turns_the_camera_forward_axis_as_the_heading_says(heading):
+    """The quaternion rotates the camera's forward axis -z to (-sin h, 0, -cos h), the mover's forward direction."""
+    forward = _rotate(heading_to_quaternion(heading), [0.0, 0.0, -1.0])
+    np.testing.assert_allclose(forward, [-math.sin(heading), 0.0, -math.cos(heading)], atol=1e-12)
+    if heading == math.pi / 2:  # a left turn from -z faces -x
+        np.testing.assert_allclose(forward, [-1.0, 0.0, 0.0], atol=1e-12)
+
+
 def test_split_round_trip(tmp_path, episodes):
     episodes = copy.deepcopy(episodes)
     vocab = Vocabulary.build([e.instruction_text for e in episodes])

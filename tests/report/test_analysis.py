@@ -230,7 +230,11 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | sofa (3) |" in md
     assert "| g (val_unseen, 3 episodes) | 25.0 | 9 | 0.950 | 1.50 |" in md  # SR on these episodes, then the words
     assert md.count("| w (val_unseen, 3 episodes) |") == 1  # a bg-cma file: in the word table only
-    assert not math.isnan(att["entropy_text_keyed"])
+    # A value the measurement could not compute (no decision with a detection: NaN) prints as a dash, not "nan".
+    (tmp_path / "n.json").write_text(json.dumps({**att, "name": "n", "entropy_text_keyed": float("nan"), "most_attended": []}))
+    md = render(tmp_path)
+    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | – |  |" in md and "nan" not in md.lower()
+    (tmp_path / "n.json").unlink()
     del comp["paired"]["seeds"]
     (tmp_path / "c.json").write_text(json.dumps(comp))
     with pytest.raises(SystemExit, match=r"c.json: field 'paired.seeds' missing"):

@@ -156,7 +156,7 @@ def test_hundred_seeds_keep_invariants():
 @given(st.integers(3, 9), st.integers(0, 10_000))
 def test_room_count_option(n, seed):
     scene = generate_scene(seed, min_rooms=n, max_rooms=n)
-    assert len(scene.rooms) <= n and len(scene.rooms) >= 3
+    assert len(scene.rooms) == n
 
 
 def test_bad_options_are_refused():
