@@ -25,14 +25,16 @@ W, H = 96, 72  # non-square on purpose
 SEEDS = (0, 1, 2, 3, 4)
 POSES_PER_HOUSE = 5
 
-# Agreement thresholds. Measured on the 25 poses below: depth 100 % (max error 1e-5 m), semantic
-# with ties 100 %, raw semantic >= 99.75 % (ties up to 0.84 % of a view), RGB MAD <= 0.09 per
-# channel, RGB within 1 level on 100 % of the pixels checked.
-MIN_DEPTH_OK = 0.99
-MIN_SEM_OK = 0.99
-MIN_SEM_RAW = 0.97  # without accepting the coplanar-tie id
-MAX_RGB_MAD = 1.0  # per channel, on agreeing pixels; a wrong normal or shading term gives >> 1
-MIN_RGB_EXACT = 0.99  # fraction of agreeing pixels within 1 level on every channel
+# Agreement thresholds, set at what is measured. Measured on the 25 poses below: depth within 1e-3 m on 100 % of the
+# pixels (max error 1.5e-5 m), semantic with ties 100 %, raw semantic >= 99.9 % (ties up to 0.81 % of a view), RGB MAD
+# 0.0 per channel, RGB within 1 level on 100 % of the pixels checked. One wrong row along a box's edge is ~0.3 % of a
+# view: a side face whose top row is rounded instead of taking its ceiling fails the depth and semantic checks.
+DEPTH_TOL = 1e-3  # m
+MIN_DEPTH_OK = 0.999
+MIN_SEM_OK = 0.999
+MIN_SEM_RAW = 0.99  # without accepting the coplanar-tie id
+MAX_RGB_MAD = 0.2  # per channel, on agreeing pixels; a wrong normal or shading term gives >> 1
+MIN_RGB_EXACT = 0.999  # fraction of agreeing pixels within 1 level on every channel
 BOUNDARY_BAND = 0.0  # floor colours follow room rectangles exactly: no pixel is left out
 
 
@@ -81,7 +83,7 @@ def boundary_distance(scene, point: np.ndarray) -> np.ndarray:
 def compare(scene, rgb, depth, sem, ref) -> dict[str, float]:
     """Agreement statistics of one kernel view against its reference."""
     rd = ref["depth"]
-    depth_ok = np.abs(depth.astype(np.float64) - rd) <= 0.02 + 0.01 * rd
+    depth_ok = np.abs(depth.astype(np.float64) - rd) <= DEPTH_TOL
     sem_raw = sem == ref["semantic"]
     tie = ref["semantic_alt"] >= 0
     sem_ok = sem_raw | (tie & (sem == ref["semantic_alt"]))
@@ -104,13 +106,13 @@ def compare(scene, rgb, depth, sem, ref) -> dict[str, float]:
     }
 
 
-def check_agreement(stats: dict[str, float], where: str) -> None:
+def check_agreement(stats: dict[str, float], where: str, max_rgb_mad: float = MAX_RGB_MAD, min_rgb_exact: float = MIN_RGB_EXACT) -> None:
     msg = f"{where}: " + ", ".join(f"{k}={v:.4f}" for k, v in stats.items())
     assert stats["depth"] >= MIN_DEPTH_OK, "depth agreement too low; " + msg
     assert stats["sem"] >= MIN_SEM_OK, "semantic agreement too low; " + msg
     assert stats["sem_raw"] >= MIN_SEM_RAW, "raw semantic agreement too low; " + msg
-    assert stats["mad"] < MAX_RGB_MAD, "RGB mean absolute difference too high; " + msg
-    assert stats["rgb_exact"] >= MIN_RGB_EXACT, "too few RGB pixels within 1 level; " + msg
+    assert stats["mad"] < max_rgb_mad, "RGB mean absolute difference too high; " + msg
+    assert stats["rgb_exact"] >= min_rgb_exact, "too few RGB pixels within 1 level; " + msg
 
 
 # ---------------------------------------------------------------------------------------------
@@ -226,8 +228,8 @@ def test_depth_clipped_at_max_depth(rendered):
         if far.any():
             frac = float((d[k][far] == np.float32(max_depth)).mean())
             assert frac >= 0.99, f"pose {k}: only {frac:.4f} of far pixels read exactly max_depth"
-        ok = float((np.abs(d[k][near] - t[near]) <= 0.02 + 0.01 * t[near]).mean())
-        assert ok >= 0.99, f"pose {k}: near pixels changed by clipping ({ok:.4f} agree)"
+        ok = float((np.abs(d[k][near] - t[near]) <= DEPTH_TOL).mean())
+        assert ok >= MIN_DEPTH_OK, f"pose {k}: near pixels changed by clipping ({ok:.4f} agree)"
     assert far_total > 1000, f"only {far_total} pixels beyond max_depth: the test needs a farther view"
     # Clipping is a depth-sensor matter: colours (shaded with the unclipped depth) and ids stay.
     assert np.array_equal(out["rgb"], rendered[seed]["rgb"]), "clipping max_depth changed the colours"
@@ -376,7 +378,9 @@ def test_hand_scene_full_images(heading):
         out = r.render(scene, [pos], [heading])
         ref = render_reference(scene, pos, heading, HW, HH)
         stats = compare(scene, out["rgb"][0], out["depth"][0], out["semantic"][0], ref)
-        check_agreement(stats, f"hand scene pos={pos.tolist()} heading={heading}")
+        # At heading pi/2 from B the chest's corner edge lies on the centre column (the "rotated corner" case): either
+        # face's normal is right there, so that column's colour may differ (0.7 % of the view, 41 levels).
+        check_agreement(stats, f"hand scene pos={pos.tolist()} heading={heading}", max_rgb_mad=1.0, min_rgb_exact=0.99)
         assert stats["depth_err"] < 1e-3, f"hand scene: max depth error {stats['depth_err']}"
 
 
