@@ -9,7 +9,7 @@ of its four corners (the frame documented in tinav.scene.scene, checked against 
   start outside it, the time of impact is the first boundary crossing of the ray p + s m: the earliest hit of those
   offset segments and circles (a hit on a circle's part inside the shape comes later, so the min is exact). The
   reference itself is checked against a brute-force sweep of 20 001 samples of s, and its clearance against points
-  sampled on the box outlines.
+  sampled on the box outlines. The kernel's toi is also checked directly against such a sweep (the last test).
 - A disc already touching a box (within TOUCH of contact, or overlapping it) "may move away from it or along it": the box
   then stops the move at t = 0 if the move brings the disc closer (the distance's rate along the move is negative) and
   does not limit it otherwise (distance to a convex set is convex along a line: once not decreasing, it never comes back).
@@ -441,3 +441,59 @@ def test_a_free_move_is_whole_and_a_zero_move_is_free(case):
     assert np.sum(free & (length > 0)) >= 200
     assert np.all(case.toi[free & (length > 0)] == 1.0)
     assert np.all(case.toi[length == 0] == 1.0)
+
+
+def test_toi_matches_a_brute_force_float64_sweep():
+    """The kernel's stop point against the first overlap of a fine float64 sweep of the move (2001 samples), which
+    knows nothing of entry times: the disc at each sample is tested against every box's outline.
+
+    Starts are clear (by 1 mm to 40 cm), moves aim near the nearest point of the nearest box (so both the x and the z
+    faces are hit) or go anywhere. The kernel's stop must lie between the last clear sample and the first overlapping one (within
+    STOP_TOL), and a move the sweep finds clear must be whole. Moves whose closest approach is within 1e-4 m of
+    contact either way are left out (float32 cannot tell those apart); they are rare.
+    """
+    rng = np.random.default_rng(SEED + 7)
+    r, samples = 0.1, 2001
+    s = np.linspace(0.0, 1.0, samples)
+    hits = clear = skipped = x_faces = 0
+    for _ in range(2):
+        boxes = random_boxes(rng)
+        poly = Polygons.of(box_corners(boxes))
+        starts = rng.uniform(0.5, EXTENT - 0.5, (3000, 2))
+        d0, nearest = clearance_ref(starts, poly)
+        near = (d0.min(1) > r + 1e-3) & (d0.min(1) < r + 0.4)
+        starts, aim = starts[near][:120], nearest[near, d0[near].argmin(1)][:120]  # the nearest point of the nearest box
+        aim = aim + rng.normal(0.0, 0.1, aim.shape)
+        direction = np.where(rng.random((len(starts), 1)) < 0.7, aim - starts, rng.normal(size=(len(starts), 2)))
+        direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+        moves = f32(direction * rng.uniform(0.05, 0.6, (len(starts), 1)))
+        starts = f32(starts)
+        collider = Collider(radius=r)
+        _, toi = collider.query(np.full(len(starts), collider.slot(_Footprints(boxes)), np.int32), starts, moves)
+        d0, _ = clearance_ref(starts, poly)
+        for q in range(len(starts)):
+            length = float(np.linalg.norm(moves[q]))
+            reach = np.flatnonzero(d0[q] <= length + r + 0.01)  # the other boxes are out of reach
+            pts = starts[q] + s[:, None] * moves[q]
+            d = clearance_ref(pts, Polygons.of(box_corners(boxes[reach])))[0].min(1) if len(reach) else np.full(samples, np.inf)
+            if abs(d.min() - r) < 1e-4:
+                skipped += 1
+                continue
+            over = np.flatnonzero(d < r)
+            if len(over) == 0:
+                clear += 1
+                assert toi[q] == 1.0, (q, toi[q], d.min())
+                continue
+            hits += 1
+            first = s[over[0]]
+            last_clear = first - 1.0 / (samples - 1)
+            stop = float(toi[q]) * length
+            assert last_clear * length - STOP_TOL <= stop <= first * length + STOP_TOL, (q, toi[q], last_clear, first, length)
+            # Did it meet a box's local x face? (What a mutant growing only the x faces gets wrong.)
+            k = reach[int(np.argmin(clearance_ref(pts[over[0]][None], Polygons.of(box_corners(boxes[reach])))[0][0]))]
+            (dx, dz), c, sn = pts[over[0]] - boxes[k, :2], math.cos(boxes[k, 4]), math.sin(boxes[k, 4])
+            lx, lz = c * dx - sn * dz, sn * dx + c * dz  # the inverse of box_corners' frame
+            x_faces += int(abs(abs(lx) - boxes[k, 2] - r) < 1e-3 and abs(lz) < boxes[k, 3])
+    print(f"{hits} moves stopped, {clear} clear, {skipped} grazing left out, {x_faces} stopped on an x face")
+    assert hits >= 100 and clear >= 40 and x_faces >= 20
+    assert skipped <= 0.03 * (hits + clear + skipped)
