@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from tinav import cli
-from tinav.data.episodes import DatasetFormatError
+from tinav.data.episodes import DATASET_MARKER, DatasetFormatError
 from tinav.errors import InputError
 from tinav.io import atomic_write
 
@@ -177,6 +177,7 @@ def test_a_failed_atomic_write_leaves_no_temporary_file(tmp_path):
 def _dataset_copy(src: Path, dst: Path, edit=None) -> Path:
     """A copy of ``src``'s val_unseen split (``edit`` applied to its JSON) beside a copy of its houses."""
     shutil.copytree(src / "scenes", dst / "scenes")
+    shutil.copy(src / DATASET_MARKER, dst / DATASET_MARKER)  # a complete dataset, but for the edit
     for name in ("val_unseen.json.gz", "val_unseen_gt.json.gz"):
         doc = json.loads(gzip.decompress((src / "val_unseen" / name).read_bytes()))
         if edit is not None and name == "val_unseen.json.gz":

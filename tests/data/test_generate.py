@@ -193,6 +193,7 @@ def test_cli_stats_and_errors(tiny_dataset, tmp_path):
     assert r.returncode == 0 and "| val_unseen |" in r.stdout, r.stderr
     bad = tmp_path / "bad" / "train"
     bad.mkdir(parents=True)
+    (bad.parent / DATASET_MARKER).write_text(json.dumps({"complete": True, "version": DATASET_VERSION}))  # complete, but a bad split
     (bad / "train.json.gz").write_bytes(
         gzip.compress(b'{"episodes": [{"episode_id": 1}], "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}}')
     )
