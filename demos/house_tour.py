@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from tinav import demo
+from tinav import cli, demo
 from tinav.viz.colors import GREEN, RED
 from tinav.viz.panels import MapPanel, TextPanel, ViewPanels, compose, layout, region_size
 from tinav.viz.video import VideoOutput
@@ -99,7 +99,7 @@ def main(argv=None) -> dict:
     size = demo.parse_size(cfg.size)
     if cfg.fps < 1 or not cfg.seconds > 0:
         raise SystemExit(f"--fps must be >= 1 and --seconds > 0, got {cfg.fps} and {cfg.seconds}")
-    demo.check_output(cfg.out)
+    cli.check_output_file(cfg.out, "--out", parents=False)  # the video writer creates no folders
     init_taichi(cfg.threads)
     scene = generate_scene(cfg.seed)
     path = tour_path(scene, np.random.default_rng(cfg.seed))
@@ -149,4 +149,5 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    with cli.boundary():
+        main(sys.argv[1:])
