@@ -90,8 +90,9 @@ def main() -> int:
 
         (work / "evil.pt").write_bytes(pickle.dumps({"agent": Evil()}))
         sd = torch.load(ckpt, map_location="cpu", weights_only=True)
-        key = next(k for k, v in sd["agent"].items() if torch.is_floating_point(v))
-        sd["agent"][key] = torch.full_like(sd["agent"][key], float("nan"))
+        module = next(iter(sd["agent"].values()))  # {module name: state dict}
+        key = next(k for k, v in module.items() if torch.is_floating_point(v))
+        module[key] = torch.full_like(module[key], float("nan"))
         torch.save(sd, work / "nan.pt")
 
         from tinav.data import SceneStore, read_split

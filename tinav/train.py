@@ -298,11 +298,11 @@ def train(cfg: TrainConfig) -> dict:
     check(cfg)
     dist = Dist(cfg.device)
     torch.set_num_threads(init_taichi(cfg.threads))
-    cfg.out.mkdir(parents=True, exist_ok=True)
     spec = model_spec(cfg.model)
     # --- data and models --------------------------------------------------------------------
     train_eps, _ = read_split(cfg.data, "train")  # before pretraining: a bad dataset fails at once
     val_eps, _ = read_split(cfg.data, "val_unseen")
+    cfg.out.mkdir(parents=True, exist_ok=True)  # only now: a refused dataset leaves no empty run folder
     predictor = _predictor(cfg, dist)
     minilm = MiniLM()
     # Episode ids restart in every split: keep one feature table per split.
