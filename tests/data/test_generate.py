@@ -139,21 +139,33 @@ def test_same_seed_same_dataset_replacing_a_folder_as_a_whole(tiny_dataset, tmp_
     assert marker["episodes"] == {"train": 12, "val_seen": 6, "val_unseen": 6, "test": 6}
 
 
-def test_an_interrupted_generation_leaves_nothing(tmp_path, monkeypatch):
+def test_an_interrupted_regeneration_leaves_the_old_dataset_as_it_was(tiny_dataset, tmp_path, monkeypatch):
+    # Interrupted while writing its splits, over a complete dataset of another seed: before, the
+    # folder kept a train split of the new seed beside val splits of the old one, and no marker said so.
+    import shutil
+
     import tinav.data.generate as gen
 
-    calls = []
+    out = tmp_path / "data"
+    shutil.copytree(tiny_dataset, out)
+    saved = []
 
-    def interrupted(task):
-        calls.append(task)
-        if len(calls) == 2:
+    def interrupted(path, *args, **kwargs):
+        saved.append(path)
+        if len(saved) == 2:
             raise KeyboardInterrupt
-        return gen.house_trajectories(task)
+        return save_split(path, *args, **kwargs)
 
-    monkeypatch.setattr(gen, "house_trajectories", interrupted)
+    monkeypatch.setattr(gen, "save_split", interrupted)
+    one_each = gen.Preset(1, 1, 1, {"train": 1, "val_seen": 1, "val_unseen": 1, "test": 1})
     with pytest.raises(KeyboardInterrupt):
-        gen.generate_dataset(tmp_path / "data", "tiny", seed=0, workers=1, progress=False)
-    assert list(tmp_path.iterdir()) == [], "an interrupted generation must leave no folder, partial or temporary"
+        gen.generate_dataset(out, one_each, seed=1, workers=1, progress=False, force=True)
+    assert len(saved) == 2
+    _assert_same_files(tiny_dataset, out)
+    assert sorted(str(p.relative_to(out)) for p in out.rglob("*")) == sorted(
+        str(p.relative_to(tiny_dataset)) for p in tiny_dataset.rglob("*")
+    )
+    assert [p.name for p in tmp_path.iterdir()] == ["data"], "an interrupted generation must leave no temporary folder"
 
 
 def test_a_folder_without_its_marker_is_refused(tiny_dataset, tmp_path):
