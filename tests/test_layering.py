@@ -31,7 +31,7 @@ from pathlib import Path
 # The architecture, lowest layer first: a module may import its own layer and the layers below. The longest matching
 # prefix places a module ("tinav.viz.colors" sits below "tinav.viz"); "tinav" itself matches the package __init__ only.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
-    ("base", ("tinav", "tinav.actions", "tinav.cli", "tinav.errors", "tinav.io", "tinav.runtime")),
+    ("base", ("tinav", "tinav.actions", "tinav.cli", "tinav.errors", "tinav.io", "tinav.runtime", "tinav.timing")),
     ("kernels", ("tinav.kernels",)),
     ("scene", ("tinav.scene",)),
     # Pictures that depend on nothing above the scene: the envs draw their map with them, training its curve.

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from tinav import cli
+from tinav import cli, timing
 from tinav.agent.actors import PolicyActor, rollout
 from tinav.agent.agents import AgentConfig, text_features
 from tinav.agent.checkpoint import load_predictor, read_checkpoint, save_checkpoint
@@ -193,10 +193,12 @@ class Updater:
         if self.steps == 0:
             return False
         self.opt.zero_grad()
-        (self.loss / self.steps).backward()
-        self.dist.average_gradients(self.agent.params)
-        torch.nn.utils.clip_grad_norm_(self.agent.params, 5.0)
-        self.opt.step()
+        with timing.section("backward"):
+            (self.loss / self.steps).backward()
+        with timing.section("optimizer"):
+            self.dist.average_gradients(self.agent.params)
+            torch.nn.utils.clip_grad_norm_(self.agent.params, 5.0)
+            self.opt.step()
         self.losses.append(float(self.loss.item()))
         self.loss, self.steps = 0.0, 0
         return True
@@ -227,16 +229,19 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
     quiet = cfg.preset == "quick" or not dist.main
     for t in tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=quiet):
         decision = roll.decide(core, obs, info, fresh)
-        target = roll.oracle(core, rows, fresh)
+        with timing.section("oracle"):
+            target = roll.oracle(core, rows, fresh)
         w = torch.from_numpy(roll.weights(target, fresh) * ~pending).float()
         per_row = torch.nn.functional.cross_entropy(decision.logits, torch.from_numpy(target), reduction="none")
         loss = (per_row * w).sum() / w.sum().clamp(min=1.0)
         if lg is not None:
-            loss = loss + lg.step(decision.nodes, decision.attention["erg"]["H"], ~fresh & ~pending, rng)
+            with timing.section("L_G"):
+                loss = loss + lg.step(decision.nodes, decision.attention["erg"]["H"], ~fresh & ~pending, rng)
         greedy = decision.logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
-        obs, _, term, trunc, info = env.step(roll.act(act))
+        with timing.section("env (render, move)"):
+            obs, _, term, trunc, info = env.step(roll.act(act))
         fresh, pending = pending, term | trunc
         if upd.add(loss, t):
             roll.detach()

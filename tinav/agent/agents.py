@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from tinav import timing
 from tinav.actions import STOP
 from tinav.agent.candidates import Candidates, propose, to_env_actions
 from tinav.agent.cma import CMAPolicy, spatial
@@ -179,8 +180,9 @@ class WaypointAgent:
         idx = torch.from_numpy(cands.view)
         rgb_views = torch.from_numpy(obs["rgb"])[torch.arange(n)[:, None], idx].to(dev)  # (N, K, H, W, 3)
         depth_views = torch.from_numpy(obs["depth"])[torch.arange(n)[:, None], idx].float().to(dev)
-        rgb_f = self.rgb(rgb_views.reshape(n * k, *rgb_views.shape[2:])).reshape(n, k, -1)
-        with torch.no_grad():
+        with timing.section("rgb encoder"):
+            rgb_f = self.rgb(rgb_views.reshape(n * k, *rgb_views.shape[2:])).reshape(n, k, -1)
+        with timing.section("depth encoder"), torch.no_grad():
             depth_f = self.predictor.depth(depth_views.reshape(n * k, *depth_views.shape[2:])).reshape(n, k, -1)
         v = self.policy.candidates(rgb_f, depth_f, torch.from_numpy(cands.heading).float().to(dev))
         c = self.policy.text(text.to(dev), text_mask.to(dev))
@@ -228,7 +230,8 @@ class GraphAgent(WaypointAgent, _ERGPart):
     def step(self, obs, cands, text, text_mask, prev_heading, h, not_done, nodes=None):
         """As :meth:`WaypointAgent.step` with the ERG of ``nodes``; the attention weights add ``"erg"`` (``O``, ``Z``, ``H``)."""
         dev = self.device
-        erg = self.erg(torch.from_numpy(nodes).to(dev))
+        with timing.section("ERG (GCN)"):
+            erg = self.erg(torch.from_numpy(nodes).to(dev))
         inputs = self._inputs(obs, cands, text, text_mask)
         logits, h, attn = self.policy(*inputs, prev_heading.to(dev), h.to(dev), not_done.to(dev), erg["O"])
         return logits.cpu(), h, {**attn, "erg": erg}
@@ -246,12 +249,15 @@ class WaypointRollout:
     def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
         """Score the candidates and STOP for every row (``fresh``: rows at their episode's first step)."""
         agent, n = self.agent, len(fresh)
-        cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates)
+        with timing.section("waypoint predictor + NMS"):
+            cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates)
         text, tmask = batch_text(self.text_feats, info["episode_id"])
         f = torch.from_numpy(fresh)
         self.prev = torch.where(f, torch.zeros(n), self.prev)
-        nodes = agent.nodes(core, np.arange(n), obs, cands) if agent.spec.with_erg else None
-        logits, self.h, attn = agent.step(obs, cands, text, tmask, self.prev, self.h, (~f).float(), nodes)
+        with timing.section("detector + ERG nodes"):
+            nodes = agent.nodes(core, np.arange(n), obs, cands) if agent.spec.with_erg else None
+        with timing.section("policy forward"):
+            logits, self.h, attn = agent.step(obs, cands, text, tmask, self.prev, self.h, (~f).float(), nodes)
         self.cands = cands
         return Decision(logits, attn, nodes, cands)
 
@@ -344,10 +350,12 @@ class LowLevelAgent(_ERGPart):
         dev = self.device
         rgb = torch.from_numpy(obs["rgb"]).to(dev).permute(0, 3, 1, 2).float() / 255.0 - 0.5
         depth = torch.from_numpy(obs["depth"]).to(dev).permute(0, 3, 1, 2).float()
-        r = spatial(self.rgb.net, rgb)
-        with torch.no_grad():
+        with timing.section("rgb encoder"):
+            r = spatial(self.rgb.net, rgb)
+        with timing.section("depth encoder"), torch.no_grad():
             d = spatial(self.predictor.depth.net, depth)
-        erg = self.erg(torch.from_numpy(nodes).to(dev)) if self.spec.with_erg else None
+        with timing.section("ERG (GCN)"):
+            erg = self.erg(torch.from_numpy(nodes).to(dev)) if self.spec.with_erg else None
         objects = erg["O"] if erg is not None else None
         logits, state, attn = self.policy(c, text_mask.to(dev), r, d, prev_action.to(dev), state.to(dev), not_done.to(dev), objects)
         if erg is not None:
@@ -377,8 +385,10 @@ class LowLevelRollout:
             self.c, self.ids = agent.encode(text, self.tmask), ids
         f = torch.from_numpy(fresh)
         self.prev = torch.where(f, torch.zeros_like(self.prev), self.prev)
-        nodes = agent.nodes(core, np.arange(n), obs) if agent.spec.with_erg else None
-        logits, self.state, attn = agent.step(obs, self.c, self.tmask, self.prev, self.state, (~f).float(), nodes)
+        with timing.section("detector + ERG nodes"):
+            nodes = agent.nodes(core, np.arange(n), obs) if agent.spec.with_erg else None
+        with timing.section("policy forward"):
+            logits, self.state, attn = agent.step(obs, self.c, self.tmask, self.prev, self.state, (~f).float(), nodes)
         return Decision(logits, attn, nodes)
 
     def oracle(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 from gymnasium.vector import SyncVectorEnv
 
 import tinav.envs
-from tinav import cli
+from tinav import cli, timing
 from tinav.data import SceneStore, read_split, split_path
 from tinav.data.sample import random_episode
 from tinav.io import atomic_write, replace_section, strict_json
@@ -103,6 +103,10 @@ class Train:
     """Training steps per chunk."""
     epoch: bool = True
     """Also time one whole epoch of the default preset."""
+    profile: bool = False
+    """Also split a decision's time into its parts (``tinav.timing`` sections): the env (render, move),
+    the RGB and depth encoders, the waypoint predictor and NMS, the detector and ERG, the policy forward,
+    the oracle, L_G, backward, the optimizer, and the rest (Python glue)."""
     seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of the training run."""
     json: bool = False
@@ -255,7 +259,7 @@ def bench_train(cfg: Train) -> dict:
     minilm = MiniLM()
     train_eps, _ = read_split(cfg.data, "train")
     val_eps, _ = read_split(cfg.data, "val_unseen")
-    rows = []
+    rows, profile = [], []
     for model in cfg.models:
         spec = model_spec(model)
         tc = TrainConfig(data=cfg.data, out=Path(os.devnull), model=model, preset="default", seed=cfg.seed, threads=cfg.threads)
@@ -275,6 +279,11 @@ def bench_train(cfg: Train) -> dict:
             run_epoch(short, agent, opt, env, feats, 0)
 
         train_rate = _median_rate(train_chunk, cfg.chunk_steps * n, cfg.chunks)
+        if cfg.profile:
+            with timing.record() as parts:
+                for _ in range(cfg.chunks):
+                    train_chunk()
+            profile.extend(_profile_rows(model, parts, cfg.chunks * cfg.chunk_steps * n))
         if spec.level == "waypoint":  # turn 0.5 rad, then up to 1 m forward
             act = {"stop": np.zeros(n, np.int64), "heading": np.full(n, 0.5, np.float32), "distance": np.full(n, 1.0, np.float32)}
         else:
@@ -302,7 +311,22 @@ def bench_train(cfg: Train) -> dict:
             row["default_epochs"] = default.epochs
             row["steps_per_epoch"] = default.steps_per_epoch
         rows.append(row)
-    return {"train": rows, "machine": machine, "data": str(cfg.data), "predictor": str(cfg.predictor or "untrained")}
+    out = {"train": rows, "machine": machine, "data": str(cfg.data), "predictor": str(cfg.predictor or "untrained")}
+    if cfg.profile:
+        out["profile"] = profile
+    return out
+
+
+def _profile_rows(model: str, parts: dict[str, float], decisions: int) -> list[dict]:
+    """One row per section: its milliseconds per decision and its share of the loop; the rest is Python glue."""
+    total = parts.pop("total")
+    parts["other (python, glue)"] = total - sum(parts.values())
+    rows = [
+        {"model": model, "part": k, "ms_per_decision": round(1000 * v / decisions, 2), "share": round(v / total, 3)}
+        for k, v in sorted(parts.items(), key=lambda kv: -kv[1])
+    ]
+    rows.append({"model": model, "part": "total", "ms_per_decision": round(1000 * total / decisions, 2), "share": 1.0})
+    return rows
 
 
 def _machine(threads: int | None) -> dict:
