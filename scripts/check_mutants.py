@@ -123,6 +123,12 @@ def _copy(dest: Path) -> None:
             shutil.copytree(src, dest / name, symlinks=True, ignore=shutil.ignore_patterns("__pycache__", ".pytest_cache"))
         else:
             shutil.copy2(src, dest / name)
+    # pyproject maps kernels/ and envs/ into the package; in a plain copy on PYTHONPATH that mapping
+    # is the editable install's, which points at the checkout (unmutated): link them in the copy.
+    for sub in ("kernels", "envs"):
+        link = dest / "tinav" / sub
+        if not link.exists():
+            link.symlink_to(Path("..") / sub)
 
 
 def _pytest(where: Path, tests: tuple[str, ...]) -> tuple[bool, float, str | None]:

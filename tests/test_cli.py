@@ -258,3 +258,13 @@ def test_a_corrupt_house_file_is_one_line_in_a_real_process(tiny_dataset, tmp_pa
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env, timeout=300)
     assert_one_line(r.returncode, "\n".join(line for line in r.stderr.splitlines() if not line.startswith("[Taichi]")), first)
     assert not out.exists() and [p.name for p in tmp_path.iterdir()] == ["data"]
+
+
+def test_a_bad_thread_count_in_the_environment_is_one_line(monkeypatch):
+    from tinav import runtime
+
+    monkeypatch.setattr(runtime, "_initialised_threads", None)
+    for value in ("0", "two", "-1"):
+        monkeypatch.setenv("TINAV_THREADS", value)
+        with pytest.raises(InputError, match="TINAV_THREADS: must be an integer >= 1"):
+            runtime.init_taichi()

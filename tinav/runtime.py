@@ -11,6 +11,8 @@ import contextlib
 import os
 import sys
 
+from tinav.errors import InputError
+
 _initialised_threads: int | None = None
 
 
@@ -28,9 +30,13 @@ def init_taichi(threads: int | None = None) -> int:
         return _initialised_threads
     if threads is None:
         env = os.environ.get("TINAV_THREADS")
+        if env and not env.strip().isdigit():
+            raise InputError(f"TINAV_THREADS: must be an integer >= 1, got {env!r}")
         threads = int(env) if env else (os.cpu_count() or 1)
+        if threads < 1:
+            raise InputError(f"TINAV_THREADS: must be an integer >= 1, got {env!r}")
     if threads < 1:
-        raise ValueError(f"threads: must be >= 1, got {threads}")
+        raise InputError(f"threads: must be >= 1, got {threads}")
     # Taichi prints a banner on import and init; keep stdout clean for JSON-printing tools.
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "false")
     import taichi as ti
