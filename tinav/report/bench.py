@@ -121,7 +121,12 @@ class Train:
 class Readme:
     """Rewrite the README's benchmark section from saved benchmark JSON files."""
 
-    inputs: tuple[Path, ...] = (Path("results/bench/render.json"), Path("results/bench/env.json"), Path("results/bench/train.json"))
+    inputs: tuple[Path, ...] = (
+        Path("results/bench/render.json"),
+        Path("results/bench/env.json"),
+        Path("results/bench/train.json"),
+        Path("results/bench/train_profile.json"),
+    )
     """Benchmark JSON files written with --out."""
     readme: Path = Path("README.md")
     """The file whose section between the bench markers is replaced."""
