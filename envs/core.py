@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tinav import timing
 from tinav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 from tinav.data import Episode, SceneStore, check_episodes, read_split, split_path
 from tinav.errors import InputError
@@ -179,6 +180,10 @@ class BatchCore:
     # -----------------------------------------------------------------------------------------
     def begin(self, row: int, episode: Episode) -> None:
         """Put ``row`` at the start of ``episode``, checking the episode against its house."""
+        with timing.section("env: episode start (distance field)"):
+            self._begin(row, episode)
+
+    def _begin(self, row: int, episode: Episode) -> None:
         scene = self.source.scenes.get(episode.scene_id)
         start = np.asarray(episode.start_position, dtype=np.float64)
         where = f"episode {episode.episode_id} ({episode.scene_id})"
@@ -217,7 +222,8 @@ class BatchCore:
         fwd = rows[actions == MOVE_FORWARD]
         self.collided[rows] = False
         if len(fwd):
-            new, hit = self.mover.forward([self.scene[r] for r in fwd], self.position[fwd], self.heading[fwd], rows=fwd)
+            with timing.section("env: move"):
+                new, hit = self.mover.forward([self.scene[r] for r in fwd], self.position[fwd], self.heading[fwd], rows=fwd)
             self.position[fwd] = new
             self.collided[fwd] = hit
         turn = np.where(actions == TURN_LEFT, 1.0, np.where(actions == TURN_RIGHT, -1.0, 0.0))
@@ -252,9 +258,10 @@ class BatchCore:
             head = (self.heading[rows][:, None] + heading_offsets[None, :]).reshape(-1)
             scenes = [self.scene[r] for r in rows for _ in range(k)]
         cfg = self.cfg
-        out = self.renderer.render(scenes, pos, head, rgb=cfg.rgb)
-        if self.depth_renderer is not None:
-            out["depth"] = self.depth_renderer.render(scenes, pos, head, rgb=False)["depth"]
+        with timing.section("env: render"):
+            out = self.renderer.render(scenes, pos, head, rgb=cfg.rgb)
+            if self.depth_renderer is not None:
+                out["depth"] = self.depth_renderer.render(scenes, pos, head, rgb=False)["depth"]
         obs = {}
         if cfg.rgb:
             obs["rgb"] = out["rgb"]

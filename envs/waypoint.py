@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from tinav import timing
 from tinav.actions import wrap_angles
 from tinav.envs.base import EpisodeEnv, EpisodeVectorEnv
 from tinav.envs.core import BatchCore, VLNCEConfig
@@ -78,7 +79,8 @@ class _Waypoints:
             core.heading[moving] = wrap_angles(core.heading[moving] + offsets)
             for k in range(int(steps.max(initial=0))):
                 go = moving[steps > k]
-                new, hit = core.mover.forward([core.scene[r] for r in go], core.position[go], core.heading[go], rows=go)
+                with timing.section("env: move"):
+                    new, hit = core.mover.forward([core.scene[r] for r in go], core.position[go], core.heading[go], rows=go)
                 core.position[go] = new
                 core.collided[go] |= hit
                 for r in go:

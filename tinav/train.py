@@ -240,7 +240,7 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
         greedy = decision.logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
-        with timing.section("env (render, move)"):
+        with timing.section("env: other (python)"):
             obs, _, term, trunc, info = env.step(roll.act(act))
         fresh, pending = pending, term | trunc
         if upd.add(loss, t):
