@@ -236,10 +236,24 @@ class BatchCore:
 
     def record(self, row: int) -> None:
         """Log the row's position in its path and metrics, and refresh its distance to goal."""
-        self.path[row].append(self.position[row].copy())
+        self.record_steps(row, self.position[row][None])
+
+    def record_steps(self, row: int, positions: np.ndarray) -> None:
+        """Log ``row``'s positions after each of several steps (a waypoint move), with one batched distance query.
+
+        The metrics get each step's snapped distance (:meth:`DistanceField.distance_snapped`), the
+        row its last distance to goal, as :meth:`record` step by step would give them.
+        """
+        self.path[row].extend(p.copy() for p in positions)
         if self.metrics[row] is not None:
-            self.metrics[row].update(self.position[row])
-            self.distance[row] = float(self.fields[row].distance(self.position[row]))
+            field = self.fields[row]
+            d = np.atleast_1d(field.distance(positions))
+            snapped = d.copy()
+            lost = ~np.isfinite(d)
+            if lost.any():
+                snapped[lost] = np.atleast_1d(field.distance_snapped(positions[lost]))
+            self.metrics[row].update_many(positions, snapped)
+            self.distance[row] = float(d[-1])
 
     def finish(self, row: int, called_stop: bool) -> dict[str, float]:
         """The episode metrics of ``row``: empty without a goal (the test split), no nDTW without ground truth."""

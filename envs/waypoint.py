@@ -77,14 +77,18 @@ class _Waypoints:
             offsets = np.array([a[1] for a, s in zip(actions, stop) if not s])
             steps = (np.array([a[2] for a, s in zip(actions, stop) if not s]) / self.cfg.forward_step + 1e-6).astype(np.int64)
             core.heading[moving] = wrap_angles(core.heading[moving] + offsets)
+            moved: dict[int, list[np.ndarray]] = {int(r): [] for r in moving}
             for k in range(int(steps.max(initial=0))):
                 go = moving[steps > k]
                 with timing.section("env: move"):
                     new, hit = core.mover.forward([core.scene[r] for r in go], core.position[go], core.heading[go], rows=go)
                 core.position[go] = new
                 core.collided[go] |= hit
-                for r in go:
-                    core.record(r)
+                for r, p in zip(go, new):
+                    moved[int(r)].append(p.copy())
+            for r, positions in moved.items():  # the whole move's steps at once: one distance query per row
+                if positions:
+                    core.record_steps(r, np.stack(positions))
             core.steps[moving] += 1
         return stop
 

@@ -455,3 +455,20 @@ def test_aggregate_of_real_episodes():
     assert out["navigation_error"] == pytest.approx((1.0 + 8.0) / 2)
     assert out["trajectory_length"] == pytest.approx((9.0 + 2.0) / 2)
     assert math.isnan(out["ndtw"])
+
+
+def test_update_many_equals_one_update_per_step():
+    # The waypoint env records a whole move's steps at once, with their distances from one batched query.
+    euclid = lambda a, b: float(np.linalg.norm(np.asarray(a) - np.asarray(b)))  # noqa: E731
+    steps = np.array([[0.25 * k, 0.0, 0.1 * k * k] for k in range(1, 9)])
+    one, many = EpisodeMetrics(euclid), EpisodeMetrics(euclid)
+    for m in (one, many):
+        m.reset([0, 0, 0], [2.0, 0, 1.0], steps[::2])
+    for p in steps:
+        one.update(p)
+    many.update_many(steps[:3], [euclid(p, [2.0, 0, 1.0]) for p in steps[:3]])
+    many.update_many(steps[3:], [euclid(p, [2.0, 0, 1.0]) for p in steps[3:]])
+    assert one.compute(True) == many.compute(True)
+    np.testing.assert_array_equal(one.positions, many.positions)
+    with pytest.raises(ValueError, match="3 positions but 2 distances"):
+        many.update_many(steps[:3], [1.0, 2.0])

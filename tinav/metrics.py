@@ -300,6 +300,25 @@ class EpisodeMetrics:
             raise RuntimeError("EpisodeMetrics.update called before reset")
         self._record(_as_position(position, "position"))
 
+    def update_many(self, positions: npt.ArrayLike, distances: npt.ArrayLike) -> None:
+        """Records several steps' positions whose geodesic distances to the goal are already known.
+
+        The same as :meth:`update` for each position in turn, when ``distances`` are what the
+        geodesic function gives; the env computes them in one batched query per waypoint move.
+
+        Args:
+            positions: ``(k, 3)`` agent positions, in step order.
+            distances: ``(k,)`` their geodesic distances to the goal, metres.
+        """
+        if self._goal is None:
+            raise RuntimeError("EpisodeMetrics.update_many called before reset")
+        pts = _as_points(positions, "positions")
+        d = np.asarray(distances, dtype=np.float64).reshape(-1)
+        if len(d) != len(pts):
+            raise ValueError(f"update_many: {len(pts)} positions but {len(d)} distances")
+        self._positions.extend(p.copy() for p in pts)
+        self._distances.extend(_dist(v) for v in d)
+
     def _record(self, position: np.ndarray) -> None:
         """Stores a position and its geodesic distance to the goal.
 
