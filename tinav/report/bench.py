@@ -125,6 +125,7 @@ class Readme:
         Path("results/bench/render.json"),
         Path("results/bench/env.json"),
         Path("results/bench/train.json"),
+        Path("results/bench/train_profile_before.json"),
         Path("results/bench/train_profile.json"),
     )
     """Benchmark JSON files written with --out."""
