@@ -46,7 +46,7 @@ from tinav.agent.erg import GraphLoss
 from tinav.agent.pretrain import PretrainConfig, pretrain
 from tinav.agent.registry import ModelName, Preset, model_spec
 from tinav.agent.text import MiniLM
-from tinav.data import read_split
+from tinav.data import SceneStore, check_episodes, read_split, split_path
 from tinav.distributed import Dist
 from tinav.io import atomic_write, strict_json, torch_load
 from tinav.metrics import aggregate
@@ -307,6 +307,10 @@ def train(cfg: TrainConfig) -> dict:
     # --- data and models --------------------------------------------------------------------
     train_eps, _ = read_split(cfg.data, "train")  # before pretraining: a bad dataset fails at once
     val_eps, _ = read_split(cfg.data, "val_unseen")
+    # The train env checks every train episode against its house, and the evaluated val episodes
+    # are checked here: a refused episode fails now, not after pretraining or a whole epoch.
+    env = spec.make_env(cfg.data, "train", cfg.sizes.num_envs, cfg.view_size, cfg.threads)
+    check_episodes(val_eps[: cfg.sizes.eval_episodes], SceneStore(Path(cfg.data) / "scenes"), str(split_path(cfg.data, "val_unseen")))
     cfg.out.mkdir(parents=True, exist_ok=True)  # only now: a refused dataset leaves no empty run folder
     predictor = _predictor(cfg, dist)
     minilm = MiniLM()
@@ -327,7 +331,6 @@ def train(cfg: TrainConfig) -> dict:
     last, log_path = cfg.out / "last.pt", cfg.out / "log.jsonl"
     if cfg.resume:
         start, best = _resume(cfg, agent, opt, last, log_path, dist)
-    env = spec.make_env(cfg.data, "train", cfg.sizes.num_envs, cfg.view_size, cfg.threads)
     row: dict = {}
     # --- epochs -------------------------------------------------------------------------------
     for epoch in range(start, cfg.sizes.epochs):
