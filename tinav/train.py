@@ -15,8 +15,13 @@ backpropagated through them (truncated BPTT).
   inflection-weighted cross-entropy and DAgger with ``β = 0.75^epoch``.
 - The +ERG models add λ·L_G (``tinav.agent.erg.GraphLoss``) to the imitation loss.
 
-The visual encoders: RGB is a small CNN trained with the policy (no pretrained ResNet can be had
-offline), depth is the predictor's CNN, frozen.
+The visual encoders are frozen, as BG-CMA freezes its ResNets: depth is the predictor's CNN, and
+RGB a small CNN pretrained on simulator labels (``tinav.agent.pretrain_rgb``, unless
+``--rgb-encoder`` names one), since no ImageNet ResNet can be had offline. ``--finetune-rgb`` trains
+the RGB CNN with the policy instead (the ablation; from scratch, or from ``--rgb-encoder``).
+
+The optimizer is the model's: AdamW with lr 1e-4 for the waypoint models (BG-CMA's recipe), Adam
+with lr 2.5e-4 for the low-level ones (VLN-CE's).
 
 Determinism and resume: every epoch re-seeds its environments and its sampling from
 ``(seed, epoch, rank)``, and a checkpoint is written atomically after each epoch with the model,
@@ -44,6 +49,7 @@ from tinav.agent.agents import AgentConfig, text_features
 from tinav.agent.checkpoint import load_predictor, read_checkpoint, save_checkpoint
 from tinav.agent.erg import GraphLoss
 from tinav.agent.pretrain import PretrainConfig, pretrain
+from tinav.agent.pretrain_rgb import RGBPretrainConfig, pretrain_rgb
 from tinav.agent.registry import ModelName, Preset, model_spec
 from tinav.agent.text import MiniLM
 from tinav.data import SceneStore, check_episodes, read_split, split_path
@@ -75,14 +81,18 @@ class TrainConfig:
     """Panorama view size in pixels (16 to 512)."""
     max_candidates: Annotated[int, cli.at_least(1)] = 5
     """Candidate waypoints kept by NMS (the Graph-CMA paper: 6)."""
-    lr: Annotated[float, cli.above(0.0)] = 2.5e-4
-    """Adam learning rate (VLN-CE's)."""
+    lr: Annotated[float | None, cli.above(0.0)] = None
+    """Learning rate; default: the model's (1e-4 with AdamW for the waypoint models, BG-CMA's; 2.5e-4 with Adam for
+    the low-level ones, VLN-CE's)."""
     chunk: Annotated[int | None, cli.at_least(1)] = None
     """Steps per update (truncated backpropagation through time); default: the model's (10 waypoint, 25 low-level)."""
     predictor: Path | None = None
     """Pretrained waypoint predictor (``python -m tinav.agent.pretrain``); None: pretrain it first."""
-    rgb_init: Path | None = None
-    """RGB encoder from ``python -m tinav.agent.pretrain_rgb``, fine-tuned with the policy; None: trained from scratch."""
+    rgb_encoder: Path | None = None
+    """Pretrained RGB encoder (``python -m tinav.agent.pretrain_rgb``), frozen; None: pretrain one into the run folder
+    first (with ``--finetune-rgb``, None trains the RGB CNN from scratch)."""
+    finetune_rgb: bool = False
+    """Train the RGB CNN with the policy (the ablation of the frozen, pretrained encoder)."""
     ablate_instruction: bool = False
     """Train without the instruction."""
     ablate_rgb: bool = False
@@ -111,6 +121,8 @@ class TrainConfig:
         self.sizes = spec.presets[self.preset]
         if self.chunk is None:
             self.chunk = spec.chunk
+        if self.lr is None:
+            self.lr = spec.lr
         if self.epochs is not None:
             self.sizes = replace(self.sizes, epochs=self.epochs)
 
@@ -122,7 +134,7 @@ class TrainConfig:
 # What a resumed run must share with its checkpoint to continue it exactly.
 RESUME_KEYS = (
     "model", "preset", "seed", "view_size", "max_candidates", "lr", "chunk", "ablate_instruction", "ablate_rgb", "ablate_depth",
-    "detector", "lambda_g", "tau", "label_embedding",
+    "detector", "lambda_g", "tau", "label_embedding", "finetune_rgb",
 )  # fmt: skip
 
 
@@ -140,10 +152,10 @@ def _predictor(cfg: TrainConfig, dist: Dist | None = None):
                 PretrainConfig(
                     data=cfg.data,
                     out=path.parent,
-                    poses_per_house=4 if quick else 40,
+                    poses_per_house=4 if quick else 40 if demo else 100,
                     eval_poses_per_house=2 if quick else 20,
                     view_size=cfg.view_size,
-                    epochs=1 if quick else 4 if demo else 8,
+                    epochs=1 if quick else 4 if demo else 12,
                     seed=cfg.seed,
                     threads=cfg.threads,
                 ),
@@ -152,6 +164,46 @@ def _predictor(cfg: TrainConfig, dist: Dist | None = None):
         if dist is not None:
             dist.barrier()  # the other ranks wait for rank 0's predictor
     return load_predictor(path)[0]
+
+
+def _rgb_encoder(cfg: TrainConfig, dist: Dist | None = None) -> Path | None:
+    """The RGB encoder to start from: ``--rgb-encoder``, one pretrained into the run folder, or None (from scratch)."""
+    if cfg.rgb_encoder is not None or cfg.finetune_rgb:
+        return cfg.rgb_encoder
+    path = cfg.out / "rgb" / "rgb_encoder.pt"
+    if not path.exists() and (dist is None or dist.main):
+        quick, demo = cfg.preset == "quick", cfg.preset == "demo"
+        pretrain_rgb(
+            RGBPretrainConfig(
+                data=cfg.data,
+                out=path.parent,
+                poses_per_house=4 if quick else 60 if demo else 200,
+                eval_poses_per_house=2 if quick else 20 if demo else 60,
+                view_size=cfg.view_size,
+                epochs=1 if quick else 4 if demo else 10,
+                seed=cfg.seed,
+                threads=cfg.threads,
+            ),
+            progress=not quick,
+        )
+    if dist is not None:
+        dist.barrier()
+    return path
+
+
+def load_rgb_encoder(agent, path: Path, device: str) -> None:
+    """Load ``path``'s encoder (``python -m tinav.agent.pretrain_rgb``) into the agent's RGB CNN; one line if it is not one."""
+    state = torch_load(path, "an RGB encoder checkpoint (python -m tinav.agent.pretrain_rgb)", device)
+    try:
+        agent.rgb.load_state_dict(state["model"])
+    except Exception as e:
+        raise SystemExit(f"{path}: not an RGB encoder checkpoint ({type(e).__name__})") from None
+
+
+def make_optimizer(cfg: TrainConfig, params) -> torch.optim.Optimizer:
+    """The model's optimizer: AdamW (BG-CMA) or Adam (VLN-CE), at ``cfg.lr``."""
+    kind = torch.optim.AdamW if model_spec(cfg.model).optimizer == "adamw" else torch.optim.Adam
+    return kind(params, lr=cfg.lr)
 
 
 def _epoch_seeds(cfg: TrainConfig, epoch: int, n: int, rank: int) -> list[int]:
@@ -293,7 +345,7 @@ def check(cfg: TrainConfig) -> None:
         raise SystemExit("--device cuda: torch sees no CUDA device here")
     cli.check_output_folder(cfg.out, "--out")
     cli.check_input_file(cfg.predictor, "--predictor")
-    cli.check_input_file(cfg.rgb_init, "--rgb-init")
+    cli.check_input_file(cfg.rgb_encoder, "--rgb-encoder")
     if cfg.resume and not (cfg.out / "last.pt").exists():
         raise SystemExit(f"--resume: {cfg.out / 'last.pt'} does not exist")
 
@@ -313,20 +365,17 @@ def train(cfg: TrainConfig) -> dict:
     check_episodes(val_eps[: cfg.sizes.eval_episodes], SceneStore(Path(cfg.data) / "scenes"), str(split_path(cfg.data, "val_unseen")))
     cfg.out.mkdir(parents=True, exist_ok=True)  # only now: a refused dataset leaves no empty run folder
     predictor = _predictor(cfg, dist)
+    rgb_path = _rgb_encoder(cfg, dist)
     minilm = MiniLM()
     # Episode ids restart in every split: keep one feature table per split.
     train_feats = text_features(minilm, train_eps, progress=dist.main)
     val_feats = text_features(minilm, val_eps[: cfg.sizes.eval_episodes], progress=dist.main)
     torch.manual_seed(cfg.seed)
     agent = spec.build(cfg.agent_config(), predictor)
-    if cfg.rgb_init is not None:
-        state = torch_load(cfg.rgb_init, "an RGB encoder checkpoint (python -m tinav.agent.pretrain_rgb)", cfg.device)
-        try:
-            agent.rgb.load_state_dict(state["model"])
-        except Exception as e:
-            raise SystemExit(f"{cfg.rgb_init}: not an RGB encoder checkpoint ({type(e).__name__})") from None
+    if rgb_path is not None:
+        load_rgb_encoder(agent, rgb_path, cfg.device)
     dist.broadcast(agent.params)
-    opt = torch.optim.Adam(agent.params, lr=cfg.lr)
+    opt = make_optimizer(cfg, agent.params)
     start, best = 0, -1.0
     last, log_path = cfg.out / "last.pt", cfg.out / "log.jsonl"
     if cfg.resume:
@@ -342,7 +391,7 @@ def train(cfg: TrainConfig) -> dict:
             stats["rank_weight_spread"] = dist.spread(agent.params)
             stats["world_size"] = dist.world
         if dist.main:
-            val = evaluate(cfg, agent, "val_unseen", cfg.sizes.eval_episodes, val_feats)
+            val = evaluate(cfg, agent, "val_unseen", cfg.sizes.eval_episodes, val_feats, cfg.sizes.num_envs)
             row = {"epoch": epoch + 1, **stats, **{f"val_unseen_{k}": v for k, v in val.items()}, "seconds": round(time.time() - t0, 1)}
             with log_path.open("a") as f:
                 f.write(strict_json(row) + "\n")

@@ -257,7 +257,7 @@ def test_rgb_pretraining_learns_room_and_categories_and_train_loads_it(tiny_data
     assert (tmp_path / "rgb" / "rgb_encoder.pt").exists() and (tmp_path / "rgb" / "metrics.json").exists()
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"junk")
-    args = ["--data", str(data), "--out", str(tmp_path / "run"), "--preset", "quick", "--rgb-init", str(bad)]
+    args = ["--data", str(data), "--out", str(tmp_path / "run"), "--preset", "quick", "--rgb-encoder", str(bad)]
     r = subprocess.run([sys.executable, "-m", "tinav.train", *args], capture_output=True, text=True)
     assert r.returncode != 0 and "bad.pt" in r.stderr.strip().splitlines()[-1] and "Traceback" not in r.stderr
 

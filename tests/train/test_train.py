@@ -18,11 +18,21 @@ def predictor(tiny_dataset, tmp_path_factory):
     return out / "waypoint_predictor.pt"
 
 
+@pytest.fixture(scope="module")
+def rgb(tiny_dataset, tmp_path_factory):
+    """One quick pretrained RGB encoder shared by the tests (the bg-cma smoke run pretrains its own)."""
+    from tinav.agent.pretrain_rgb import RGBPretrainConfig, pretrain_rgb
+
+    out = tmp_path_factory.mktemp("rgb")
+    pretrain_rgb(RGBPretrainConfig(data=tiny_dataset, out=out, poses_per_house=4, eval_poses_per_house=2, epochs=1), progress=False)
+    return out / "rgb_encoder.pt"
+
+
 @pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma", "law+erg"])
-def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny_dataset, predictor, tmp_path, model):
+def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny_dataset, predictor, rgb, tmp_path, model):
     run = tmp_path / "run"
-    # bg-cma pretrains its own predictor (the default path); the others share one.
-    extra = [] if model == "bg-cma" else ["--predictor", str(predictor)]
+    # bg-cma pretrains its own predictor and RGB encoder (the default path); the others share one.
+    extra = [] if model == "bg-cma" else ["--predictor", str(predictor), "--rgb-encoder", str(rgb)]
     r = subprocess.run(
         [sys.executable, "-m", "tinav.train", "--model", model, "--data", str(tiny_dataset), "--out", str(run), "--preset", "quick"]
         + extra,
@@ -33,17 +43,17 @@ def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny_dataset, predicto
     rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     assert [x["epoch"] for x in rows] == [1, 2]
     assert all(x["loss"] > 0 for x in rows) and "val_unseen_spl" in rows[-1]
-    for f in ("last.pt", "curve.png") + (("predictor/waypoint_predictor.pt",) if model == "bg-cma" else ()):
+    for f in ("last.pt", "curve.png") + (("predictor/waypoint_predictor.pt", "rgb/rgb_encoder.pt") if model == "bg-cma" else ()):
         assert (run / f).exists(), f
     assert not list(run.glob(".*tmp*"))
 
 
 @pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma"])
-def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_dataset, predictor, tmp_path, model):
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_dataset, predictor, rgb, tmp_path, model):
     from tinav.train import TrainConfig, train
 
     def run(out, **kw):
-        return TrainConfig(data=tiny_dataset, out=out, model=model, preset="quick", chunk=4, predictor=predictor, **kw)
+        return TrainConfig(data=tiny_dataset, out=out, model=model, preset="quick", chunk=4, predictor=predictor, rgb_encoder=rgb, **kw)
 
     full = run(tmp_path / "full", epochs=2)
     full.out.mkdir()
@@ -67,6 +77,23 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_dataset, pre
     torch.manual_seed(init.seed)
     fresh = model_spec(model).build(init.agent_config(), WaypointPredictor()).policy.state_dict()
     assert any(not torch.equal(fresh[k], ck_a["agent"]["policy"][k]) for k in fresh)
+    # The RGB encoder is the pretrained one, untouched by training (frozen).
+    pretrained = torch.load(rgb, weights_only=True)["model"]
+    for k, v in pretrained.items():
+        assert torch.equal(ck_a["agent"]["rgb"][k], v), k
+
+
+def test_finetune_rgb_trains_the_rgb_encoder_from_the_pretrained_one(tiny_dataset, predictor, rgb, tmp_path):
+    from tinav.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        data=tiny_dataset, out=tmp_path / "ft", preset="quick", epochs=1, predictor=predictor, rgb_encoder=rgb, finetune_rgb=True
+    )
+    train(cfg)
+    tuned = torch.load(cfg.out / "last.pt", weights_only=True)["agent"]["rgb"]
+    pretrained = torch.load(rgb, weights_only=True)["model"]
+    assert any(not torch.equal(tuned[k], pretrained[k]) for k in pretrained)
+    assert not (cfg.out / "rgb").exists()  # nothing pretrained when one is named
 
 
 def test_two_rank_ddp_keeps_the_weights_identical(tiny_dataset, predictor, tmp_path):
@@ -119,7 +146,7 @@ def test_bad_checkpoint_is_a_one_line_error(tiny_dataset, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def quick_run(tiny_dataset, predictor, tmp_path_factory):
+def quick_run(tiny_dataset, predictor, rgb, tmp_path_factory):
     from tinav.train import TrainConfig, train
 
     runs = []
@@ -127,6 +154,8 @@ def quick_run(tiny_dataset, predictor, tmp_path_factory):
         out = tmp_path_factory.mktemp(f"quick_{model}")
         (out / "predictor").mkdir()
         (out / "predictor" / "waypoint_predictor.pt").write_bytes(predictor.read_bytes())  # found there, not pretrained again
+        (out / "rgb").mkdir()
+        (out / "rgb" / "rgb_encoder.pt").write_bytes(rgb.read_bytes())
         train(TrainConfig(data=tiny_dataset, out=out, model=model, preset="quick"))
         runs.append(out)
     return tuple(runs)

@@ -25,7 +25,7 @@ import torch
 from tqdm import tqdm
 
 from tinav.actions import MOVE_FORWARD, STOP, wrap_angles
-from tinav.agent.candidates import propose, to_env_actions
+from tinav.agent.candidates import Camera, propose, to_env_actions
 from tinav.agent.oracles import FollowerOracle, waypoint_oracle
 from tinav.metrics import METRIC_KEYS
 
@@ -74,7 +74,7 @@ class WaypointBaseline:
         self.last: dict = {}
 
     def act(self, env, obs, info, fresh: np.ndarray) -> dict[str, np.ndarray]:
-        cands = propose(self.predictor, obs["depth"], self.k)
+        cands = propose(self.predictor, obs["depth"], self.k, Camera.of(env.core.cfg))
         n, k = cands.mask.shape
         if self.kind == "expert":
             choice = waypoint_oracle(env.core, np.arange(n), cands)

@@ -8,8 +8,11 @@ Two families, by action level (which model is which is :mod:`tinav.agent.registr
 - :class:`LowLevelAgent` (CMA and LAW, each with or without the ERG) chooses one of VLN-CE's four
   actions in ``tinav/VLNCE-v0``.
 
-In every agent the waypoint predictor and its depth CNN are frozen; the RGB CNN (no pretrained
-ResNet can be had offline), the policy and the GCN train.
+In every agent the waypoint predictor and its depth CNN are frozen, and so is the RGB CNN, as
+BG-CMA freezes its ResNets: no ImageNet ResNet can be had offline, so the RGB CNN is pretrained on
+simulator labels (``tinav.agent.pretrain_rgb``). ``AgentConfig.finetune_rgb`` trains it with the
+policy instead (the ablation). The policy and the GCN train. The frozen parts run under
+``torch.inference_mode``, and each view a decision uses is encoded once, batched over the rows.
 
 A rollout (:meth:`WaypointAgent.rollout`, :meth:`LowLevelAgent.rollout`) holds the per-row
 memory of N agents acting together: the recurrent state, the previous action and, for the
@@ -28,7 +31,7 @@ import torch
 
 from tinav import timing
 from tinav.actions import STOP
-from tinav.agent.candidates import Candidates, propose, to_env_actions
+from tinav.agent.candidates import Camera, Candidates, propose, to_env_actions
 from tinav.agent.cma import CMAPolicy, spatial
 from tinav.agent.detect import Detector, DetectorConfig, scene_categories
 from tinav.agent.encoders import RGBEncoder
@@ -63,6 +66,8 @@ class AgentConfig:
     """The ERG's detector: ``semantic`` (noisy) or ``oracle``."""
     label_embedding: bool = True
     """``O = ReLU(Z · D_lab)`` with MiniLM label embeddings (False: one-hot ``D_lab``)."""
+    finetune_rgb: bool = False
+    """Train the RGB CNN with the policy (False: it is frozen, as BG-CMA's ResNet)."""
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> AgentConfig:
@@ -98,6 +103,40 @@ def frozen(module: torch.nn.Module) -> torch.nn.Module:
     return module
 
 
+def encode_frozen(module: torch.nn.Module, x: torch.Tensor, trainable: bool) -> torch.Tensor:
+    """``module(x)``: with gradients when ``trainable``, else under ``torch.inference_mode``.
+
+    A frozen module's output is copied out of inference mode: inference tensors cannot be saved for
+    the backward pass of the trainable layers that follow.
+    """
+    if trainable:
+        return module(x)
+    with torch.inference_mode():
+        y = module(x)
+    return y.clone()
+
+
+def used_view_features(encode, views: np.ndarray, cands: Candidates) -> torch.Tensor:
+    """Features ``(N, K, D)`` of each candidate's view, encoding each used ``(row, view)`` once.
+
+    Args:
+        encode: maps ``(M, H, W, C)`` views to ``(M, D)`` features.
+        views: ``(N, 12, H, W, C)`` panoramas.
+        cands: the candidates; padded ones get zero features (the policy masks them).
+    """
+    n, k = cands.mask.shape
+    used = np.zeros(views.shape[:2], dtype=bool)
+    rows = np.repeat(np.arange(n), k)
+    used[rows[cands.mask.ravel()], cands.view.ravel()[cands.mask.ravel()]] = True
+    flat = np.flatnonzero(used.ravel())
+    feats = encode(torch.from_numpy(views.reshape(-1, *views.shape[2:])[flat]))
+    slot = np.zeros(used.size, dtype=np.int64)
+    slot[flat] = np.arange(1, len(flat) + 1)  # 0: the zero row of padded candidates
+    table = torch.cat([feats.new_zeros(1, feats.shape[1]), feats])
+    pick = torch.from_numpy(np.where(cands.mask, slot[np.arange(n)[:, None] * views.shape[1] + cands.view], 0))
+    return table[pick]
+
+
 def text_features(minilm: MiniLM, episodes, progress: bool = True) -> dict[int, np.ndarray]:
     """MiniLM token features of each episode's instruction, by episode id (ids restart in every split)."""
     feats = minilm.tokens_many([e.instruction_text for e in episodes], progress=progress)
@@ -119,6 +158,42 @@ def batch_text(feats: dict[int, np.ndarray], ids) -> tuple[torch.Tensor, torch.T
         out[k, : len(a)] = a
         mask[k, : len(a)] = True
     return torch.from_numpy(out), torch.from_numpy(mask)
+
+
+class InstructionCache:
+    """Each row's encoded instruction ``C``, encoded once per episode (and again after an update frees the graph).
+
+    The BiLSTM is the costliest part of a decision's forward and backward pass, so a decision
+    encodes only the rows whose episode changed, as one batch, and reuses the others.
+
+    Args:
+        encode: the policy's instruction encoder, ``(B, M, 384)`` tokens and mask to ``(B, M, D)``.
+        text_feats: MiniLM token features by episode id.
+        n: rows.
+    """
+
+    def __init__(self, encode, text_feats: dict[int, np.ndarray], n: int, device: torch.device):
+        self.encode, self.text_feats, self.device = encode, text_feats, device
+        self.rows: list[torch.Tensor | None] = [None] * n
+        self.ids = np.full(n, -1, dtype=np.int64)
+
+    def __call__(self, ids) -> tuple[torch.Tensor, torch.Tensor]:
+        """``C`` ``(N, M, D)`` of the rows' episodes ``ids``, zero-padded, and its mask ``(N, M)``."""
+        ids = np.asarray(ids, dtype=np.int64)
+        stale = np.flatnonzero((ids != self.ids) | np.array([r is None for r in self.rows]))
+        if len(stale):
+            text, mask = batch_text(self.text_feats, ids[stale])
+            c = self.encode(text.to(self.device), mask.to(self.device))
+            for j, i in enumerate(stale):
+                self.rows[i] = c[j, : max(int(mask[j].sum()), 1)]
+            self.ids[stale] = ids[stale]
+        lengths = torch.tensor([len(r) for r in self.rows])
+        c = torch.nn.utils.rnn.pad_sequence(self.rows, batch_first=True)
+        return c, (torch.arange(c.shape[1])[None, :] < lengths[:, None]).to(self.device)
+
+    def clear(self) -> None:
+        """Forget every row (after an update: the encodings belong to the freed graph)."""
+        self.rows = [None] * len(self.rows)
 
 
 class _ERGPart:
@@ -154,10 +229,17 @@ class WaypointAgent:
         self.cfg, self.spec = cfg, spec
         self.device = torch.device(cfg.device)
         self.predictor = frozen(predictor).to(self.device)
-        self.rgb = RGBEncoder(256).to(self.device)
+        self.rgb = self._new_rgb()
         self.policy = WaypointCMA(ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth)
         self.policy.to(self.device)
-        self.params = list(self.rgb.parameters()) + list(self.policy.parameters())
+        self.params = self._rgb_params() + list(self.policy.parameters())
+
+    def _new_rgb(self) -> RGBEncoder:
+        rgb = RGBEncoder(256).to(self.device)
+        return rgb if self.cfg.finetune_rgb else frozen(rgb)
+
+    def _rgb_params(self) -> list:
+        return list(self.rgb.parameters()) if self.cfg.finetune_rgb else []
 
     teacher_beta = staticmethod(schedule_beta)
 
@@ -173,25 +255,34 @@ class WaypointAgent:
         """A rollout of ``n`` rows reading instructions from ``text_feats``."""
         return WaypointRollout(self, n, text_feats)
 
-    def _inputs(self, obs, cands, text, text_mask):
+    def _inputs(self, obs, cands, c, text_mask):
         """The policy's first inputs: ``C``, its mask, the fused candidates ``V`` and their mask."""
         dev = self.device
-        n, k = cands.mask.shape
-        idx = torch.from_numpy(cands.view)
-        rgb_views = torch.from_numpy(obs["rgb"])[torch.arange(n)[:, None], idx].to(dev)  # (N, K, H, W, 3)
-        depth_views = torch.from_numpy(obs["depth"])[torch.arange(n)[:, None], idx].float().to(dev)
+        n = len(cands.mask)
         with timing.section("rgb encoder"):
-            rgb_f = self.rgb(rgb_views.reshape(n * k, *rgb_views.shape[2:])).reshape(n, k, -1)
-        with timing.section("depth encoder"), torch.no_grad():
-            depth_f = self.predictor.depth(depth_views.reshape(n * k, *depth_views.shape[2:])).reshape(n, k, -1)
+            rgb_f = used_view_features(lambda x: encode_frozen(self.rgb, x.to(dev), self.cfg.finetune_rgb), obs["rgb"], cands)
+        with timing.section("depth encoder"):
+            if cands.depth_features is not None:  # the predictor's, computed while it proposed the candidates
+                feats = cands.depth_features.to(dev)
+            else:
+                with torch.inference_mode():
+                    d = torch.as_tensor(obs["depth"], dtype=torch.float32, device=dev)
+                    feats = self.predictor.depth(d.reshape(-1, *d.shape[2:])).reshape(n, d.shape[1], -1)
+            depth_f = feats[torch.arange(n)[:, None], torch.from_numpy(cands.view)].clone()
         v = self.policy.candidates(rgb_f, depth_f, torch.from_numpy(cands.heading).float().to(dev))
-        c = self.policy.text(text.to(dev), text_mask.to(dev))
         return c, text_mask.to(dev), v, torch.from_numpy(cands.mask).to(dev)
 
-    def step(self, obs, cands, text, text_mask, prev_heading, h, not_done, nodes=None):
-        """Logits ``(N, K + 1)``, the new state and the attention weights for one decision of N agents (``nodes``: unused)."""
+    def encode(self, text, text_mask):
+        """Instruction features ``C`` ``(N, M, 256)`` (:class:`InstructionCache` encodes each episode's once)."""
+        return self.policy.text(text.to(self.device), text_mask.to(self.device))
+
+    def step(self, obs, cands, c, text_mask, prev_heading, h, not_done, nodes=None):
+        """Logits ``(N, K + 1)``, the new state and the attention weights for one decision of N agents.
+
+        ``c`` is :meth:`encode`'s output for the rows' instructions; ``nodes``: unused.
+        """
         dev = self.device
-        logits, h, attn = self.policy(*self._inputs(obs, cands, text, text_mask), prev_heading.to(dev), h.to(dev), not_done.to(dev))
+        logits, h, attn = self.policy(*self._inputs(obs, cands, c, text_mask), prev_heading.to(dev), h.to(dev), not_done.to(dev))
         return logits.cpu(), h, attn
 
 
@@ -203,11 +294,11 @@ class GraphAgent(WaypointAgent, _ERGPart):
         # torch RNG where the runs of benchmark v1 had it, so their seeds reproduce.
         super().__init__(cfg, predictor, spec)
         self._init_erg(cfg, labels)
-        self.rgb = RGBEncoder(256).to(self.device)
+        self.rgb = self._new_rgb()
         self.policy = GraphCMA(
             object_dim=self.erg.out_dim, ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth
         ).to(self.device)
-        self.params = list(self.rgb.parameters()) + list(self.policy.parameters()) + list(self.erg.parameters())
+        self.params = self._rgb_params() + list(self.policy.parameters()) + list(self.erg.parameters())
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "erg": self.erg.state_dict()}
@@ -227,12 +318,12 @@ class GraphAgent(WaypointAgent, _ERGPart):
 
         return self._nodes(core, rows, views)
 
-    def step(self, obs, cands, text, text_mask, prev_heading, h, not_done, nodes=None):
+    def step(self, obs, cands, c, text_mask, prev_heading, h, not_done, nodes=None):
         """As :meth:`WaypointAgent.step` with the ERG of ``nodes``; the attention weights add ``"erg"`` (``O``, ``Z``, ``H``)."""
         dev = self.device
         with timing.section("ERG (GCN)"):
             erg = self.erg(torch.from_numpy(nodes).to(dev))
-        inputs = self._inputs(obs, cands, text, text_mask)
+        inputs = self._inputs(obs, cands, c, text_mask)
         logits, h, attn = self.policy(*inputs, prev_heading.to(dev), h.to(dev), not_done.to(dev), erg["O"])
         return logits.cpu(), h, {**attn, "erg": erg}
 
@@ -245,19 +336,21 @@ class WaypointRollout:
         self.h = torch.zeros(n, agent.policy.hidden, device=agent.device)
         self.prev = torch.zeros(n)
         self.cands: Candidates | None = None
+        self.text = InstructionCache(agent.encode, text_feats, n, agent.device)
 
     def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
         """Score the candidates and STOP for every row (``fresh``: rows at their episode's first step)."""
         agent, n = self.agent, len(fresh)
         with timing.section("waypoint predictor + NMS"):
-            cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates)
-        text, tmask = batch_text(self.text_feats, info["episode_id"])
+            cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates, Camera.of(core.cfg))
+        with timing.section("instruction encoder"):
+            c, tmask = self.text(info["episode_id"])
         f = torch.from_numpy(fresh)
         self.prev = torch.where(f, torch.zeros(n), self.prev)
         with timing.section("detector + ERG nodes"):
             nodes = agent.nodes(core, np.arange(n), obs, cands) if agent.spec.with_erg else None
         with timing.section("policy forward"):
-            logits, self.h, attn = agent.step(obs, cands, text, tmask, self.prev, self.h, (~f).float(), nodes)
+            logits, self.h, attn = agent.step(obs, cands, c, tmask, self.prev, self.h, (~f).float(), nodes)
         self.cands = cands
         return Decision(logits, attn, nodes, cands)
 
@@ -290,8 +383,9 @@ class WaypointRollout:
         return actions
 
     def detach(self) -> None:
-        """Cut the graph after an update (truncated backpropagation through time)."""
+        """Cut the graph after an update (truncated backpropagation through time); the instructions are encoded again."""
         self.h = self.h.detach()
+        self.text.clear()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -305,6 +399,8 @@ class LowLevelAgent(_ERGPart):
         self.device = torch.device(cfg.device)
         self.predictor = frozen(predictor).to(self.device)
         self.rgb = RGBEncoder(256).to(self.device)
+        if not cfg.finetune_rgb:
+            frozen(self.rgb)
         if spec.with_erg:
             self._init_erg(cfg, labels)
         self.policy = CMAPolicy(
@@ -314,7 +410,8 @@ class LowLevelAgent(_ERGPart):
             object_dim=self.erg.out_dim if spec.with_erg else None,
         )
         self.policy.to(self.device)
-        self.params = list(self.rgb.parameters()) + list(self.policy.parameters()) + (list(self.erg.parameters()) if spec.with_erg else [])
+        rgb_params = list(self.rgb.parameters()) if cfg.finetune_rgb else []
+        self.params = rgb_params + list(self.policy.parameters()) + (list(self.erg.parameters()) if spec.with_erg else [])
 
     teacher_beta = staticmethod(dagger_beta)
 
@@ -351,9 +448,9 @@ class LowLevelAgent(_ERGPart):
         rgb = torch.from_numpy(obs["rgb"]).to(dev).permute(0, 3, 1, 2).float() / 255.0 - 0.5
         depth = torch.from_numpy(obs["depth"]).to(dev).permute(0, 3, 1, 2).float()
         with timing.section("rgb encoder"):
-            r = spatial(self.rgb.net, rgb)
-        with timing.section("depth encoder"), torch.no_grad():
-            d = spatial(self.predictor.depth.net, depth)
+            r = encode_frozen(lambda x: spatial(self.rgb.net, x), rgb, self.cfg.finetune_rgb)
+        with timing.section("depth encoder"):
+            d = encode_frozen(lambda x: spatial(self.predictor.depth.net, x), depth, False)
         with timing.section("ERG (GCN)"):
             erg = self.erg(torch.from_numpy(nodes).to(dev)) if self.spec.with_erg else None
         objects = erg["O"] if erg is not None else None
@@ -371,7 +468,7 @@ class LowLevelRollout:
         self.state = agent.policy.initial_state(n).to(agent.device)
         self.prev = torch.zeros(n, dtype=torch.long)
         self.prev_oracle = np.full(n, -1)
-        self.c = self.ids = self.tmask = None
+        self.text = InstructionCache(agent.encode, text_feats, n, agent.device)
         self.follow = FollowerOracle(along_path=agent.spec.along_path)
 
     def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
@@ -379,16 +476,14 @@ class LowLevelRollout:
         agent, n = self.agent, len(fresh)
         # The instruction is encoded when a row's episode changes or an update freed the graph,
         # not at every step (VLN-CE encodes it once per rollout).
-        ids = np.array(info["episode_id"])
-        if self.c is None or not np.array_equal(self.ids, ids):
-            text, self.tmask = batch_text(self.text_feats, ids)
-            self.c, self.ids = agent.encode(text, self.tmask), ids
+        with timing.section("instruction encoder"):
+            c, tmask = self.text(info["episode_id"])
         f = torch.from_numpy(fresh)
         self.prev = torch.where(f, torch.zeros_like(self.prev), self.prev)
         with timing.section("detector + ERG nodes"):
             nodes = agent.nodes(core, np.arange(n), obs) if agent.spec.with_erg else None
         with timing.section("policy forward"):
-            logits, self.state, attn = agent.step(obs, self.c, self.tmask, self.prev, self.state, (~f).float(), nodes)
+            logits, self.state, attn = agent.step(obs, c, tmask, self.prev, self.state, (~f).float(), nodes)
         return Decision(logits, attn, nodes)
 
     def oracle(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
@@ -419,5 +514,6 @@ class LowLevelRollout:
         return actions
 
     def detach(self) -> None:
-        """Cut the graph after an update; the instruction is encoded again at the next step."""
-        self.state, self.c = self.state.detach(), None
+        """Cut the graph after an update; the instructions are encoded again at the next step."""
+        self.state = self.state.detach()
+        self.text.clear()

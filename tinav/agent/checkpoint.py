@@ -56,7 +56,7 @@ def load_agent(path: Path, device: str = "cpu"):
     spec = model_spec(ck["config"]["model"])
     cfg = AgentConfig.from_dict({**ck["config"], "device": device})
     try:
-        agent = spec.build(cfg, WaypointPredictor())
+        agent = spec.build(cfg, WaypointPredictor.from_state(ck["agent"]["predictor"]))
         agent.load_state_dict(ck["agent"])
     except (KeyError, RuntimeError, ValueError) as e:
         first = str(e).splitlines()[0] if str(e) else ""
@@ -89,10 +89,9 @@ def load_predictor(path: Path, device: str = "cpu") -> tuple[WaypointPredictor, 
     state = torch_load(path, PREDICTOR, device)
     if isinstance(state, dict):
         check_finite(path, state.get("model"), "model")
-    model = WaypointPredictor()
     try:
-        model.load_state_dict(state["model"])
-    except (KeyError, TypeError, RuntimeError) as e:
+        model = WaypointPredictor.from_state(state["model"])
+    except (KeyError, TypeError, RuntimeError, AttributeError, IndexError) as e:
         raise SystemExit(f"{path}: not {PREDICTOR} ({type(e).__name__})") from None
     config = state.get("config", {})
     return model.eval(), config if isinstance(config, dict) else {}

@@ -25,14 +25,19 @@ def _conv_stack(channels: list[int]) -> nn.Sequential:
 class DepthEncoder(nn.Module):
     """Small CNN over depth images.
 
+    The last feature map is pooled to a ``grid × grid`` layout and flattened, so that the
+    features keep where in the view (left or right, near the floor or not) an obstacle is.
+
     Args:
         out_dim: feature size (VLN-CE's depth features are 128-d).
+        grid: pooled layout (1: global average pooling).
     """
 
-    def __init__(self, out_dim: int = 128):
+    def __init__(self, out_dim: int = 128, grid: int = 1):
         super().__init__()
         self.net = _conv_stack([1, 16, 32, 64, 64, 128])
-        self.proj = nn.Linear(128, out_dim)
+        self.pool = nn.AdaptiveAvgPool2d(grid)
+        self.proj = nn.Linear(128 * grid * grid, out_dim)
         self.out_dim = out_dim
 
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
@@ -46,7 +51,7 @@ class DepthEncoder(nn.Module):
         """
         if depth.shape[-1] == 1:
             depth = depth.permute(0, 3, 1, 2)
-        return torch.relu(self.proj(self.net(depth).mean(dim=(2, 3))))
+        return torch.relu(self.proj(self.pool(self.net(depth)).flatten(1)))
 
 
 class RGBEncoder(nn.Module):
@@ -100,14 +105,22 @@ class WaypointPredictor(nn.Module):
         heads: attention heads.
     """
 
-    def __init__(self, hidden: int = 128, heads: int = 4):
+    def __init__(self, hidden: int = 128, heads: int = 4, grid: int = 1):
         super().__init__()
-        self.depth = DepthEncoder(hidden)
+        self.depth = DepthEncoder(hidden, grid)
         self.view_embedding = nn.Parameter(torch.zeros(NUM_VIEWS, hidden))
         layer = nn.TransformerEncoderLayer(hidden, heads, dim_feedforward=2 * hidden, dropout=0.0, batch_first=True)
         self.transformer = nn.TransformerEncoder(layer, num_layers=2, enable_nested_tensor=False)
         self.head = nn.Linear(hidden, BINS_PER_VIEW * NUM_DISTANCES)
         self.register_buffer("mask", neighbour_mask(), persistent=False)
+
+    @classmethod
+    def from_state(cls, state: dict) -> WaypointPredictor:
+        """A predictor shaped for ``state`` (its depth CNN's pooled layout read off the projection), with it loaded."""
+        width = state["depth.proj.weight"].shape[1]
+        model = cls(grid=max(1, round((width / 128) ** 0.5)))
+        model.load_state_dict(state)
+        return model
 
     def forward(self, depth: torch.Tensor) -> torch.Tensor:
         """Score every (angle, distance) cell.
@@ -118,9 +131,16 @@ class WaypointPredictor(nn.Module):
         Returns:
             ``(B, 120, 12)`` logits (angle bin ``a`` at relative heading ``a * 3°``).
         """
+        return self.score(depth)[0]
+
+    def score(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`forward`'s logits and each view's depth features ``(B, 12, hidden)``, the policy's depth input.
+
+        The agents reuse the features, so a decision encodes each depth view once.
+        """
         b, v = depth.shape[:2]
-        feats = self.depth(depth.reshape(b * v, *depth.shape[2:])).reshape(b, v, -1) + self.view_embedding
-        x = self.transformer(feats, mask=self.mask)
+        views = self.depth(depth.reshape(b * v, *depth.shape[2:])).reshape(b, v, -1)
+        x = self.transformer(views + self.view_embedding, mask=self.mask)
         wedges = self.head(x).reshape(b, v * BINS_PER_VIEW, NUM_DISTANCES)
         # A view's 10 bins run from 15° right of its centre to 12° left: roll so bin 10k is its centre.
-        return torch.roll(wedges, shifts=-(BINS_PER_VIEW // 2), dims=1)
+        return torch.roll(wedges, shifts=-(BINS_PER_VIEW // 2), dims=1), views

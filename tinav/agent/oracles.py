@@ -21,25 +21,31 @@ INFLECTION_WEIGHT = 3.2
 
 
 def waypoint_oracle(core, rows: np.ndarray, cands: Candidates) -> np.ndarray:
-    """BG-CMA's oracle action per row: a candidate index, or ``K`` for STOP."""
+    """BG-CMA's oracle action per row: a candidate index, or ``K`` for STOP.
+
+    Every row's candidate moves are cut by the collision kernel in one launch.
+    """
     k = cands.mask.shape[1]
     out = np.full(len(rows), k, dtype=np.int64)
     collider = core.mover.collider
-    for i, r in enumerate(rows):
-        field = core.fields[r]
-        if field is None or core.distance[r] < ORACLE_STOP_DISTANCE:
-            continue
-        valid = np.flatnonzero(cands.mask[i])
-        if len(valid) == 0:
-            continue
-        h = core.heading[r] + cands.heading[i, valid]
-        move = np.stack([-np.sin(h) * cands.distance[i, valid], -np.cos(h) * cands.distance[i, valid]], axis=1)
-        start = np.repeat(core.position[r][None, [0, 2]], len(valid), axis=0)
-        slot = np.full(len(valid), collider.slot(core.scene[r]), dtype=np.int32)
-        _, toi = collider.query(slot, start, move)
-        ends = start + toi[:, None] * move
-        d = field.distance(np.stack([ends[:, 0], np.zeros(len(valid)), ends[:, 1]], axis=1))
-        out[i] = int(valid[int(np.argmin(d))])
+    asked = [
+        i for i, r in enumerate(rows) if core.fields[r] is not None and core.distance[r] >= ORACLE_STOP_DISTANCE and cands.mask[i].any()
+    ]
+    if not asked:
+        return out
+    pairs = [(i, j) for i in asked for j in np.flatnonzero(cands.mask[i])]
+    ii, jj = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+    rr = np.asarray(rows)[ii]
+    h = core.heading[rr] + cands.heading[ii, jj]
+    move = np.stack([-np.sin(h) * cands.distance[ii, jj], -np.cos(h) * cands.distance[ii, jj]], axis=1)
+    start = core.position[rr][:, [0, 2]]
+    slot = np.array([collider.slot(core.scene[r]) for r in rr], dtype=np.int32)
+    _, toi = collider.query(slot, start, move)
+    ends = start + toi[:, None] * move
+    for i in asked:
+        sel = ii == i
+        d = core.fields[rows[i]].distance(np.stack([ends[sel, 0], np.zeros(sel.sum()), ends[sel, 1]], axis=1))
+        out[i] = int(jj[sel][int(np.argmin(d))])
     return out
 
 

@@ -65,6 +65,14 @@ class InstructionEncoder(nn.Module):
         self.lstm = nn.LSTM(in_dim, hidden, batch_first=True, bidirectional=True)
         self.out_dim = 2 * hidden
 
+    def _direction(self, x: torch.Tensor, suffix: str) -> torch.Tensor:
+        """One direction of :attr:`lstm` (``suffix`` ``""`` or ``"_reverse"``) run left to right over ``x``."""
+        lstm = self.lstm
+        weights = [getattr(lstm, f"{name}_l0{suffix}") for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]
+        h0 = x.new_zeros(1, x.shape[0], lstm.hidden_size)
+        out, _, _ = torch.lstm(x, (h0, h0), weights, True, 1, 0.0, self.training, False, True)
+        return out
+
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Encode instructions.
 
@@ -75,10 +83,16 @@ class InstructionEncoder(nn.Module):
         Returns:
             ``(B, M, 2 * hidden)`` features ``C``; padded positions are zero.
         """
-        lengths = mask.sum(1).clamp(min=1).cpu()
-        packed = nn.utils.rnn.pack_padded_sequence(tokens, lengths, batch_first=True, enforce_sorted=False)
-        out, _ = self.lstm(packed)
-        out, _ = nn.utils.rnn.pad_packed_sequence(out, batch_first=True, total_length=tokens.shape[1])
+        # Two one-direction passes over the padded batch, the second over each sequence reversed
+        # within its length: the packed bidirectional LSTM's outputs, with a backward pass several
+        # times cheaper on the CPU than through packed sequences.
+        m = tokens.shape[1]
+        lengths = mask.sum(1).clamp(min=1)
+        t = torch.arange(m, device=tokens.device)[None, :]
+        rev = torch.where(t < lengths[:, None], lengths[:, None] - 1 - t, t)[..., None]
+        forward = self._direction(tokens, "")
+        backward = self._direction(tokens.gather(1, rev.expand(-1, -1, tokens.shape[2])), "_reverse")
+        out = torch.cat([forward, backward.gather(1, rev.expand(-1, -1, backward.shape[2]))], dim=-1)
         return out * mask[..., None]
 
 

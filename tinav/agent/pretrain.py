@@ -25,6 +25,7 @@ import torch
 from tqdm import tqdm
 
 from tinav import cli
+from tinav.agent.candidates import Camera, propose
 from tinav.agent.encoders import WaypointPredictor
 from tinav.agent.waypoints import ground_truth_waypoints, nms, target_heatmap, waypoint_metrics
 from tinav.data import SceneStore, read_split
@@ -41,18 +42,20 @@ class PretrainConfig:
     """Dataset folder (its train and val_unseen houses are used)."""
     out: Path
     """Run folder: checkpoint, log and metrics."""
-    poses_per_house: Annotated[int, cli.at_least(1)] = 40
+    poses_per_house: Annotated[int, cli.at_least(1)] = 100
     """Training poses per train house."""
     eval_poses_per_house: Annotated[int, cli.at_least(1)] = 20
     """Evaluation poses per val_unseen house."""
     view_size: Annotated[int, cli.at_least(16, 512)] = 64
     """Depth view size in pixels."""
-    epochs: Annotated[int, cli.at_least(1)] = 8
+    epochs: Annotated[int, cli.at_least(1)] = 12
     """Passes over the training poses."""
     batch_size: Annotated[int, cli.at_least(1)] = 32
     """Panoramas per update."""
     lr: Annotated[float, cli.above(0.0)] = 1e-3
-    """Adam learning rate."""
+    """Adam learning rate at the start; it decays to 0 on a cosine over the epochs."""
+    grid: Annotated[int, cli.at_least(1, 4)] = 2
+    """The depth CNN's pooled layout per view (1: global average pooling)."""
     max_candidates: Annotated[int, cli.at_least(1)] = 5
     """NMS keeps at most this many candidates (BG-CMA: 5; the Graph-CMA paper: 6)."""
     seed: Annotated[int, cli.at_least(0)] = 0
@@ -80,6 +83,7 @@ def fit(
     what: str,
     progress: bool,
     before_epoch: Callable[[], None] | None = None,
+    after_epoch: Callable[[], None] | None = None,
 ) -> list[dict]:
     """``cfg.epochs`` passes of shuffled minibatches of ``cfg.batch_size`` over ``samples`` samples; the log per epoch.
 
@@ -101,6 +105,8 @@ def fit(
             loss.backward()
             opt.step()
             losses.append(loss.item())
+        if after_epoch is not None:
+            after_epoch()
         log.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "seconds": round(time.time() - t0, 1)})
     return log
 
@@ -137,16 +143,24 @@ def make_samples(scenes, poses_per_house: int, view_size: int, rng: np.random.Ge
 
 
 def evaluate(model, depth: np.ndarray, poses: list, max_candidates: int) -> dict[str, dict[str, float]]:
-    """BG-CMA's waypoint metrics of the model and of the fixed baseline, averaged over poses."""
+    """BG-CMA's waypoint metrics, averaged over poses.
+
+    Of the model's NMS peaks (``predictor``), of the candidates the agents get (``candidates``: the
+    peaks cut to the free space the depth panorama shows, ``tinav.agent.candidates``), and of the
+    fixed baseline.
+    """
     model.eval()
     with torch.no_grad():
         probs = torch.sigmoid(model(torch.from_numpy(depth.astype(np.float32)))).numpy()
     fixed = np.stack([np.arange(max_candidates) * (2 * math.pi / max_candidates), np.full(max_candidates, 1.5)], axis=1)
-    rows = {"predictor": [], "fixed": []}
-    for prob, (scene, p, h, gt) in zip(probs, poses):
-        cand = nms(prob, max_candidates)[:, :2]
-        rows["predictor"].append(waypoint_metrics(scene, p, h, cand, gt))
-        rows["fixed"].append(waypoint_metrics(scene, p, h, fixed, gt))
+    rows = {"predictor": [], "candidates": [], "fixed": []}
+    for b in range(0, len(depth), 64):
+        cands = propose(model, depth[b : b + 64], max_candidates, Camera())
+        for i, (prob, (scene, p, h, gt)) in enumerate(zip(probs[b : b + 64], poses[b : b + 64])):
+            rows["predictor"].append(waypoint_metrics(scene, p, h, nms(prob, max_candidates)[:, :2], gt))
+            cut = np.stack([cands.heading[i], cands.distance[i]], 1)[cands.mask[i]]
+            rows["candidates"].append(waypoint_metrics(scene, p, h, cut, gt))
+            rows["fixed"].append(waypoint_metrics(scene, p, h, fixed, gt))
     return {name: {k: float(np.nanmean([r[k] for r in rs])) for k in rs[0]} for name, rs in rows.items()}
 
 
@@ -162,14 +176,15 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
     train_houses = split_houses(cfg.data, "train", cfg.max_houses)
     train_d, train_t, _ = make_samples(train_houses, cfg.poses_per_house, cfg.view_size, rng, cfg.threads)
     eval_d, _, eval_poses = make_samples(split_houses(cfg.data, "val_unseen"), cfg.eval_poses_per_house, cfg.view_size, rng, cfg.threads)
-    model = WaypointPredictor()
+    model = WaypointPredictor(grid=cfg.grid)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.epochs)
 
     def loss_of(idx: np.ndarray) -> torch.Tensor:
         pred = torch.sigmoid(model(torch.from_numpy(train_d[idx].astype(np.float32))))
         return torch.mean((pred - torch.from_numpy(train_t[idx])) ** 2)
 
-    log = fit(opt, loss_of, len(train_d), cfg, rng, "waypoint pretraining", progress, before_epoch=model.train)
+    log = fit(opt, loss_of, len(train_d), cfg, rng, "waypoint pretraining", progress, before_epoch=model.train, after_epoch=schedule.step)
     metrics = evaluate(model, eval_d, eval_poses, cfg.max_candidates)
     return write_result(cfg.out, "waypoint_predictor.pt", {"model": model.state_dict()}, cfg, log, metrics)
 

@@ -10,7 +10,8 @@ learns, from single RGB views at random navigable poses in the train houses, to 
 with binary and categorical cross-entropy heads on its features. After training it reports, on
 val_unseen houses, the room-type accuracy and the mean average precision of the categories, next to
 the chance levels (the most frequent room type; each category's frequency), and writes
-``rgb_encoder.pt``, whose ``model`` entry ``tinav.train --rgb-init`` loads into the agents' RGB CNN.
+``rgb_encoder.pt``, whose ``model`` entry ``tinav.train --rgb-encoder`` loads into the agents' RGB CNN (frozen there,
+unless ``--finetune-rgb``).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ class RGBPretrainConfig:
     """View size in pixels (the agents' default)."""
     min_pixels: Annotated[int, cli.at_least(1)] = 12
     """Pixels an instance must cover to count as in view."""
-    epochs: Annotated[int, cli.at_least(1)] = 6
+    epochs: Annotated[int, cli.at_least(1)] = 10
     """Passes over the training views."""
     batch_size: Annotated[int, cli.at_least(1)] = 64
     """Views per update."""

@@ -35,7 +35,8 @@ class Preset:
 _WAYPOINT_PRESETS = {
     "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
     "demo": Preset(epochs=3, steps_per_epoch=150, num_envs=8, eval_episodes=24),
-    "default": Preset(epochs=15, steps_per_epoch=400, num_envs=8, eval_episodes=200),
+    # BG-CMA's batch of 16, AdamW at 1e-4 (the spec's lr and optimizer); the selection SR is read on 500 episodes.
+    "default": Preset(epochs=20, steps_per_epoch=800, num_envs=16, eval_episodes=500),
 }
 # Low-level episodes are ~10x longer in steps than waypoint ones.
 _LOW_LEVEL_PRESETS = {
@@ -60,6 +61,8 @@ class ModelSpec:
         presets: run sizes by preset name.
         chunk: steps per update (truncated backpropagation through time).
         erg_of: for a +ERG model, the model it adds the ERG to (the pairs of the paper's Table 3).
+        lr: the default learning rate.
+        optimizer: ``"adamw"`` (BG-CMA's recipe) or ``"adam"`` (VLN-CE's).
     """
 
     name: str
@@ -69,6 +72,8 @@ class ModelSpec:
     factory: Callable
     presets: dict[str, Preset]
     chunk: int
+    lr: float
+    optimizer: Literal["adam", "adamw"]
     along_path: bool = False
     erg_of: str | None = None
 
@@ -93,8 +98,9 @@ class ModelSpec:
         return self.factory(cfg, predictor, self)
 
 
-_LOW = {"level": "low", "factory": LowLevelAgent, "presets": _LOW_LEVEL_PRESETS, "chunk": 25}
-_WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10}
+# VLN-CE's cma.yaml: Adam at 2.5e-4; BG-CMA's run_CMA.yaml: AdamW at 1e-4.
+_LOW = {"level": "low", "factory": LowLevelAgent, "presets": _LOW_LEVEL_PRESETS, "chunk": 25, "lr": 2.5e-4, "optimizer": "adam"}
+_WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10, "lr": 1e-4, "optimizer": "adamw"}
 MODELS: dict[str, ModelSpec] = {
     s.name: s
     for s in (

@@ -132,6 +132,33 @@ def nms(heatmap: np.ndarray, max_candidates: int = 5, angle_radius: int = 7, dis
     return np.array(out).reshape(-1, 3)
 
 
+def nms_batch(heatmaps: np.ndarray, max_candidates: int = 5, angle_radius: int = 7, distance_radius: int = 12):
+    """:func:`nms` of ``(N, 120, 12)`` heatmaps at once: ``(N, K)`` headings, distances, scores and the valid mask.
+
+    Row ``i``'s first ``mask[i].sum()`` entries are ``nms(heatmaps[i], ...)``'s rows, in its order.
+    """
+    h = np.array(heatmaps, dtype=np.float64, copy=True)
+    n = len(h)
+    flat = h.reshape(n, -1)
+    rows = np.arange(n)
+    heading, distance, score = (np.zeros((n, max_candidates)) for _ in range(3))
+    mask = np.zeros((n, max_candidates), dtype=bool)
+    alive = np.ones(n, dtype=bool)
+    ks_all, is_all = np.arange(NUM_ANGLES), np.arange(NUM_DISTANCES)
+    for j in range(max_candidates):
+        best = flat.argmax(axis=1)
+        k, i = np.divmod(best, NUM_DISTANCES)
+        value = flat[rows, best]
+        alive &= np.isfinite(value) & (value > 0)  # a row that stops once keeps nothing more
+        heading[:, j], distance[:, j] = angle_of(k), distance_of(i)
+        score[:, j], mask[:, j] = heatmaps.reshape(n, -1)[rows, best], alive
+        da = np.abs(ks_all[None, :] - k[:, None])
+        near_a = np.minimum(da, NUM_ANGLES - da) <= angle_radius  # (N, 120), the angle axis wraps
+        near_i = np.abs(is_all[None, :] - i[:, None]) <= distance_radius  # (N, 12)
+        h[near_a[:, :, None] & near_i[:, None, :]] = -np.inf
+    return np.where(mask, heading, 0.0), np.where(mask, distance, 0.0), np.where(mask, score, 0.0), mask
+
+
 def waypoint_metrics(scene: Scene, position: np.ndarray, heading: float, predicted: np.ndarray, truth: np.ndarray) -> dict[str, float]:
     """BG-CMA's waypoint metrics for one pose.
 

@@ -256,7 +256,7 @@ def bench_train(cfg: Train) -> dict:
     from tinav.agent.encoders import WaypointPredictor  # lazy: pulls torch
     from tinav.agent.registry import Preset, model_spec  # lazy: pulls torch
     from tinav.agent.text import MiniLM  # lazy: pulls torch and transformers
-    from tinav.train import TrainConfig, evaluate, run_epoch  # lazy: pulls torch
+    from tinav.train import TrainConfig, evaluate, make_optimizer, run_epoch  # lazy: pulls torch
 
     machine = _machine(cfg.threads)
     torch.set_num_threads(machine["threads"])
@@ -273,7 +273,7 @@ def bench_train(cfg: Train) -> dict:
         predictor = WaypointPredictor() if cfg.predictor is None else load_predictor(cfg.predictor)[0]
         torch.manual_seed(cfg.seed)
         agent = spec.build(tc.agent_config(), predictor)
-        opt = torch.optim.Adam(agent.params, lr=tc.lr)
+        opt = make_optimizer(tc, agent.params)
         feats = text_features(minilm, train_eps, progress=False)
         n = default.num_envs
         env = spec.make_env(tc.data, "train", n, tc.view_size, tc.threads)

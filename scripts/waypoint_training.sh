@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The waypoint agents' training at the published recipe (the training issue): the frozen encoders once per dataset, then
+# one BG-CMA and one Graph-CMA run of the `default` preset, two at a time on the 2 cores, and their val_unseen evals.
+# Usage: bash scripts/waypoint_training.sh [step...]   (steps: encoders train eval bench)
+# A run cut off (a session's end) continues exactly with the same command plus --resume.
+set -euo pipefail
+PY=${PY:-.venv/bin/python}
+DATA=${DATA:-DATA_r2r}
+ENC=${ENC:-runs/encoders}
+P=$ENC/predictor/waypoint_predictor.pt
+R=$ENC/rgb/rgb_encoder.pt
+T="--threads 1"
+
+step_encoders() {
+  # The waypoint predictor (with the depth CNN) and the RGB CNN, pretrained once on the train houses; their val_unseen
+  # metrics are copied to results/.
+  $PY -m tinav.agent.pretrain --data "$DATA" --out "$ENC/predictor" --poses-per-house 100 --epochs 12 $T &
+  $PY -m tinav.agent.pretrain_rgb --data "$DATA" --out "$ENC/rgb" --poses-per-house 200 --eval-poses-per-house 60 --epochs 10 $T &
+  wait
+  cp "$ENC/predictor/metrics.json" results/waypoints/r2r_frozen.json
+  cp "$ENC/rgb/metrics.json" results/pretrain/rgb_r2r_frozen.json
+}
+
+step_train() {
+  local resume=${RESUME:+--resume}
+  $PY -m tinav.train --model bg-cma --data "$DATA" --out runs/bgcma_frozen --preset default --predictor $P --rgb-encoder $R $T $resume &
+  $PY -m tinav.train --model graph-cma --data "$DATA" --out runs/graphcma_frozen --preset default --predictor $P --rgb-encoder $R $T $resume &
+  wait
+}
+
+step_eval() {
+  for split in val_unseen val_seen; do
+    $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/bgcma_frozen/best.pt --name "bg-cma (frozen encoders)" \
+      --out "results/r2r/$split/bg-cma, frozen encoders_s0.json" $T &
+    $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/graphcma_frozen/best.pt --name "graph-cma (frozen encoders)" \
+      --out "results/r2r/$split/graph-cma, frozen encoders_s0.json" $T &
+    wait
+  done
+}
+
+step_bench() {
+  # The loop's speed on this commit and on the commit before the training issue, back to back (BENCH_DATA: the small
+  # dataset). The old commit is checked out into a worktree with the kernels and envs linked in.
+  local D old=${OLD:-d4637d6} wt=/tmp/tinav_bench_old
+  D=$(realpath "${BENCH_DATA:-DATA}")
+  test -d $wt || { git worktree add -f $wt "$old" && ln -s ../envs $wt/tinav/envs && ln -s ../kernels $wt/tinav/kernels; }
+  for m in bg-cma graph-cma; do
+    # from inside the worktree, so that its tinav is the one imported
+    (cd $wt && PYTHONPATH=$wt "$OLDPWD/$PY" -m tinav.bench train --data "$D" --models $m --no-epoch --chunks 9 --json \
+      --out "$OLDPWD/results/bench/back_to_back/train_${m}_before.json")
+    $PY -m tinav.bench train --data "$D" --models $m --no-epoch --chunks 9 --json --profile \
+      --out "results/bench/back_to_back/train_${m}_after.json"
+  done
+}
+
+for s in "${@:-encoders train eval}"; do "step_${s//-/_}"; done
