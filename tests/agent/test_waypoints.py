@@ -165,12 +165,20 @@ def test_pretraining_smoke_learns_and_writes_a_checkpoint(tiny_dataset, tmp_path
     from tinav.agent.pretrain import PretrainConfig, pretrain
 
     data = tiny_dataset
-    cfg = PretrainConfig(data=data, out=tmp_path / "run", poses_per_house=6, eval_poses_per_house=3, view_size=32, epochs=3, batch_size=4)
+    cfg = PretrainConfig(
+        data=data, out=tmp_path / "run", poses_per_house=6, eval_poses_per_house=3, view_size=32, epochs=3, batch_size=4, eval_every=2
+    )
     res = pretrain(cfg, progress=False)
     assert (tmp_path / "run" / "waypoint_predictor.pt").exists() and (tmp_path / "run" / "metrics.json").exists()
     losses = [r["loss"] for r in res["log"]]
     assert losses[-1] < losses[0]
-    assert set(res["val_unseen"]) == {"predictor", "fixed"}
+    assert set(res["val_unseen"]) == {"predictor", "candidates", "fixed"}
+    # The curve: the waypoint metrics at every eval_every-th epoch and at the last, equal to the final ones at the end.
+    assert ["open_space" in r for r in res["log"]] == [False, True, True]
+    assert res["log"][-1]["open_space"] == res["val_unseen"]["predictor"]["open_space"]
+    from tinav.agent.checkpoint import load_predictor
+
+    assert load_predictor(tmp_path / "run" / "waypoint_predictor.pt")[0].depth.pool.output_size == 2  # the 2 x 2 layout
 
 
 def test_waypoint_cma_shapes_masks_and_ablation():

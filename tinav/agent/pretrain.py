@@ -56,6 +56,8 @@ class PretrainConfig:
     """Adam learning rate at the start; it decays to 0 on a cosine over the epochs."""
     grid: Annotated[int, cli.at_least(1, 4)] = 2
     """The depth CNN's pooled layout per view (1: global average pooling)."""
+    eval_every: Annotated[int, cli.at_least(1)] = 3
+    """Measure the predictor's val_unseen waypoint metrics every this many epochs (the curve in the log)."""
     max_candidates: Annotated[int, cli.at_least(1)] = 5
     """NMS keeps at most this many candidates (BG-CMA: 5; the Graph-CMA paper: 6)."""
     seed: Annotated[int, cli.at_least(0)] = 0
@@ -83,11 +85,12 @@ def fit(
     what: str,
     progress: bool,
     before_epoch: Callable[[], None] | None = None,
-    after_epoch: Callable[[], None] | None = None,
+    after_epoch: Callable[[int], dict | None] | None = None,
 ) -> list[dict]:
     """``cfg.epochs`` passes of shuffled minibatches of ``cfg.batch_size`` over ``samples`` samples; the log per epoch.
 
     ``loss_of(indices)`` is the loss of a batch; a non-finite loss stops with a one-line error naming ``what``.
+    ``after_epoch(epoch)`` runs after each pass (1-based); what it returns joins that epoch's log row.
     """
     t0 = time.time()
     log = []
@@ -105,9 +108,10 @@ def fit(
             loss.backward()
             opt.step()
             losses.append(loss.item())
+        row = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "seconds": round(time.time() - t0, 1)}
         if after_epoch is not None:
-            after_epoch()
-        log.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "seconds": round(time.time() - t0, 1)})
+            row.update(after_epoch(epoch + 1) or {})
+        log.append(row)
     return log
 
 
@@ -184,7 +188,13 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
         pred = torch.sigmoid(model(torch.from_numpy(train_d[idx].astype(np.float32))))
         return torch.mean((pred - torch.from_numpy(train_t[idx])) ** 2)
 
-    log = fit(opt, loss_of, len(train_d), cfg, rng, "waypoint pretraining", progress, before_epoch=model.train, after_epoch=schedule.step)
+    def after_epoch(epoch: int) -> dict | None:
+        schedule.step()
+        if epoch % cfg.eval_every and epoch != cfg.epochs:
+            return None
+        return evaluate(model, eval_d, eval_poses, cfg.max_candidates)["predictor"]  # no draw from rng: weights unchanged
+
+    log = fit(opt, loss_of, len(train_d), cfg, rng, "waypoint pretraining", progress, before_epoch=model.train, after_epoch=after_epoch)
     metrics = evaluate(model, eval_d, eval_poses, cfg.max_candidates)
     return write_result(cfg.out, "waypoint_predictor.pt", {"model": model.state_dict()}, cfg, log, metrics)
 

@@ -127,6 +127,10 @@ class Readme:
         Path("results/bench/train.json"),
         Path("results/bench/train_profile_before.json"),
         Path("results/bench/train_profile.json"),
+        Path("results/bench/back_to_back/train_bg-cma_before.json"),
+        Path("results/bench/back_to_back/train_bg-cma_after.json"),
+        Path("results/bench/back_to_back/train_graph-cma_before.json"),
+        Path("results/bench/back_to_back/train_graph-cma_after.json"),
     )
     """Benchmark JSON files written with --out."""
     readme: Path = Path("README.md")
