@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The waypoint agents' training at the published recipe (the training issue): the frozen encoders once per dataset, then
 # one BG-CMA and one Graph-CMA run of the `default` preset, two at a time on the 2 cores, and their val_unseen evals.
-# Usage: bash scripts/waypoint_training.sh [step...]   (steps: encoders train eval bench)
+# Usage: bash scripts/waypoint_training.sh [step...]   (steps: encoders restore train eval bench)
 # A run cut off (a session's end) continues exactly with the same command plus --resume.
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
@@ -19,6 +19,14 @@ step_encoders() {
   wait
   cp "$ENC/predictor/metrics.json" results/waypoints/r2r_frozen.json
   cp "$ENC/rgb/metrics.json" results/pretrain/rgb_r2r_frozen.json
+  cp "$P" "$R" results/encoders/r2r/
+}
+
+step_restore() {
+  # The committed copies of the encoders that the r2r runs use (results/encoders/r2r/), instead of pretraining again.
+  mkdir -p "$ENC/predictor" "$ENC/rgb"
+  cp results/encoders/r2r/waypoint_predictor.pt "$P"
+  cp results/encoders/r2r/rgb_encoder.pt "$R"
 }
 
 step_train() {

@@ -12,7 +12,7 @@ def test_train_profile_splits_a_decision_into_its_parts(tiny_dataset):
     parts = {r["part"]: r for r in out["profile"]}
     expected = {"env: render", "env: move", "env: episode start (distance field)", "env: other (python)", "rgb encoder", "depth encoder"}
     expected |= {"waypoint predictor + NMS", "detector + ERG nodes", "ERG (GCN)", "policy forward", "oracle", "L_G", "backward"}
-    expected |= {"optimizer", "other (python, glue)", "total"}
+    expected |= {"instruction encoder", "optimizer", "other (python, glue)", "total"}
     assert set(parts) == expected
     assert all(r["ms_per_decision"] >= 0 for r in out["profile"])
     shares = sum(r["share"] for k, r in parts.items() if k != "total")

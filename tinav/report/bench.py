@@ -105,7 +105,7 @@ class Train:
     """Also time one whole epoch of the default preset."""
     profile: bool = False
     """Also split a decision's time into its parts (``tinav.timing`` sections): the env (render, move, episode start),
-    the RGB and depth encoders, the waypoint predictor and NMS, the detector and ERG, the policy forward,
+    the RGB and depth encoders, the instruction encoder, the waypoint predictor and NMS, the detector and ERG, the policy forward,
     the oracle, L_G, backward, the optimizer, and the rest (Python glue)."""
     seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of the training run."""
