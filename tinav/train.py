@@ -141,28 +141,36 @@ RESUME_KEYS = (
 # ---------------------------------------------------------------------------------------------
 # Plumbing
 # ---------------------------------------------------------------------------------------------
+# Pretraining sizes when the run pretrains its own frozen parts: (poses per house, eval poses per house, epochs).
+_PREDICTOR_SIZES = {"quick": (4, 2, 1), "demo": (40, 20, 4), "default": (100, 20, 12)}
+_RGB_SIZES = {"quick": (4, 2, 1), "demo": (60, 20, 4), "default": (200, 60, 10)}
+
+
+def _pretrain_once(cfg: TrainConfig, path: Path, run, config_class, sizes: dict, dist: Dist | None) -> None:
+    """Run ``run(config_class(...))`` into ``path``'s folder unless it exists (rank 0 only; the others wait)."""
+    if not path.exists() and (dist is None or dist.main):
+        poses, eval_poses, epochs = sizes[cfg.preset]
+        config = config_class(
+            data=cfg.data,
+            out=path.parent,
+            poses_per_house=poses,
+            eval_poses_per_house=eval_poses,
+            view_size=cfg.view_size,
+            epochs=epochs,
+            seed=cfg.seed,
+            threads=cfg.threads,
+        )
+        run(config, progress=cfg.preset != "quick")
+    if dist is not None:
+        dist.barrier()  # the other ranks wait for rank 0's file
+
+
 def _predictor(cfg: TrainConfig, dist: Dist | None = None):
     """The frozen waypoint predictor: ``--predictor``, or one pretrained into the run folder first."""
     path = cfg.predictor
     if path is None:
         path = cfg.out / "predictor" / "waypoint_predictor.pt"
-        if not path.exists() and (dist is None or dist.main):
-            quick, demo = cfg.preset == "quick", cfg.preset == "demo"
-            pretrain(
-                PretrainConfig(
-                    data=cfg.data,
-                    out=path.parent,
-                    poses_per_house=4 if quick else 40 if demo else 100,
-                    eval_poses_per_house=2 if quick else 20,
-                    view_size=cfg.view_size,
-                    epochs=1 if quick else 4 if demo else 12,
-                    seed=cfg.seed,
-                    threads=cfg.threads,
-                ),
-                progress=not quick,
-            )
-        if dist is not None:
-            dist.barrier()  # the other ranks wait for rank 0's predictor
+        _pretrain_once(cfg, path, pretrain, PretrainConfig, _PREDICTOR_SIZES, dist)
     return load_predictor(path)[0]
 
 
@@ -171,23 +179,7 @@ def _rgb_encoder(cfg: TrainConfig, dist: Dist | None = None) -> Path | None:
     if cfg.rgb_encoder is not None or cfg.finetune_rgb:
         return cfg.rgb_encoder
     path = cfg.out / "rgb" / "rgb_encoder.pt"
-    if not path.exists() and (dist is None or dist.main):
-        quick, demo = cfg.preset == "quick", cfg.preset == "demo"
-        pretrain_rgb(
-            RGBPretrainConfig(
-                data=cfg.data,
-                out=path.parent,
-                poses_per_house=4 if quick else 60 if demo else 200,
-                eval_poses_per_house=2 if quick else 20 if demo else 60,
-                view_size=cfg.view_size,
-                epochs=1 if quick else 4 if demo else 10,
-                seed=cfg.seed,
-                threads=cfg.threads,
-            ),
-            progress=not quick,
-        )
-    if dist is not None:
-        dist.barrier()
+    _pretrain_once(cfg, path, pretrain_rgb, RGBPretrainConfig, _RGB_SIZES, dist)
     return path
 
 
