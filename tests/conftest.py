@@ -34,3 +34,23 @@ def tiny_dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("tiny")
     generate_dataset(out, "tiny", seed=0, workers=1, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def predictor(tiny_dataset, tmp_path_factory):
+    """One quick waypoint predictor shared by the tests (pretraining itself is tested by the bg-cma smoke run)."""
+    from tinav.agent.pretrain import PretrainConfig, pretrain
+
+    out = tmp_path_factory.mktemp("predictor")
+    pretrain(PretrainConfig(data=tiny_dataset, out=out, poses_per_house=4, eval_poses_per_house=2, epochs=1), progress=False)
+    return out / "waypoint_predictor.pt"
+
+
+@pytest.fixture(scope="session")
+def rgb(tiny_dataset, tmp_path_factory):
+    """One quick pretrained RGB encoder shared by the tests (the bg-cma smoke run pretrains its own)."""
+    from tinav.agent.pretrain_rgb import RGBPretrainConfig, pretrain_rgb
+
+    out = tmp_path_factory.mktemp("rgb")
+    pretrain_rgb(RGBPretrainConfig(data=tiny_dataset, out=out, poses_per_house=4, eval_poses_per_house=2, epochs=1), progress=False)
+    return out / "rgb_encoder.pt"

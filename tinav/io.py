@@ -7,6 +7,7 @@ read with ``torch.load(..., weights_only=True)``: a file can never run code.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -26,6 +27,15 @@ def atomic_write(path: Path, text: str) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)  # never leave a stray temporary file
         raise
+
+
+def sha256_file(path: Path) -> str:
+    """The hex SHA-256 of a file's bytes (what a feature store records of the encoders it was made with)."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:

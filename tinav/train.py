@@ -34,6 +34,7 @@ Scale-out: under ``torchrun --nproc_per_node N`` each rank owns its own vector e
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -50,13 +51,15 @@ from tinav.agent.checkpoint import load_predictor, read_checkpoint, save_checkpo
 from tinav.agent.erg import GraphLoss
 from tinav.agent.pretrain import PretrainConfig, pretrain
 from tinav.agent.pretrain_rgb import RGBPretrainConfig, pretrain_rgb
-from tinav.agent.registry import ModelName, Preset, model_spec
+from tinav.agent.registry import ModelName, Preset, StorePreset, model_spec
+from tinav.agent.store import FeatureStore, StoreData, StoreReplay, collect
 from tinav.agent.text import MiniLM
 from tinav.data import SceneStore, check_episodes, read_split, split_path
 from tinav.distributed import Dist
-from tinav.io import atomic_write, strict_json, torch_load
+from tinav.io import atomic_write, sha256_file, strict_json, torch_load
 from tinav.metrics import aggregate
 from tinav.runtime import init_taichi
+from tinav.scene.categories import NUM_CATEGORIES
 from tinav.viz.plots import learning_curve
 
 
@@ -107,6 +110,15 @@ class TrainConfig:
     """Temperature of L_G."""
     label_embedding: bool = True
     """Graph-CMA's ``O = ReLU(Z · D_lab)`` with MiniLM label embeddings (False: one-hot ``D_lab``)."""
+    loop: Literal["store", "online"] | None = None
+    """How the model trains: over a feature store (``store``: the low-level models' default, VLN-CE's recipe: frames
+    collected once with the frozen encoders, trained over for many epochs, teacher forcing then DAgger), or ``online``
+    (every step rendered and encoded during training; the waypoint models' only loop)."""
+    store: Path | None = None
+    """The feature store (default: ``out/store``). A store another run collected is reused when its encoders, oracle,
+    views and detector match (a one-line error names the field that does not)."""
+    store_dtype: Literal["float16", "float32"] = "float16"
+    """Precision of the store's RGB, depth and ERG features (float16 halves the store; the labels are exact)."""
     resume: bool = False
     """Continue from ``out/last.pt``."""
     epochs: Annotated[int | None, cli.at_least(1)] = None
@@ -114,11 +126,19 @@ class TrainConfig:
     threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads (default: every core)."""
     sizes: Preset = field(init=False)
+    store_sizes: StorePreset | None = field(init=False)
 
     def __post_init__(self) -> None:
         """Derive the run sizes and the update length from the model and the preset."""
         spec = model_spec(self.model)
         self.sizes = spec.presets[self.preset]
+        if self.loop is None:
+            self.loop = "store" if spec.store_presets else "online"
+        self.store_sizes = spec.store_presets[self.preset] if spec.store_presets and self.loop == "store" else None
+        if self.store_sizes is not None:
+            # The shared parts (the envs, the evaluation, the epochs) read the store's sizes.
+            st = self.store_sizes
+            self.sizes = Preset(epochs=st.epochs, steps_per_epoch=0, num_envs=st.num_envs, eval_episodes=st.eval_episodes)
         if self.chunk is None:
             self.chunk = spec.chunk
         if self.lr is None:
@@ -134,7 +154,7 @@ class TrainConfig:
 # What a resumed run must share with its checkpoint to continue it exactly.
 RESUME_KEYS = (
     "model", "preset", "seed", "view_size", "max_candidates", "lr", "chunk", "ablate_instruction", "ablate_rgb", "ablate_depth",
-    "detector", "lambda_g", "tau", "label_embedding", "finetune_rgb",
+    "detector", "lambda_g", "tau", "label_embedding", "finetune_rgb", "loop", "store_dtype",
 )  # fmt: skip
 
 
@@ -165,13 +185,13 @@ def _pretrain_once(cfg: TrainConfig, path: Path, run, config_class, sizes: dict,
         dist.barrier()  # the other ranks wait for rank 0's file
 
 
-def _predictor(cfg: TrainConfig, dist: Dist | None = None):
-    """The frozen waypoint predictor: ``--predictor``, or one pretrained into the run folder first."""
+def _predictor(cfg: TrainConfig, dist: Dist | None = None) -> Path:
+    """The frozen waypoint predictor's file: ``--predictor``, or one pretrained into the run folder first."""
     path = cfg.predictor
     if path is None:
         path = cfg.out / "predictor" / "waypoint_predictor.pt"
         _pretrain_once(cfg, path, pretrain, PretrainConfig, _PREDICTOR_SIZES, dist)
-    return load_predictor(path)[0]
+    return path
 
 
 def _rgb_encoder(cfg: TrainConfig, dist: Dist | None = None) -> Path | None:
@@ -208,8 +228,9 @@ def _epoch_seeds(cfg: TrainConfig, epoch: int, n: int, rank: int) -> list[int]:
 class Updater:
     """Accumulates the loss of ``chunk`` steps, then backpropagates, averages over ranks and steps."""
 
-    def __init__(self, cfg: TrainConfig, agent, opt, dist: Dist, epoch: int):
+    def __init__(self, cfg: TrainConfig, agent, opt, dist: Dist, epoch: int, total: int | None = None):
         self.cfg, self.agent, self.opt, self.dist, self.epoch = cfg, agent, opt, dist, epoch
+        self.total = cfg.sizes.steps_per_epoch if total is None else total  # the epoch's steps
         self.loss, self.steps, self.losses = 0.0, 0, []
         self.bad: tuple[int, float] | None = None
 
@@ -227,7 +248,7 @@ class Updater:
         if self.bad is None:
             self.loss = self.loss + loss
             self.steps += 1
-        if (t + 1) % self.cfg.chunk and t + 1 != self.cfg.sizes.steps_per_epoch:
+        if (t + 1) % self.cfg.chunk and t + 1 != self.total:
             return False
         if self.dist.world > 1:  # every rank stops together (one rank alone would leave the others in all_reduce)
             flag = torch.tensor([0.0 if self.bad is None else 1.0], device=self.dist.device)
@@ -248,12 +269,25 @@ class Updater:
         return True
 
     def mean(self) -> float:
-        return float(np.sum(self.losses) / self.cfg.sizes.steps_per_epoch)
+        return float(np.sum(self.losses) / max(self.total, 1))
 
 
 # ---------------------------------------------------------------------------------------------
 # The algorithm
 # ---------------------------------------------------------------------------------------------
+def imitation_loss(decision, target: np.ndarray, w: torch.Tensor, lg: GraphLoss | None, same_episode: np.ndarray, rng):
+    """One step's loss: the ``w``-weighted cross-entropy against the oracle's ``target``, plus λ·L_G for +ERG agents.
+
+    The cross-entropy is normalised by the step's weights; L_G runs over the rows still in the same episode.
+    """
+    per_row = torch.nn.functional.cross_entropy(decision.logits, torch.from_numpy(target), reduction="none")
+    loss = (per_row * w).sum() / w.sum().clamp(min=1.0)
+    if lg is not None:
+        with timing.section("L_G"):
+            loss = loss + lg.step(decision.nodes, decision.attention["erg"]["H"], same_episode, rng)
+    return loss
+
+
 def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: Dist | None = None) -> dict:
     """One epoch of imitation, for every model; returns the mean loss, the oracle agreement, β (and L_G for +ERG)."""
     dist = dist or Dist(cfg.device)
@@ -276,11 +310,7 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
         with timing.section("oracle"):
             target = roll.oracle(core, rows, fresh)
         w = torch.from_numpy(roll.weights(target, fresh) * ~pending).float()
-        per_row = torch.nn.functional.cross_entropy(decision.logits, torch.from_numpy(target), reduction="none")
-        loss = (per_row * w).sum() / w.sum().clamp(min=1.0)
-        if lg is not None:
-            with timing.section("L_G"):
-                loss = loss + lg.step(decision.nodes, decision.attention["erg"]["H"], ~fresh & ~pending, rng)
+        loss = imitation_loss(decision, target, w, lg, ~fresh & ~pending, rng)
         greedy = decision.logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
@@ -295,6 +325,132 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
     if lg is not None:
         out["loss_g"] = lg.mean()
     return out
+
+
+def store_epoch(cfg: TrainConfig, agent, opt, data: StoreData, text_feats, epoch: int) -> dict:
+    """One epoch over a feature store: every stored frame once, ``lanes`` episodes side by side, in a seeded order.
+
+    The loss and the updates are the online loop's (:func:`imitation_loss`, truncated backpropagation
+    every ``chunk`` steps); only the frames come from the store instead of the envs.
+    """
+    torch.manual_seed(cfg.seed * 1000 + epoch)
+    rng = np.random.default_rng([cfg.seed, epoch])
+    lanes = cfg.store_sizes.lanes
+    replay = StoreReplay(data, lanes, rng.permutation(len(data.episode_id)))
+    roll = agent.rollout(lanes, text_feats)
+    lg = GraphLoss(cfg.lambda_g, cfg.tau) if agent.spec.with_erg else None
+    upd = Updater(cfg, agent, opt, Dist(cfg.device), epoch, total=len(replay))
+    agree = []
+    steps = tqdm(replay, desc=f"epoch {epoch + 1}/{cfg.sizes.epochs} (store)", leave=False, disable=cfg.preset == "quick")
+    for t, step in enumerate(steps):
+        decision = replay.decide(roll, step)
+        target = data.oracle[step.frame]
+        loss = imitation_loss(decision, target, torch.from_numpy(step.weight), lg, ~step.fresh & step.active, rng)
+        if step.active.any():
+            agree.append(float(np.mean((decision.logits.argmax(-1).numpy() == target)[step.active])))
+        if upd.add(loss, t):
+            roll.detach()
+            if lg is not None:
+                lg.detach()
+    out = {"loss": upd.mean(), "oracle_agreement": float(np.mean(agree)) if agree else float("nan")}
+    if lg is not None:
+        out["loss_g"] = lg.mean()
+    return out
+
+
+class InstructionTable:
+    """MiniLM token features by episode id, computed once per episode from its token ids (a store's, or the split's)."""
+
+    def __init__(self, minilm: MiniLM):
+        self.minilm = minilm
+        self.feats: dict[int, np.ndarray] = {}
+
+    def add(self, ids, tokens, progress: bool = False) -> dict[int, np.ndarray]:
+        """Encode the episodes ``ids`` (with their ``tokens``) not seen yet; returns the whole table."""
+        todo = {int(i): t for i, t in zip(ids, tokens) if int(i) not in self.feats}
+        feats = self.minilm.tokens_of_ids(list(todo.values()), progress=progress and len(todo) > 64)
+        self.feats.update(zip(todo, feats))
+        return self.feats
+
+
+def _round_episodes(cfg: TrainConfig, train_eps: list, round_: int) -> list:
+    """The train episodes collected in ``round_``: the preset's teacher-forced share, or a DAgger iteration's draw."""
+    st = cfg.store_sizes
+    n = (len(train_eps) if st.episodes is None else st.episodes) if round_ == 0 else st.dagger_episodes
+    if n >= len(train_eps):
+        return list(train_eps)
+    pick = np.random.default_rng([cfg.seed, 104729, round_]).choice(len(train_eps), n, replace=False)
+    return [train_eps[i] for i in np.sort(pick)]
+
+
+def store_meta(cfg: TrainConfig, agent, predictor: Path | None, rgb: Path | None) -> dict:
+    """What a store's frames depend on (a store is reused only when all of it matches) and their shapes."""
+    spec = agent.spec
+    probe = {
+        "rgb": np.zeros((1, cfg.view_size, cfg.view_size, 3), np.uint8),
+        "depth": np.zeros((1, cfg.view_size, cfg.view_size, 1), np.float32),
+    }
+    r, d = agent.features(probe)
+    return {
+        "dtype": cfg.store_dtype,
+        "view_size": cfg.view_size,
+        "train_split": sha256_file(split_path(cfg.data, "train")),
+        "oracle": "reference path (LAW)" if spec.along_path else "geodesic (CMA)",
+        "predictor": sha256_file(predictor) if predictor is not None else None,
+        "rgb_encoder": sha256_file(rgb) if rgb is not None else None,
+        "nodes": spec.with_erg,
+        "detector": f"{cfg.detector}, seed {cfg.seed}" if spec.with_erg else None,
+        "num_categories": NUM_CATEGORIES,
+        "rgb_shape": list(r.shape[1:]),
+        "depth_shape": list(d.shape[1:]),
+    }
+
+
+def _bytes_per_frame(meta: dict) -> int:
+    item = np.dtype(meta["dtype"]).itemsize
+    cells = int(np.prod(meta["rgb_shape"]) + np.prod(meta["depth_shape"]))
+    return cells * item + (meta["num_categories"] * 3 * item if meta["nodes"] else 0) + 6
+
+
+def open_store(cfg: TrainConfig, agent, predictor: Path, rgb: Path | None, train_eps: list) -> FeatureStore:
+    """The run's store (``--store``, or ``out/store``), its expected size printed and checked against the free disk."""
+    root = cfg.store or cfg.out / "store"
+    meta = store_meta(cfg, agent, predictor, rgb)
+    try:
+        store = FeatureStore(root, meta)
+    except ValueError as e:
+        raise SystemExit(f"--store {root}: {e}") from None
+    st = cfg.store_sizes
+    tf = len(train_eps) if st.episodes is None else min(st.episodes, len(train_eps))
+    episodes = tf + st.iterations * min(st.dagger_episodes, len(train_eps))
+    steps = [len(e.gt_actions) for e in train_eps if e.gt_actions is not None] or [60]
+    frames = int(episodes * np.mean(steps))
+    need = frames * _bytes_per_frame(meta)
+    free = shutil.disk_usage(root).free + store.disk_bytes()
+    gib = need / 2**30
+    print(f"feature store {root}: about {frames:,} frames ({episodes:,} episodes), {gib:.2f} GiB on disk and in memory", flush=True)
+    if need > 0.9 * free:
+        raise SystemExit(f"--store {root}: needs about {gib:.1f} GiB, {free / 2**30:.1f} GiB free (--store-dtype float16 halves it)")
+    return store
+
+
+def store_phase(cfg: TrainConfig, agent, env, store: FeatureStore, train_eps: list, table: InstructionTable, epoch: int) -> StoreData:
+    """Collect whatever rounds epoch ``epoch`` needs and the store lacks (resumable), and load them."""
+    st = cfg.store_sizes
+    last = st.round_of(epoch)
+    for k in range(last + 1):
+        episodes = _round_episodes(cfg, train_eps, k)
+        done = store.stored(k)
+        todo = [e for e in episodes if e.episode_id not in done]
+        if not todo:
+            continue
+        tokens = [table.minilm.token_ids(e.instruction_text) for e in todo]
+        feats = table.add([e.episode_id for e in todo], tokens, progress=cfg.preset != "quick")
+        by_id = dict(zip([e.episode_id for e in todo], tokens))
+        collect(agent, env, todo, store, k, st.beta(k), by_id, feats, seed=cfg.seed, progress=cfg.preset != "quick")
+    data = store.load(rounds=last + 1)
+    table.add(data.episode_id, data.tokens, progress=cfg.preset != "quick")
+    return data
 
 
 def evaluate(cfg: TrainConfig, agent, split: str, episodes: int, text_feats, num_envs: int = 8) -> dict:
@@ -340,6 +496,13 @@ def check(cfg: TrainConfig) -> None:
     cli.check_input_file(cfg.rgb_encoder, "--rgb-encoder")
     if cfg.resume and not (cfg.out / "last.pt").exists():
         raise SystemExit(f"--resume: {cfg.out / 'last.pt'} does not exist")
+    if cfg.loop == "store":
+        if model_spec(cfg.model).store_presets is None:
+            raise SystemExit(f"--loop store: {cfg.model} trains online only (the store is for the low-level models)")
+        if cfg.finetune_rgb:
+            raise SystemExit("--finetune-rgb: a feature store holds the frozen encoder's features; use --loop online")
+        if cfg.store is not None and cfg.store.exists() and not (cfg.store / "meta.json").exists():
+            raise SystemExit(f"--store {cfg.store}: exists and is not a feature store (no meta.json)")
 
 
 def train(cfg: TrainConfig) -> dict:
@@ -356,14 +519,16 @@ def train(cfg: TrainConfig) -> dict:
     env = spec.make_env(cfg.data, "train", cfg.sizes.num_envs, cfg.view_size, cfg.threads)
     check_episodes(val_eps[: cfg.sizes.eval_episodes], SceneStore(Path(cfg.data) / "scenes"), str(split_path(cfg.data, "val_unseen")))
     cfg.out.mkdir(parents=True, exist_ok=True)  # only now: a refused dataset leaves no empty run folder
-    predictor = _predictor(cfg, dist)
+    if cfg.loop == "store" and dist.world > 1:
+        raise SystemExit("--loop store: runs in one process (use --loop online under torchrun)")
+    predictor_path = _predictor(cfg, dist)
     rgb_path = _rgb_encoder(cfg, dist)
     minilm = MiniLM()
     # Episode ids restart in every split: keep one feature table per split.
-    train_feats = text_features(minilm, train_eps, progress=dist.main)
+    train_feats = text_features(minilm, train_eps, progress=dist.main) if cfg.loop == "online" else None
     val_feats = text_features(minilm, val_eps[: cfg.sizes.eval_episodes], progress=dist.main)
     torch.manual_seed(cfg.seed)
-    agent = spec.build(cfg.agent_config(), predictor)
+    agent = spec.build(cfg.agent_config(), load_predictor(predictor_path)[0])
     if rgb_path is not None:
         load_rgb_encoder(agent, rgb_path, cfg.device)
     dist.broadcast(agent.params)
@@ -372,11 +537,20 @@ def train(cfg: TrainConfig) -> dict:
     last, log_path = cfg.out / "last.pt", cfg.out / "log.jsonl"
     if cfg.resume:
         start, best = _resume(cfg, agent, opt, last, log_path, dist)
+    store = open_store(cfg, agent, predictor_path, rgb_path, train_eps) if cfg.loop == "store" else None
+    table = InstructionTable(minilm)
     row: dict = {}
     # --- epochs -------------------------------------------------------------------------------
     for epoch in range(start, cfg.sizes.epochs):
         t0 = time.time()
-        stats = run_epoch(cfg, agent, opt, env, train_feats, epoch, dist)
+        if store is None:
+            stats = run_epoch(cfg, agent, opt, env, train_feats, epoch, dist)
+        else:
+            # VLN-CE's recipe: teacher-forced frames first, then each DAgger iteration's, trained over as a whole.
+            data = store_phase(cfg, agent, env, store, train_eps, table, epoch)
+            r = cfg.store_sizes.round_of(epoch)
+            stats = store_epoch(cfg, agent, opt, data, table.feats, epoch)
+            stats.update(round=r, beta=cfg.store_sizes.beta(r), store_frames=data.frames, store_mib=round(data.nbytes / 2**20, 1))
         if dist.world > 1:
             # Each rank learns from its own episodes; the averaged updates keep the weights equal.
             stats["rank_losses"] = dist.gather(stats["loss"])

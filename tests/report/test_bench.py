@@ -1,4 +1,4 @@
-"""python -m tinav.bench train --profile: the parts of a decision add up to the loop's wall time."""
+"""python -m tinav.bench train: the parts of a decision add up to the loop's wall time (--profile), and the feature store's rates."""
 
 from __future__ import annotations
 
@@ -17,3 +17,11 @@ def test_train_profile_splits_a_decision_into_its_parts(tiny_dataset):
     assert all(r["ms_per_decision"] >= 0 for r in out["profile"])
     shares = sum(r["share"] for k, r in parts.items() if k != "total")
     assert abs(shares - 1.0) < 0.01, shares
+
+
+def test_train_bench_of_a_low_level_model_reports_the_feature_store_rates(tiny_dataset):
+    out = bench_train(Train(data=tiny_dataset, models=("cma",), chunks=2, chunk_steps=2, epoch=False, threads=1))
+    row = out["train"][0]
+    # Two chunks of 2 x 8 teacher-forced episodes each, every frame stored, then trained over by 16 lanes.
+    assert row["store_frames"] > 2 * 16 and row["store_lanes"] == 16
+    assert row["store_collect_frames_per_s"] > 0 and row["store_train_frames_per_s"] > 0

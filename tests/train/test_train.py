@@ -8,26 +8,6 @@ import pytest
 import torch
 
 
-@pytest.fixture(scope="module")
-def predictor(tiny_dataset, tmp_path_factory):
-    """One quick waypoint predictor shared by the tests (pretraining itself is tested by the bg-cma smoke run)."""
-    from tinav.agent.pretrain import PretrainConfig, pretrain
-
-    out = tmp_path_factory.mktemp("predictor")
-    pretrain(PretrainConfig(data=tiny_dataset, out=out, poses_per_house=4, eval_poses_per_house=2, epochs=1), progress=False)
-    return out / "waypoint_predictor.pt"
-
-
-@pytest.fixture(scope="module")
-def rgb(tiny_dataset, tmp_path_factory):
-    """One quick pretrained RGB encoder shared by the tests (the bg-cma smoke run pretrains its own)."""
-    from tinav.agent.pretrain_rgb import RGBPretrainConfig, pretrain_rgb
-
-    out = tmp_path_factory.mktemp("rgb")
-    pretrain_rgb(RGBPretrainConfig(data=tiny_dataset, out=out, poses_per_house=4, eval_poses_per_house=2, epochs=1), progress=False)
-    return out / "rgb_encoder.pt"
-
-
 @pytest.mark.parametrize("model", ["bg-cma", "cma", "graph-cma", "law+erg"])
 def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny_dataset, predictor, rgb, tmp_path, model):
     run = tmp_path / "run"
@@ -103,7 +83,7 @@ def test_two_rank_ddp_keeps_the_weights_identical(tiny_dataset, predictor, tmp_p
     torchrun = Path(sys.executable).with_name("torchrun")
     r = subprocess.run(
         [str(torchrun), "--standalone", "--nproc_per_node", "2", "-m", "tinav.train", "--model", "cma", "--data", str(tiny_dataset)]
-        + ["--out", str(run), "--preset", "quick", "--chunk", "4", "--threads", "1", "--predictor", str(predictor)],
+        + ["--out", str(run), "--preset", "quick", "--chunk", "4", "--threads", "1", "--predictor", str(predictor), "--loop", "online"],
         capture_output=True,
         text=True,
         env={**os.environ, "OMP_NUM_THREADS": "1"},
@@ -118,6 +98,26 @@ def test_two_rank_ddp_keeps_the_weights_identical(tiny_dataset, predictor, tmp_p
         assert a != b  # each rank learnt from its own episodes...
         assert x["rank_weight_spread"] == 0.0  # ...and the averaged updates kept the weights equal
     assert torch.load(run / "last.pt", weights_only=True)["world_size"] == 2
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--model", "bg-cma", "--loop", "store"], "--loop store: bg-cma trains online only"),
+        (["--model", "cma", "--finetune-rgb"], "--finetune-rgb: a feature store holds"),
+        (["--model", "cma", "--store", "NOTSTORE"], "is not a feature store"),
+    ],
+)
+def test_store_flags_that_cannot_work_are_one_line_errors(tiny_dataset, tmp_path, flags, message):
+    (tmp_path / "NOTSTORE").mkdir()
+    flags = [str(tmp_path / f) if f == "NOTSTORE" else f for f in flags]
+    r = subprocess.run(
+        [sys.executable, "-m", "tinav.train", "--data", str(tiny_dataset), "--out", str(tmp_path / "r"), "--preset", "quick"] + flags,
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode != 0 and message in r.stderr, r.stderr[-2000:]
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
 
 
 def test_bad_checkpoint_is_a_one_line_error(tiny_dataset, tmp_path):

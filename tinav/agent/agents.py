@@ -84,12 +84,14 @@ class Decision:
         attention: the policy's attention weights (and ``"erg"``: ``O``, ``Z``, ``H`` for +ERG agents).
         nodes: ``(N, U, D)`` ERG nodes of this step (+ERG agents), else None.
         candidates: the waypoint candidates (waypoint agents), else None.
+        features: the frozen encoders' ``(rgb, depth)`` cells (low-level agents), else None.
     """
 
     logits: torch.Tensor
     attention: dict
     nodes: np.ndarray | None = None
     candidates: Candidates | None = None
+    features: tuple[torch.Tensor, torch.Tensor] | None = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -439,10 +441,11 @@ class LowLevelAgent(_ERGPart):
         """Instruction features ``C`` ``(N, M, 256)``: encode once per episode, reuse every step."""
         return self.policy.text(text.to(self.device), text_mask.to(self.device))
 
-    def step(self, obs, c, text_mask, prev_action, state, not_done, nodes=None):
-        """Logits ``(N, 4)``, the new state and the attention weights for one step of N agents.
+    def features(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
+        """The frozen encoders' feature-map cells of each row's view: RGB ``(N, P, 128)`` and depth ``(N, P', 128)``.
 
-        ``c`` is :meth:`encode`'s output for the rows' instructions; ``nodes`` (+ERG) :meth:`nodes`'.
+        What a feature store (``tinav.agent.store``) keeps of a frame; with ``finetune_rgb`` the RGB
+        cells carry gradients.
         """
         dev = self.device
         rgb = torch.from_numpy(obs["rgb"]).to(dev).permute(0, 3, 1, 2).float() / 255.0 - 0.5
@@ -451,8 +454,21 @@ class LowLevelAgent(_ERGPart):
             r = encode_frozen(lambda x: spatial(self.rgb.net, x), rgb, self.cfg.finetune_rgb)
         with timing.section("depth encoder"):
             d = encode_frozen(lambda x: spatial(self.predictor.depth.net, x), depth, False)
+        return r, d
+
+    def step(self, obs, c, text_mask, prev_action, state, not_done, nodes=None):
+        """Logits ``(N, 4)``, the new state and the attention weights for one step of N agents.
+
+        ``c`` is :meth:`encode`'s output for the rows' instructions; ``nodes`` (+ERG) :meth:`nodes`'.
+        """
+        return self.step_features(self.features(obs), c, text_mask, prev_action, state, not_done, nodes)
+
+    def step_features(self, feats, c, text_mask, prev_action, state, not_done, nodes=None):
+        """:meth:`step` from :meth:`features`' ``(rgb, depth)`` cells instead of the observations (a store's frames)."""
+        dev = self.device
+        r, d = (f.to(dev).float() for f in feats)
         with timing.section("ERG (GCN)"):
-            erg = self.erg(torch.from_numpy(nodes).to(dev)) if self.spec.with_erg else None
+            erg = self.erg(torch.as_tensor(nodes).to(dev)) if self.spec.with_erg else None
         objects = erg["O"] if erg is not None else None
         logits, state, attn = self.policy(c, text_mask.to(dev), r, d, prev_action.to(dev), state.to(dev), not_done.to(dev), objects)
         if erg is not None:
@@ -473,18 +489,22 @@ class LowLevelRollout:
 
     def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
         """Score the four actions for every row (``fresh``: rows at their episode's first step)."""
-        agent, n = self.agent, len(fresh)
+        agent = self.agent
+        with timing.section("detector + ERG nodes"):
+            nodes = agent.nodes(core, np.arange(len(fresh)), obs) if agent.spec.with_erg else None
+        return self.decide_features(agent.features(obs), info["episode_id"], fresh, nodes)
+
+    def decide_features(self, feats, episode_ids, fresh: np.ndarray, nodes: np.ndarray | None = None) -> Decision:
+        """:meth:`decide` from the encoders' ``(rgb, depth)`` cells (:meth:`LowLevelAgent.features`, or a store's)."""
         # The instruction is encoded when a row's episode changes or an update freed the graph,
         # not at every step (VLN-CE encodes it once per rollout).
         with timing.section("instruction encoder"):
-            c, tmask = self.text(info["episode_id"])
-        f = torch.from_numpy(fresh)
+            c, tmask = self.text(episode_ids)
+        f = torch.from_numpy(np.asarray(fresh))
         self.prev = torch.where(f, torch.zeros_like(self.prev), self.prev)
-        with timing.section("detector + ERG nodes"):
-            nodes = agent.nodes(core, np.arange(n), obs) if agent.spec.with_erg else None
         with timing.section("policy forward"):
-            logits, self.state, attn = agent.step(obs, c, tmask, self.prev, self.state, (~f).float(), nodes)
-        return Decision(logits, attn, nodes)
+            logits, self.state, attn = self.agent.step_features(feats, c, tmask, self.prev, self.state, (~f).float(), nodes)
+        return Decision(logits, attn, nodes, features=feats)
 
     def oracle(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
         """The follower's action per row: to the goal (CMA) or along the reference path (LAW)."""

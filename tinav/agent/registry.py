@@ -38,7 +38,56 @@ _WAYPOINT_PRESETS = {
     # BG-CMA's batch of 16, AdamW at 1e-4 (the spec's lr and optimizer); the selection SR is read on 500 episodes.
     "default": Preset(epochs=20, steps_per_epoch=800, num_envs=16, eval_episodes=500),
 }
-# Low-level episodes are ~10x longer in steps than waypoint ones.
+
+
+@dataclass(frozen=True)
+class StorePreset:
+    """Sizes of a low-level run over a feature store (``tinav.agent.store``), VLN-CE's recipe.
+
+    Teacher forcing: ``episodes`` train episodes (None: all) are collected once with the oracle
+    acting, then trained over for ``tf_epochs`` epochs. Then ``iterations`` DAgger iterations each
+    collect ``dagger_episodes`` more with ``β = p^iteration`` and train ``dagger_epochs`` epochs over
+    the whole store.
+    """
+
+    episodes: int | None
+    tf_epochs: int
+    iterations: int
+    dagger_episodes: int
+    dagger_epochs: int
+    lanes: int
+    """Episodes trained side by side (the batch of a store epoch)."""
+    num_envs: int
+    """Envs of the collection and of the evaluation."""
+    eval_episodes: int
+    p: float = 0.5
+    """DAgger's mixture base (VLN-CE's cma_pm_da_aug_tune.yaml: 0.5)."""
+
+    @property
+    def epochs(self) -> int:
+        return self.tf_epochs + self.iterations * self.dagger_epochs
+
+    def round_of(self, epoch: int) -> int:
+        """The store round whose frames epoch ``epoch`` (from 0) first trains over (0: teacher forcing)."""
+        if epoch < self.tf_epochs or self.dagger_epochs == 0:
+            return 0
+        return min(1 + (epoch - self.tf_epochs) // self.dagger_epochs, self.iterations)
+
+    def beta(self, round_: int) -> float:
+        """The probability that the oracle acts in round ``round_``'s collection."""
+        return self.p**round_
+
+
+_STORE_PRESETS = {
+    "quick": StorePreset(episodes=6, tf_epochs=1, iterations=1, dagger_episodes=4, dagger_epochs=1, lanes=3, num_envs=2, eval_episodes=2),
+    "demo": StorePreset(
+        episodes=200, tf_epochs=3, iterations=1, dagger_episodes=100, dagger_epochs=1, lanes=8, num_envs=8, eval_episodes=12
+    ),
+    "default": StorePreset(
+        episodes=None, tf_epochs=15, iterations=3, dagger_episodes=2000, dagger_epochs=3, lanes=16, num_envs=8, eval_episodes=200
+    ),
+}
+# Low-level episodes are ~10x longer in steps than waypoint ones (the online loop's sizes, ``--loop online``).
 _LOW_LEVEL_PRESETS = {
     "quick": Preset(epochs=2, steps_per_epoch=12, num_envs=2, eval_episodes=2),
     "demo": Preset(epochs=2, steps_per_epoch=400, num_envs=8, eval_episodes=12),
@@ -63,6 +112,8 @@ class ModelSpec:
         erg_of: for a +ERG model, the model it adds the ERG to (the pairs of the paper's Table 3).
         lr: the default learning rate.
         optimizer: ``"adamw"`` (BG-CMA's recipe) or ``"adam"`` (VLN-CE's).
+        store_presets: run sizes over a feature store, by preset name (low-level models; None: the
+            model trains online only).
     """
 
     name: str
@@ -76,6 +127,7 @@ class ModelSpec:
     optimizer: Literal["adam", "adamw"]
     along_path: bool = False
     erg_of: str | None = None
+    store_presets: dict[str, StorePreset] | None = None
 
     @property
     def env_id(self) -> str:
@@ -99,7 +151,15 @@ class ModelSpec:
 
 
 # VLN-CE's cma.yaml: Adam at 2.5e-4; BG-CMA's run_CMA.yaml: AdamW at 1e-4.
-_LOW = {"level": "low", "factory": LowLevelAgent, "presets": _LOW_LEVEL_PRESETS, "chunk": 25, "lr": 2.5e-4, "optimizer": "adam"}
+_LOW = {
+    "level": "low",
+    "factory": LowLevelAgent,
+    "presets": _LOW_LEVEL_PRESETS,
+    "chunk": 25,
+    "lr": 2.5e-4,
+    "optimizer": "adam",
+    "store_presets": _STORE_PRESETS,
+}
 _WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10, "lr": 1e-4, "optimizer": "adamw"}
 MODELS: dict[str, ModelSpec] = {
     s.name: s

@@ -117,6 +117,28 @@ class MiniLM:
                     os.replace(tmp, self.cache_dir / f"{self.key(t)}.npy")
         return [out[t] for t in texts]
 
+    def token_ids(self, text: str) -> np.ndarray:
+        """The int32 word-piece ids of ``text`` as :meth:`tokens` encodes it (CLS and SEP included)."""
+        return np.asarray(self.tokenizer(text, truncation=True, max_length=self.max_tokens + 2)["input_ids"], np.int32)
+
+    def tokens_of_ids(self, ids: list[np.ndarray], batch_size: int = 32, progress: bool = False) -> list[np.ndarray]:
+        """:meth:`tokens` from :meth:`token_ids`' ids (a feature store's instructions), in padded batches."""
+        import torch
+        from tqdm import tqdm
+
+        out = []
+        for b in tqdm(range(0, len(ids), batch_size), desc="instruction features", disable=not progress or not ids):
+            chunk = [np.asarray(x, np.int64) for x in ids[b : b + batch_size]]
+            m = max(len(x) for x in chunk)
+            input_ids = np.zeros((len(chunk), m), np.int64)
+            mask = np.zeros((len(chunk), m), np.int64)
+            for k, x in enumerate(chunk):
+                input_ids[k, : len(x)], mask[k, : len(x)] = x, 1
+            with torch.no_grad():
+                hidden = self.model(input_ids=torch.from_numpy(input_ids), attention_mask=torch.from_numpy(mask)).last_hidden_state
+            out += [h[1 : len(x) - 1].numpy().astype(np.float32) for h, x in zip(hidden, chunk)]
+        return out
+
     def sentence(self, text: str) -> np.ndarray:
         """Float32 ``(384,)`` mean-pooled, L2-normalised embedding (the label embeddings D_lab)."""
         t = self.tokens(text)

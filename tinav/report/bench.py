@@ -87,8 +87,11 @@ class Env:
 class Train:
     """Training speed of each model, and one default-preset epoch's wall time.
 
-    The rate is agent decision steps/s of the imitation loop (forward, oracle, env step, backward
-    every ``chunk`` steps), next to env-only steps/s with the same sizes in the same run.
+    The rate is agent decision steps/s of the online imitation loop (forward, oracle, env step,
+    backward every ``chunk`` steps), next to env-only steps/s with the same sizes in the same run.
+    For the low-level models it adds the feature store's frames/s: collecting teacher-forced frames
+    with all envs batched (``store_collect_frames_per_s``), and training over them
+    (``store_train_frames_per_s``, the ``default`` preset's lanes).
     """
 
     data: Path = Path("DATA")
@@ -250,7 +253,10 @@ def _env_row(env_id, n, size, sensors, native, sync) -> dict:
 
 
 def bench_train(cfg: Train) -> dict:
-    """Measure training steps/s of each model and one default epoch's wall time, in one run."""
+    """Measure training steps/s of each model and one default epoch's wall time, in one run.
+
+    For the low-level models it adds the feature store's collection and training frames/s.
+    """
     import dataclasses
 
     import torch  # lazy: the render and env benches do not need it
@@ -308,6 +314,8 @@ def bench_train(cfg: Train) -> dict:
             "env_steps_per_s": round(env_rate, 1),
             "sim_share": round(train_rate / env_rate, 3),
         }
+        if spec.store_presets is not None:
+            row.update(_bench_store(tc, agent, opt, env, train_eps, minilm, cfg))
         if cfg.epoch:
             val_feats = text_features(minilm, val_eps[: default.eval_episodes], progress=False)
             full = dataclasses.replace(tc)
@@ -325,6 +333,46 @@ def bench_train(cfg: Train) -> dict:
     if cfg.profile:
         out["profile"] = profile
     return out
+
+
+def _bench_store(tc, agent, opt, env, train_eps, minilm, cfg: Train) -> dict:
+    """A low-level model's feature-store loop: frames/s of collection and of training over the frames.
+
+    The collection is teacher-forced with all envs batched; the training runs the ``default`` preset's
+    lanes over what was collected. Both are medians over ``cfg.chunks``.
+    """
+    import dataclasses
+    import tempfile
+
+    from tinav.agent.store import FeatureStore, collect  # lazy: pulls torch
+    from tinav.train import InstructionTable, store_epoch, store_meta  # lazy: pulls torch
+
+    n = env.num_envs
+    per_chunk = [train_eps[(c * 2 * n + k) % len(train_eps)] for c in range(cfg.chunks) for k in range(2 * n)]
+    table = InstructionTable(minilm)
+    tokens = {e.episode_id: minilm.token_ids(e.instruction_text) for e in per_chunk}
+    feats = table.add(list(tokens), list(tokens.values()))
+    collect_rates, train_rates = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        store = FeatureStore(Path(tmp) / "store", store_meta(tc, agent, cfg.predictor, None))
+        for c in range(cfg.chunks):
+            eps = list({e.episode_id: e for e in per_chunk[c * 2 * n : (c + 1) * 2 * n]}.values())
+            t = time.perf_counter()
+            added = collect(agent, env, eps, store, c, 1.0, tokens, feats, seed=cfg.seed, progress=False)
+            collect_rates.append(added / (time.perf_counter() - t))
+        data = store.load()
+        quiet = dataclasses.replace(tc, preset="quick")  # no progress bar
+        quiet.sizes, quiet.store_sizes = tc.sizes, tc.store_sizes
+        for c in range(cfg.chunks):
+            t = time.perf_counter()
+            store_epoch(quiet, agent, opt, data, feats, c)
+            train_rates.append(data.frames / (time.perf_counter() - t))
+    return {
+        "store_collect_frames_per_s": round(float(np.median(collect_rates)), 1),
+        "store_train_frames_per_s": round(float(np.median(train_rates)), 1),
+        "store_lanes": tc.store_sizes.lanes,
+        "store_frames": data.frames,
+    }
 
 
 def _profile_rows(model: str, parts: dict[str, float], decisions: int) -> list[dict]:

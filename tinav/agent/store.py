@@ -1,0 +1,427 @@
+"""VLN-CE's feature store: frames rendered and encoded once, then trained over for many epochs.
+
+VLN-CE does not render every epoch: it collects trajectories once into an LMDB of frozen-encoder
+features with the oracle's actions and inflection weights, trains many epochs over it, and adds
+DAgger rollouts to it per iteration. A frame then costs one render and one encoder forward once,
+and an epoch costs only the GRUs. This module is that store for the low-level agents (CMA, LAW and
+their +ERG), and :func:`collect`, the batched pass that fills it.
+
+The store is a folder of numpy ``.npy`` shards, read back with ``mmap_mode="r"``. Every frame has
+the same fixed-size record, it is written once and read many times, and the whole store is read
+in order at each epoch: an array file is the natural format, with nothing to install, and the OS
+page cache keeps it in memory. LMDB's keys and transactions buy nothing for that; atomicity comes
+from whole shards instead (below). Layout::
+
+    STORE/meta.json       what the frames depend on (the encoders, the oracle, the views), and their shapes
+    STORE/index.json      the complete shards: [{"name", "round", "episodes", "frames"}]
+    STORE/00000/          one shard of whole episodes:
+        rgb.npy           (F, P, C)  the frozen RGB CNN's feature-map cells (``--store-dtype``: float16 or float32)
+        depth.npy         (F, P', C) the frozen depth CNN's cells (the waypoint predictor's)
+        nodes.npy         (F, U, 3)  +ERG only: each category's (sin, cos, confidence) of the detector's best detection
+        prev.npy          (F,) int8  the previous executed action + 1 (0 at an episode's first frame)
+        oracle.npy        (F,) int8  the oracle's action (the label)
+        weight.npy        (F,) float32 VLN-CE's inflection weight (3.2 where the oracle's action changes, and at the start)
+        episodes.npy      (E, 5) int64: episode id, first frame, frames, first token, tokens
+        tokens.npy        (T,) int32 the instructions' MiniLM token ids, CLS and SEP included
+
+A shard is written into a hidden temporary folder, renamed into place, and only then listed in
+``index.json`` (itself replaced atomically): a collection cut off at any point leaves the store as
+its last complete shard left it, and :func:`collect` resumes by skipping the episodes already
+stored for that round. Round 0 is the teacher-forced pass; round ``k`` is DAgger iteration ``k``.
+"""
+
+from __future__ import annotations
+
+import heapq
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from tinav import timing
+from tinav.actions import STOP
+from tinav.io import atomic_write
+
+FORMAT = "tinav-feature-store"
+VERSION = 1
+_FIELDS = ("rgb", "depth", "nodes", "prev", "oracle", "weight")
+
+
+@dataclass
+class Episode:
+    """One collected episode's frames (what a shard holds per episode)."""
+
+    episode_id: int
+    tokens: np.ndarray
+    rgb: np.ndarray
+    depth: np.ndarray
+    prev: np.ndarray
+    oracle: np.ndarray
+    weight: np.ndarray
+    nodes: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.oracle)
+
+
+@dataclass
+class StoreData:
+    """A store's frames loaded into memory, concatenated over its shards (what an epoch trains over).
+
+    Attributes:
+        rgb, depth, nodes, prev, oracle, weight: the frame fields (``nodes`` None without the ERG).
+        episode_id, start, length: per stored episode (``start`` into the frame arrays).
+        round: the collection round of each episode.
+        tokens: each episode's token ids.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    nodes: np.ndarray | None
+    prev: np.ndarray
+    oracle: np.ndarray
+    weight: np.ndarray
+    episode_id: np.ndarray
+    start: np.ndarray
+    length: np.ndarray
+    round: np.ndarray
+    tokens: list[np.ndarray]
+
+    @property
+    def frames(self) -> int:
+        return len(self.oracle)
+
+    @property
+    def nbytes(self) -> int:
+        arrays = [self.rgb, self.depth, self.prev, self.oracle, self.weight] + ([self.nodes] if self.nodes is not None else [])
+        return int(sum(a.nbytes for a in arrays))
+
+
+def compact_nodes(nodes: np.ndarray) -> np.ndarray:
+    """``(..., U, 3 + U)`` ERG node matrices (:func:`tinav.agent.erg.erg_nodes`) → their ``(..., U, 3)`` (sin, cos, confidence)."""
+    return np.ascontiguousarray(nodes[..., :3])
+
+
+def expand_nodes(compact: np.ndarray) -> np.ndarray:
+    """:func:`compact_nodes`' inverse: a category's one-hot is set where its confidence is positive."""
+    u = compact.shape[-2]
+    out = np.zeros((*compact.shape[:-1], 3 + u), np.float32)
+    out[..., :3] = compact
+    out[..., 3:] = np.eye(u, dtype=np.float32) * (compact[..., 2:3] > 0)
+    return out
+
+
+class FeatureStore:
+    """A feature store folder: created with ``meta``, or opened (``meta`` must then match the stored one).
+
+    Args:
+        root: the store's folder.
+        meta: what its frames depend on and their shapes; a mismatch with an existing store is a
+            ``ValueError`` naming the field (a store made with other encoders or another oracle
+            cannot be trained over).
+    """
+
+    def __init__(self, root: Path, meta: dict):
+        self.root = Path(root)
+        meta = {"format": FORMAT, "version": VERSION, **meta}
+        meta_path = self.root / "meta.json"
+        if meta_path.exists():
+            try:
+                stored = json.loads(meta_path.read_text())
+            except ValueError as e:
+                raise ValueError(f"{meta_path}: not a feature store's meta.json ({e})") from None
+            for key in sorted(set(meta) | set(stored)):
+                if stored.get(key) != meta.get(key):
+                    raise ValueError(f"{meta_path}: field '{key}' is {stored.get(key)!r}, this run needs {meta.get(key)!r}")
+        else:
+            self.root.mkdir(parents=True, exist_ok=True)
+            atomic_write(meta_path, json.dumps(meta, indent=1) + "\n")
+            atomic_write(self.root / "index.json", json.dumps({"shards": []}) + "\n")
+        self.meta = meta
+        self.shards: list[dict] = json.loads((self.root / "index.json").read_text())["shards"]
+        # What a cut-off write left: temporary folders, and a shard renamed in but never listed.
+        listed = {s["name"] for s in self.shards}
+        for p in self.root.iterdir():
+            if p.is_dir() and (p.name.startswith(".tmp-") or p.name not in listed):
+                shutil.rmtree(p)
+
+    # --- writing --------------------------------------------------------------------------------
+    def write_shard(self, round_: int, episodes: list[Episode]) -> None:
+        """Write ``episodes`` as one shard of ``round_``, atomically (see the module docstring)."""
+        if not episodes:
+            return
+        name = f"{len(self.shards):05d}"
+        tmp = self.root / f".tmp-{name}-{os.getpid()}"
+        tmp.mkdir()
+        lengths = np.array([len(e) for e in episodes])
+        n_tokens = np.array([len(e.tokens) for e in episodes])
+        table = np.stack(
+            [
+                [e.episode_id for e in episodes],
+                np.concatenate([[0], np.cumsum(lengths)[:-1]]),
+                lengths,
+                np.concatenate([[0], np.cumsum(n_tokens)[:-1]]),
+                n_tokens,
+            ],
+            axis=1,
+        ).astype(np.int64)
+        dtype = np.dtype(self.meta["dtype"])
+        arrays = {
+            "rgb": np.concatenate([e.rgb for e in episodes]).astype(dtype),
+            "depth": np.concatenate([e.depth for e in episodes]).astype(dtype),
+            "prev": np.concatenate([e.prev for e in episodes]).astype(np.int8),
+            "oracle": np.concatenate([e.oracle for e in episodes]).astype(np.int8),
+            "weight": np.concatenate([e.weight for e in episodes]).astype(np.float32),
+            "episodes": table,
+            "tokens": np.concatenate([e.tokens for e in episodes]).astype(np.int32),
+        }
+        if self.meta["nodes"]:
+            arrays["nodes"] = np.concatenate([e.nodes for e in episodes]).astype(dtype)
+        for key, a in arrays.items():
+            np.save(tmp / f"{key}.npy", a)
+        os.replace(tmp, self.root / name)
+        self.shards.append({"name": name, "round": int(round_), "episodes": len(episodes), "frames": int(lengths.sum())})
+        atomic_write(self.root / "index.json", json.dumps({"shards": self.shards}, indent=1) + "\n")
+
+    # --- reading --------------------------------------------------------------------------------
+    def _table(self, shard: dict) -> np.ndarray:
+        return np.load(self.root / shard["name"] / "episodes.npy")
+
+    def stored(self, round_: int) -> set[int]:
+        """The episode ids already stored for ``round_`` (what a resumed collection skips)."""
+        return {int(i) for s in self.shards if s["round"] == round_ for i in self._table(s)[:, 0]}
+
+    @property
+    def frames(self) -> int:
+        return int(sum(s["frames"] for s in self.shards))
+
+    def disk_bytes(self) -> int:
+        """The bytes of the store's files on disk."""
+        return int(sum(f.stat().st_size for f in self.root.rglob("*") if f.is_file()))
+
+    def load(self, rounds: int | None = None) -> StoreData:
+        """Every frame of rounds ``0 .. rounds - 1`` (all rounds: None), concatenated in memory."""
+        shards = [s for s in self.shards if rounds is None or s["round"] < rounds]
+        fields = [f for f in _FIELDS if f != "nodes" or self.meta["nodes"]]
+        cols: dict[str, list[np.ndarray]] = {f: [] for f in fields}
+        ids, starts, lengths, rnds, tokens = [], [], [], [], []
+        offset = 0
+        for s in shards:
+            folder = self.root / s["name"]
+            for f in fields:
+                cols[f].append(np.load(folder / f"{f}.npy", mmap_mode="r"))
+            table = self._table(s)
+            toks = np.load(folder / "tokens.npy")
+            ids.append(table[:, 0])
+            starts.append(table[:, 1] + offset)
+            lengths.append(table[:, 2])
+            rnds.append(np.full(len(table), s["round"]))
+            tokens += [toks[a : a + n] for a, n in table[:, 3:5]]
+            offset += s["frames"]
+
+        def cat(key: str, empty_shape: tuple) -> np.ndarray:
+            return np.concatenate(cols[key]) if cols.get(key) else np.zeros(empty_shape, self.meta["dtype"])
+
+        int_cat = lambda xs: np.concatenate(xs).astype(np.int64) if xs else np.zeros(0, np.int64)  # noqa: E731
+        return StoreData(
+            rgb=cat("rgb", (0, *self.meta["rgb_shape"])),
+            depth=cat("depth", (0, *self.meta["depth_shape"])),
+            nodes=cat("nodes", (0, self.meta["num_categories"], 3)) if self.meta["nodes"] else None,
+            prev=np.concatenate(cols["prev"]).astype(np.int64) if shards else np.zeros(0, np.int64),
+            oracle=np.concatenate(cols["oracle"]).astype(np.int64) if shards else np.zeros(0, np.int64),
+            weight=np.concatenate(cols["weight"]) if shards else np.zeros(0, np.float32),
+            episode_id=int_cat(ids),
+            start=int_cat(starts),
+            length=int_cat(lengths),
+            round=int_cat(rnds),
+            tokens=tokens,
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# Collection: all envs in one batched pass
+# ---------------------------------------------------------------------------------------------
+def collect(
+    agent,
+    env,
+    episodes,
+    store: FeatureStore,
+    round_: int,
+    beta: float,
+    tokens: dict[int, np.ndarray],
+    text_feats: dict[int, np.ndarray],
+    seed: int = 0,
+    shard_episodes: int = 256,
+    progress: bool = True,
+) -> int:
+    """Play ``episodes`` (the split's ``Episode`` objects) in the vector ``env`` and store their frames as round ``round_``.
+
+    Each step, every row's view is encoded once by the agent's frozen encoders (batched), the
+    oracle labels it, and the executed action is the oracle's with probability ``beta``, else the
+    current policy's greedy one (DAgger; ``beta`` 1 is teacher forcing and runs no policy). The
+    draw is seeded by ``(seed, round, episode id)``, so an episode's frames do not depend on the row
+    it ran in, and a collection cut off resumes where its last shard ended. Returns the frames added.
+
+    Args:
+        agent: a low-level agent (:class:`tinav.agent.agents.LowLevelAgent`).
+        env: its ``tinav/VLNCE-v0`` vector env on the episodes' split.
+        episodes: the episodes to play (those already stored for this round are skipped).
+        store: where the frames go.
+        round_: 0 for the teacher-forced pass, ``k`` for DAgger iteration ``k``.
+        beta: the probability that the oracle's action is executed.
+        tokens: each episode's instruction token ids by episode id (:meth:`tinav.agent.text.MiniLM.token_ids`).
+        text_feats: MiniLM token features by episode id (the policy reads them when ``beta < 1``).
+        seed: seed of the mixture's draws.
+        shard_episodes: episodes per shard (the unit of atomic writing and of resuming).
+        progress: show a progress bar.
+    """
+    done = store.stored(round_)
+    todo = [e for e in episodes if e.episode_id not in done]
+    if not todo:
+        return 0
+    by_id = {e.episode_id: e for e in todo}
+    n = env.num_envs
+    rows = np.arange(n)
+    roll = agent.rollout(n, text_feats)
+    obs, info = env.reset(seed=seed, options={"episode_queue": [e.episode_id for e in todo]})
+    fresh, pending = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+    prev = np.zeros(n, dtype=np.int64)
+    buffers: list[list] = [[] for _ in rows]
+    draws: list[np.random.Generator | None] = [None] * n
+    batch: list[Episode] = []
+    added, finished = 0, 0
+    bar = tqdm(total=len(todo), desc=f"store round {round_} (beta {beta:.2f})", disable=not progress, leave=False)
+    while finished < len(todo):
+        queued = env.from_queue.copy()
+        ids = np.asarray(info["episode_id"]).copy()
+        with torch.no_grad():
+            if beta < 1.0:
+                decision = roll.decide(env.core, obs, info, fresh)
+                feats, nodes, greedy = decision.features, decision.nodes, decision.logits.argmax(-1).numpy()
+            else:
+                feats = agent.features(obs)
+                with timing.section("detector + ERG nodes"):
+                    nodes = agent.nodes(env.core, rows, obs) if agent.spec.with_erg else None
+                greedy = None
+        with timing.section("oracle"):
+            target = roll.oracle(env.core, rows, fresh)
+        weight = roll.weights(target, fresh)
+        prev[fresh] = 0
+        act = target.copy()
+        rgb, depth = (f.numpy() for f in feats)
+        for i in np.flatnonzero(queued & ~pending):
+            if fresh[i]:
+                buffers[i] = []
+                draws[i] = np.random.default_rng([seed, round_, int(ids[i])])
+            if greedy is not None and draws[i].random() >= beta:
+                act[i] = greedy[i]
+            frame = (rgb[i], depth[i], None if nodes is None else compact_nodes(nodes[i]), prev[i], target[i], weight[i])
+            buffers[i].append(frame)
+        roll.act(act)
+        prev = act + 1
+        act[~queued | pending] = STOP  # idle rows, and rows whose next step only resets them
+        with timing.section("env: other (python)"):
+            obs, _, term, trunc, info = env.step(act)
+        ended = term | trunc
+        for i in np.flatnonzero(ended & queued & ~pending):
+            frames = buffers[i]
+            ep = by_id[int(ids[i])]
+            batch.append(
+                Episode(
+                    episode_id=ep.episode_id,
+                    tokens=np.asarray(tokens[ep.episode_id], np.int32),
+                    rgb=np.stack([f[0] for f in frames]),
+                    depth=np.stack([f[1] for f in frames]),
+                    nodes=None if nodes is None else np.stack([f[2] for f in frames]),
+                    prev=np.array([f[3] for f in frames]),
+                    oracle=np.array([f[4] for f in frames]),
+                    weight=np.array([f[5] for f in frames]),
+                )
+            )
+            added += len(frames)
+            finished += 1
+            bar.update(1)
+            if len(batch) >= shard_episodes:
+                store.write_shard(round_, batch)
+                batch = []
+        fresh, pending = pending, ended
+    store.write_shard(round_, batch)
+    bar.close()
+    return added
+
+
+# ---------------------------------------------------------------------------------------------
+# Replay: a store epoch's frames in lanes of episodes
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class ReplayStep:
+    """One step of :class:`StoreReplay`: a frame per lane (inactive lanes hold frame 0 with weight 0)."""
+
+    frame: np.ndarray
+    episode_id: np.ndarray
+    fresh: np.ndarray
+    active: np.ndarray
+    weight: np.ndarray
+
+
+class StoreReplay:
+    """A store's episodes packed into ``lanes`` that play them back to back, as the envs' rows do online.
+
+    Each lane takes the next episode of ``order`` when its current one ends, so every stored frame
+    is visited once per epoch, in its episode's order, and the recurrent state resets at each
+    episode's first frame. Truncated backpropagation then runs over the steps as the online loop does.
+
+    Args:
+        data: the loaded store.
+        lanes: episodes side by side (the batch).
+        order: the episodes' order (indices into ``data``'s episodes), e.g. a seeded permutation.
+    """
+
+    def __init__(self, data: StoreData, lanes: int, order: np.ndarray):
+        heap = [(0, lane) for lane in range(lanes)]
+        seqs: list[list[int]] = [[] for _ in range(lanes)]
+        for e in order:
+            t, lane = heapq.heappop(heap)
+            seqs[lane].append(int(e))
+            heapq.heappush(heap, (t + int(data.length[e]), lane))
+        steps = max((sum(int(data.length[e]) for e in s) for s in seqs), default=0)
+        self.frame = np.zeros((steps, lanes), np.int64)
+        self.episode = np.full((steps, lanes), -1, np.int64)
+        self.fresh = np.ones((steps, lanes), bool)
+        for lane, seq in enumerate(seqs):
+            if not seq:
+                continue
+            frames = np.concatenate([data.start[e] + np.arange(data.length[e]) for e in seq])
+            firsts = np.concatenate([np.arange(data.length[e]) == 0 for e in seq])
+            self.frame[: len(frames), lane] = frames
+            self.episode[: len(frames), lane] = np.repeat([data.episode_id[e] for e in seq], [data.length[e] for e in seq])
+            self.fresh[: len(frames), lane] = firsts
+        self.data = data
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    def __iter__(self):
+        for t in range(len(self)):
+            active = self.episode[t] >= 0
+            frame = self.frame[t]
+            yield ReplayStep(
+                frame=frame,
+                episode_id=np.where(active, self.episode[t], 0),
+                fresh=self.fresh[t],
+                active=active,
+                weight=np.where(active, self.data.weight[frame], 0.0).astype(np.float32),
+            )
+
+    def decide(self, roll, step: ReplayStep):
+        """The rollout's decision on ``step``'s stored frames, with the stored previous actions."""
+        d = self.data
+        roll.prev = torch.from_numpy(np.where(step.active, d.prev[step.frame], 0))
+        feats = (torch.from_numpy(np.asarray(d.rgb[step.frame])), torch.from_numpy(np.asarray(d.depth[step.frame])))
+        nodes = expand_nodes(np.asarray(d.nodes[step.frame], np.float32)) if d.nodes is not None else None
+        return roll.decide_features(feats, step.episode_id, step.fresh, nodes)
