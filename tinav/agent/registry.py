@@ -79,7 +79,11 @@ class StorePreset:
 
 
 _STORE_PRESETS = {
-    "quick": StorePreset(episodes=6, tf_epochs=1, iterations=1, dagger_episodes=4, dagger_epochs=1, lanes=3, num_envs=2, eval_episodes=2),
+    # An untrained policy seldom stops, so the quick preset's DAgger round lets the oracle act 90 % of the time: its
+    # episodes then end near the oracle's length instead of at the step cap.
+    "quick": StorePreset(
+        episodes=3, tf_epochs=1, iterations=1, dagger_episodes=2, dagger_epochs=1, lanes=2, num_envs=2, eval_episodes=2, p=0.9
+    ),
     "demo": StorePreset(
         episodes=200, tf_epochs=3, iterations=1, dagger_episodes=100, dagger_epochs=1, lanes=8, num_envs=8, eval_episodes=12
     ),
