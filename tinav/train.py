@@ -359,7 +359,12 @@ def store_epoch(cfg: TrainConfig, agent, opt, data: StoreData, text_feats, epoch
 
 
 class InstructionTable:
-    """MiniLM token features by episode id, computed once per episode from its token ids (a store's, or the split's)."""
+    """MiniLM token features by episode id, computed once per episode from its token ids (a store's, or the split's).
+
+    Each episode is encoded alone (no padding, no batch partners): its features are then the same
+    bits whichever episodes a run asked for first, so a resumed run trains on the features an
+    uninterrupted one did (padded batches differ in the last float bits with their composition).
+    """
 
     def __init__(self, minilm: MiniLM):
         self.minilm = minilm
@@ -368,7 +373,7 @@ class InstructionTable:
     def add(self, ids, tokens, progress: bool = False) -> dict[int, np.ndarray]:
         """Encode the episodes ``ids`` (with their ``tokens``) not seen yet; returns the whole table."""
         todo = {int(i): t for i, t in zip(ids, tokens) if int(i) not in self.feats}
-        feats = self.minilm.tokens_of_ids(list(todo.values()), progress=progress and len(todo) > 64)
+        feats = self.minilm.tokens_of_ids(list(todo.values()), batch_size=1, progress=progress and len(todo) > 64)
         self.feats.update(zip(todo, feats))
         return self.feats
 

@@ -227,3 +227,20 @@ def test_a_collection_cut_off_resumes_to_the_same_store(tiny_dataset, setup, tmp
         np.testing.assert_array_equal(a.rgb[sa], b.rgb[sb])
         np.testing.assert_array_equal(a.oracle[sa], b.oracle[sb])
     assert collect(agent, env, eps, _store(tmp_path, "cut"), 0, 1.0, tokens, feats, progress=False) == 0  # nothing left
+
+
+def test_instruction_features_do_not_depend_on_which_episodes_were_asked_for_first():
+    # A resumed store run asks for the DAgger round's episodes before the teacher-forced ones an
+    # uninterrupted run encoded at epoch 1: the features must be the same bits either way.
+    from tinav.train import InstructionTable
+
+    minilm = MiniLM(cache_dir=None)
+    texts = ["walk past the sofa and stop at the door", "turn left", "go up the stairs, then wait by the blue lamp in the hall"]
+    tokens = [minilm.token_ids(t) for t in texts]
+    together = InstructionTable(minilm).add([0, 1, 2], tokens)
+    table = InstructionTable(minilm)
+    table.add([2], tokens[2:])
+    apart = table.add([1, 0], tokens[1::-1])
+    for i in range(3):
+        np.testing.assert_array_equal(together[i], apart[i])
+    np.testing.assert_array_equal(together[0], minilm.tokens(texts[0]))
