@@ -137,9 +137,12 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
     Sub-environment ``i`` is seeded ``seed + i`` by ``reset(seed=seed)``, as ``SyncVectorEnv``.
 
     ``reset(options={"episode_queue": ids})`` plays the listed episodes first, in order: the
-    reset and every later autoreset take the next queued id while any is left, then random
-    episodes again. :attr:`from_queue` tells which rows are in a queued episode, so a batched
-    evaluation can run a split with N rows and count each episode once.
+    reset and every later autoreset take the next queued id while any is left; then the idle
+    rows replay the last queued episode (its house and distance field are cached, where a random
+    episode in another house costs a new grid graph, about 0.2 s, every time it begins).
+    :attr:`from_queue` tells which rows are in a queued episode, so a batched evaluation can
+    run a split with N rows and count each episode once. Without a queue (or an empty one) the
+    rows play random episodes.
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -168,6 +171,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._obs: dict[str, np.ndarray] | None = None
         self._queue: collections.deque = collections.deque()
+        self._last_queued: int | None = None
         self.from_queue = np.zeros(num_envs, dtype=bool)
 
     @abc.abstractmethod
@@ -190,6 +194,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         options = dict(options or {})
         queue = options.pop("episode_queue", None)
         self._queue = collections.deque()
+        self._last_queued = None
         if queue is not None:
             missing = [q for q in queue if q not in self.source.by_id]
             if missing:
@@ -233,8 +238,11 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         """Start row ``row``'s next episode: the next queued one, else as ``options`` say."""
         if self._queue:
             self.core.begin(row, self.source.episodes[self.source.by_id[self._queue[0]]])
-            self._queue.popleft()  # only once the episode was accepted
+            self._last_queued = self._queue.popleft()  # only once the episode was accepted
             self.from_queue[row] = True
+        elif self._last_queued is not None:
+            self.core.begin(row, self.source.episodes[self.source.by_id[self._last_queued]])
+            self.from_queue[row] = False
         else:
             self.core.begin(row, self.source.pick(self._rngs[row], options))
             self.from_queue[row] = False

@@ -152,7 +152,15 @@ def test_episode_queue_plays_each_queued_episode_once_in_order(episodes, store):
         if not term.any():
             started += [int(info["episode_id"][i]) for i in range(2) if env.from_queue[i]]
     assert started[:5] == ids
-    assert not env.from_queue.any()  # the queue ran out: random episodes again
+    assert not env.from_queue.any()  # the queue ran out: the idle rows replay its last episode
+    assert list(info["episode_id"]) == [ids[-1], ids[-1]]
+    env.reset(seed=0)  # no queue: random episodes again
+    assert not env.from_queue.any()
+    seen = set()
+    for _ in range(20):
+        _, _, term, _, info = env.step(stop)
+        seen.update(int(i) for i in info["episode_id"])
+    assert len(seen) > 2
     with pytest.raises(ValueError, match="episode_queue"):
         env.reset(options={"episode_queue": [10_000]})
 
