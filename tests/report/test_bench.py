@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from tinav.agent.registry import model_spec
 from tinav.report.bench import Train, bench_train
 
 
@@ -22,6 +23,7 @@ def test_train_profile_splits_a_decision_into_its_parts(tiny_dataset):
 def test_train_bench_of_a_low_level_model_reports_the_feature_store_rates(tiny_dataset):
     out = bench_train(Train(data=tiny_dataset, models=("cma",), chunks=2, chunk_steps=2, epoch=False, threads=1))
     row = out["train"][0]
-    # Two chunks of 2 x 8 teacher-forced episodes each, every frame stored, then trained over by 16 lanes.
-    assert row["store_frames"] > 2 * 16 and row["store_lanes"] == 16
+    # Two chunks of the tiny split's 5 train episodes, teacher-forced, every frame stored, then trained over by the
+    # default preset's lanes.
+    assert row["store_frames"] > 2 * 5 * 10 and row["store_lanes"] == model_spec("cma").store_presets["default"].lanes
     assert row["store_collect_frames_per_s"] > 0 and row["store_train_frames_per_s"] > 0

@@ -347,8 +347,11 @@ def _bench_store(tc, agent, opt, env, train_eps, minilm, cfg: Train) -> dict:
     from tinav.agent.store import FeatureStore, collect  # lazy: pulls torch
     from tinav.train import InstructionTable, store_epoch, store_meta  # lazy: pulls torch
 
+    # 8 episodes a row per chunk: the tail of a collection (rows idle once the queue is used up) stays a small share,
+    # as in a run's collection of thousands of episodes, and the store holds enough episodes for the lanes.
     n = env.num_envs
-    per_chunk = [train_eps[(c * 2 * n + k) % len(train_eps)] for c in range(cfg.chunks) for k in range(2 * n)]
+    per = 8 * n
+    per_chunk = [train_eps[(c * per + k) % len(train_eps)] for c in range(cfg.chunks) for k in range(per)]
     table = InstructionTable(minilm)
     tokens = {e.episode_id: minilm.token_ids(e.instruction_text) for e in per_chunk}
     feats = table.add(list(tokens), list(tokens.values()))
@@ -356,7 +359,7 @@ def _bench_store(tc, agent, opt, env, train_eps, minilm, cfg: Train) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         store = FeatureStore(Path(tmp) / "store", store_meta(tc, agent, cfg.predictor, None))
         for c in range(cfg.chunks):
-            eps = list({e.episode_id: e for e in per_chunk[c * 2 * n : (c + 1) * 2 * n]}.values())
+            eps = list({e.episode_id: e for e in per_chunk[c * per : (c + 1) * per]}.values())
             t = time.perf_counter()
             added = collect(agent, env, eps, store, c, 1.0, tokens, feats, seed=cfg.seed, progress=False)
             collect_rates.append(added / (time.perf_counter() - t))
