@@ -2,7 +2,7 @@
 # The low-level agents' training over a feature store (the low-level training issue): VLN-CE's recipe, teacher forcing
 # then DAgger, at the `default` store preset, two runs at a time on the 2 cores, and their val_unseen evals. They share
 # the waypoint runs' frozen encoders (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: train erg eval eval_erg)
+# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg)
 # A run cut off (a session's end) continues with the same command plus RESUME=1: the store keeps its finished shards.
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
@@ -15,6 +15,11 @@ T="--threads 1"
 run() {  # run MODEL OUT
   local resume=${RESUME:+--resume}
   $PY -m tinav.train --model "$1" --data "$DATA" --out "$2" --preset default --predictor $P --rgb-encoder $R $T $resume
+}
+
+step_bench() {  # the store's collection and training rates, on a quiet machine (nothing else running)
+  $PY -m tinav.bench train --data "$DATA" --models cma --no-epoch --predictor $P $T --json \
+    --out results/bench/train_cma_store_r2r.json
 }
 
 step_train() { run cma runs/cma_store & run law runs/law_store & wait; }
@@ -32,6 +37,18 @@ evals() {  # evals NAME:RUN ...
 
 step_eval() { evals cma:runs/cma_store law:runs/law_store; }
 step_eval_erg() { evals cma+erg:runs/cmaerg_store law+erg:runs/lawerg_store; }
+
+logs() {  # logs RUN ...: each run's training log and curve into results/training/ (runs/ does not outlive a session)
+  local dir
+  mkdir -p results/training
+  for dir in "$@"; do
+    cp "runs/$dir/log.jsonl" "results/training/${dir}_log.jsonl"
+    cp "runs/$dir/curve.png" "results/training/${dir}_curve.png"
+  done
+}
+
+step_logs() { logs cma_store law_store; }
+step_logs_erg() { logs cmaerg_store lawerg_store; }
 
 for s in "${@:-train eval}"; do
   for t in $s; do "step_$t"; done
