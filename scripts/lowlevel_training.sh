@@ -2,7 +2,7 @@
 # The low-level agents' training over a feature store (the low-level training issue): VLN-CE's recipe, teacher forcing
 # then DAgger, at the `default` store preset, two runs at a time on the 2 cores, and their val_unseen evals. They share
 # the waypoint runs' frozen encoders (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg)
+# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe analysis)
 # A run cut off (a session's end) continues with the same command plus RESUME=1: the store keeps its finished shards.
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
@@ -44,6 +44,27 @@ logs() {  # logs RUN ...: each run's training log and curve into results/trainin
   for dir in "$@"; do
     cp "runs/$dir/log.jsonl" "results/training/${dir}_log.jsonl"
     cp "runs/$dir/curve.png" "results/training/${dir}_curve.png"
+  done
+}
+
+step_probe() {  # underfitting or generalisation: each run's best.pt on the first 400 train episodes (seen houses)
+  local m
+  for m in cma law; do
+    $PY -m tinav.eval --data "$DATA" --split train --episodes 400 --checkpoint "runs/${m}_store/best.pt" \
+      --name "$m (store), train probe" --out "results/diagnostics/r2r_train/$m, store_s0.json" $T &
+  done
+  wait
+  for m in cma law; do  # the probe's success on the episodes each store holds, against the others
+    $PY scripts/store_membership.py "runs/${m}_store/store" "results/diagnostics/r2r_train/$m, store_s0.json" \
+      "results/diagnostics/r2r_train/${m}_store_membership.json"
+  done
+}
+
+step_analysis() {  # the store runs against the online loop's, episode by episode (bootstrap interval, sign test, step cap)
+  local m A=results/analysis
+  for m in cma law; do
+    $PY -m tinav.analysis compare results/r2r/val_unseen --base "$m" --other "$m (store)" --data "$DATA" \
+      --out "$A/${m}_store_vs_${m}.json"
   done
 }
 
