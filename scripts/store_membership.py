@@ -1,6 +1,6 @@
-"""Success of an eval's episodes split by whether a run's feature store holds them (the low-level training issue's
-underfitting probe): ``python scripts/store_membership.py STORE EVAL.json OUT.json``.
+"""Success of an eval's episodes, split by whether a run's feature store holds them.
 
+The low-level training issue's underfitting probe: ``python scripts/store_membership.py STORE EVAL.json OUT.json``.
 An agent that memorised its store would succeed far more often on the episodes it trained on than on the others of
 the same (seen) houses.
 """
