@@ -4,13 +4,7 @@
 # the waypoint runs' frozen encoders (`bash scripts/waypoint_training.sh restore` copies the committed ones).
 # Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe analysis)
 # A run cut off (a session's end) continues with the same command plus RESUME=1: the store keeps its finished shards.
-set -euo pipefail
-PY=${PY:-.venv/bin/python}
-DATA=${DATA:-DATA_r2r}
-ENC=${ENC:-runs/encoders}
-P=$ENC/predictor/waypoint_predictor.pt
-R=$ENC/rgb/rgb_encoder.pt
-T="--threads 1"
+source "$(dirname "$0")/encoders.sh"
 
 run() {  # run MODEL OUT
   local resume=${RESUME:+--resume}

@@ -3,13 +3,7 @@
 # one BG-CMA and one Graph-CMA run of the `default` preset, two at a time on the 2 cores, and their val_unseen evals.
 # Usage: bash scripts/waypoint_training.sh [step...]   (steps: encoders restore train eval bench)
 # A run cut off (a session's end) continues exactly with the same command plus --resume.
-set -euo pipefail
-PY=${PY:-.venv/bin/python}
-DATA=${DATA:-DATA_r2r}
-ENC=${ENC:-runs/encoders}
-P=$ENC/predictor/waypoint_predictor.pt
-R=$ENC/rgb/rgb_encoder.pt
-T="--threads 1"
+source "$(dirname "$0")/encoders.sh"
 
 step_encoders() {
   # The waypoint predictor (with the depth CNN) and the RGB CNN, pretrained once on the train houses; their val_unseen
