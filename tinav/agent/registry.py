@@ -87,11 +87,10 @@ _STORE_PRESETS = {
     "demo": StorePreset(
         episodes=200, tf_epochs=3, iterations=1, dagger_episodes=100, dagger_epochs=1, lanes=8, num_envs=8, eval_episodes=12
     ),
-    # Sized to about 1.5 hours with --threads 1, two runs side by side (r2r, cma: collection about
-    # 200 frames/s, training over the store about 450 frames/s with 32 lanes): 2,500 teacher-forced
-    # episodes (about 165,000 frames) trained 4 epochs, then two DAgger iterations of 800 episodes
-    # (beta 0.5, then 0.25), each followed by an epoch over the whole store. An earlier sizing (6 teacher-forced
-    # epochs, one DAgger iteration, 2 epochs) ran 1.2 hours; its selection SR rose only after the DAgger round.
+    # 2,500 teacher-forced episodes (about 163,000 frames) trained 4 epochs, then two DAgger iterations of 800
+    # episodes (beta 0.5, then 0.25), each followed by an epoch over the whole store. On r2r with --threads 1,
+    # two runs side by side, cma ran 46 minutes and law 52 (README, "Training the low-level agents over a
+    # feature store"): under half of the two-hour allowance, and cma's selection SR still rising after DAgger.
     "default": StorePreset(
         episodes=2500, tf_epochs=4, iterations=2, dagger_episodes=800, dagger_epochs=1, lanes=32, num_envs=8, eval_episodes=100
     ),
