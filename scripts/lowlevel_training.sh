@@ -2,7 +2,7 @@
 # The low-level agents' training over a feature store (the low-level training issue): VLN-CE's recipe, teacher forcing
 # then DAgger, at the `default` store preset, two runs at a time on the 2 cores, and their val_unseen evals. They share
 # the waypoint runs' frozen encoders (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe analysis)
+# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe last analysis)
 # A run cut off (a session's end) continues with the same command plus RESUME=1: the store keeps its finished shards.
 source "$(dirname "$0")/encoders.sh"
 
@@ -52,6 +52,11 @@ step_probe() {  # underfitting or generalisation: each run's best.pt on the firs
     $PY scripts/store_membership.py "runs/${m}_store/store" "results/diagnostics/r2r_train/$m, store_s0.json" \
       "results/diagnostics/r2r_train/${m}_store_membership.json"
   done
+}
+
+step_last() {  # a diagnostic, not a selection: law's last epoch (after both DAgger rounds) on all of val_unseen
+  $PY -m tinav.eval --data "$DATA" --split val_unseen --checkpoint runs/law_store/last.pt --name "law (store), last epoch" \
+    --out "results/diagnostics/r2r_selection/law, store, last_s0.json" $T
 }
 
 step_analysis() {  # the store runs against the online loop's, episode by episode (bootstrap interval, sign test, step cap)
