@@ -12,8 +12,11 @@ run() {  # run MODEL OUT
 }
 
 step_bench() {  # the store's collection and training rates, on a quiet machine (nothing else running)
-  $PY -m tinav.bench train --data "$DATA" --models cma --no-epoch --predictor $P $T --json \
-    --out results/bench/train_cma_store_r2r.json
+  local m
+  for m in cma cma+erg; do
+    $PY -m tinav.bench train --data "$DATA" --models $m --no-epoch --predictor $P $T --json \
+      --out "results/bench/train_${m/+/}_store_r2r.json"
+  done
 }
 
 step_train() { run cma runs/cma_store & run law runs/law_store & wait; }
