@@ -56,6 +56,9 @@ class VLNCEConfig:
         allow_sliding: slide along obstacles.
         success_distance: success radius for SR/SPL/OSR, metres.
         success_reward: added to the reward on a successful STOP.
+        waypoint_follower: in ``tinav/VLNCE-Waypoint-v0``, execute each move with the point-goal
+            follower in ``tinav/VLNCE-v0``'s actions (turns of ``turn_angle``, MOVE_FORWARD, re-aimed at
+            the waypoint before each step) instead of turning straight to its heading.
         threads: Taichi threads (None: ``TINAV_THREADS`` or all cores).
     """
 
@@ -82,6 +85,7 @@ class VLNCEConfig:
     allow_sliding: bool = True
     success_distance: float = 3.0
     success_reward: float = 2.5
+    waypoint_follower: bool = False
     threads: int | None = None
 
     def check(self, name: str) -> None:
@@ -102,7 +106,7 @@ class VLNCEConfig:
                 raise InputError(f"{name}: {key} must be > 0, got {v!r}")
         if not 0.0 < self.hfov < 180.0:
             raise InputError(f"{name}: hfov must be in (0, 180) degrees, got {self.hfov!r}")
-        for key in ("normalize_depth", "rgb", "depth", "semantic", "heading", "compass", "allow_sliding"):
+        for key in ("normalize_depth", "rgb", "depth", "semantic", "heading", "compass", "allow_sliding", "waypoint_follower"):
             if not isinstance(getattr(self, key), (bool, np.bool_)):
                 raise InputError(f"{name}: {key} must be True or False, got {getattr(self, key)!r}")
 

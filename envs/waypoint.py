@@ -6,6 +6,12 @@ and takes ``int(distance / 0.25)`` MOVE_FORWARD steps with sliding; that whole m
 step, at most 20 per episode. The observation holds a 12-view panorama, view ``k`` looking at
 ``heading + k * 30°`` (counter-clockwise), rendered for every agent in one batched call.
 Metrics are computed on the low-level positions of every forward step.
+
+With ``waypoint_follower=True`` a move is instead carried out by a point-goal follower in
+``tinav/VLNCE-v0``'s action space (:func:`follow`): it turns by ``turn_angle`` toward the waypoint
+until it faces it within half a turn, and takes MOVE_FORWARD steps, re-aiming before each, until it is
+within half a step of the waypoint, has taken the straight move's number of steps, or is blocked.
+The low-level actions of each row's last move are in ``env.follower_actions``.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tinav import timing
-from tinav.actions import wrap_angles
+from tinav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, wrap_angles
 from tinav.envs.base import EpisodeEnv, EpisodeVectorEnv
 from tinav.envs.core import BatchCore, VLNCEConfig
 from tinav.envs.vlnce import observation_space, row_observation
@@ -72,10 +78,16 @@ class _Waypoints:
         core = self.core
         stop = np.array([a[0] for a in actions], dtype=bool).reshape(len(rows))
         core.collided[rows] = False
+        self.follower_actions: dict[int, list[int]] = {}
         moving = rows[~stop]
         if len(moving):
             offsets = np.array([a[1] for a, s in zip(actions, stop) if not s])
-            steps = (np.array([a[2] for a, s in zip(actions, stop) if not s]) / self.cfg.forward_step + 1e-6).astype(np.int64)
+            distances = np.array([a[2] for a, s in zip(actions, stop) if not s])
+            if self.cfg.waypoint_follower:
+                self.follower_actions = follow(core, moving, offsets, distances)
+                core.steps[moving] += 1
+                return stop
+            steps = (distances / self.cfg.forward_step + 1e-6).astype(np.int64)
             core.heading[moving] = wrap_angles(core.heading[moving] + offsets)
             moved: dict[int, list[np.ndarray]] = {int(r): [] for r in moving}
             for k in range(int(steps.max(initial=0))):
@@ -96,6 +108,62 @@ class _Waypoints:
         sensors = self.core.sensors(rows, VIEW_OFFSETS)
         grouped = {k: v.reshape(len(rows), NUM_VIEWS, *v.shape[1:]) for k, v in sensors.items()}
         return [row_observation(self.core, int(r), grouped, k) for k, r in enumerate(rows)]
+
+
+def follow(core: BatchCore, rows: np.ndarray, offsets: np.ndarray, distances: np.ndarray) -> dict[int, list[int]]:
+    """Walk ``rows`` to their waypoints (``offsets`` from their headings, ``distances`` away) in low-level actions.
+
+    Each row takes at most ``int(distance / forward_step)`` MOVE_FORWARD steps (the straight move's
+    count) and twice that plus 12 actions in all. Before each action it turns by ``turn_angle``
+    toward the waypoint if its bearing is more than half a turn off, else steps forward; it ends
+    within half a step of the waypoint, when a step is blocked (moves under 1 cm), or out of steps.
+    The positions of every forward step are recorded, as a straight move records them. Returns
+    each row's actions.
+    """
+    cfg = core.cfg
+    half_turn = np.radians(cfg.turn_angle) / 2
+    aim = core.heading[rows] + offsets  # heading 0 looks along -z, positive turns left
+    target = core.position[rows].copy()
+    target[:, 0] -= distances * np.sin(aim)
+    target[:, 2] -= distances * np.cos(aim)
+    forwards = (distances / cfg.forward_step + 1e-6).astype(np.int64)
+    budget = 2 * forwards + 12
+    actions: dict[int, list[int]] = {int(r): [] for r in rows}
+    moved: dict[int, list[np.ndarray]] = {int(r): [] for r in rows}
+    live = forwards > 0
+    while live.any():
+        idx = np.flatnonzero(live)
+        r = rows[idx]
+        d = target[idx] - core.position[r]
+        remaining = np.hypot(d[:, 0], d[:, 2])
+        err = wrap_angles(np.arctan2(-d[:, 0], -d[:, 2]) - core.heading[r])
+        done = remaining < cfg.forward_step / 2
+        turn = ~done & (np.abs(err) > half_turn)
+        go = ~done & ~turn
+        if turn.any():
+            direction = np.sign(err[turn])
+            core.heading[r[turn]] = core.mover.turn(core.heading[r[turn]], direction)
+            for row, s in zip(r[turn], direction):
+                actions[int(row)].append(TURN_LEFT if s > 0 else TURN_RIGHT)
+        if go.any():
+            g = r[go]
+            with timing.section("env: move"):
+                new, hit = core.mover.forward([core.scene[x] for x in g], core.position[g], core.heading[g], rows=g)
+            blocked = np.linalg.norm(new - core.position[g], axis=1) < 0.01
+            core.position[g] = new
+            core.collided[g] |= hit
+            for row, p in zip(g, new):
+                actions[int(row)].append(MOVE_FORWARD)
+                moved[int(row)].append(p.copy())
+            forwards[idx[go]] -= 1
+            live[idx[go][blocked]] = False
+        budget[idx[~done]] -= 1
+        live[idx[done]] = False
+        live &= (forwards > 0) & (budget > 0)
+    for row, positions in moved.items():
+        if positions:
+            core.record_steps(row, np.stack(positions))
+    return actions
 
 
 class WaypointEnv(_Waypoints, EpisodeEnv):

@@ -169,6 +169,50 @@ def test_waypoint_step_is_turn_then_forward_steps(episodes, store):
     assert "spl" in info
 
 
+def _clear_move(env, seed, heading, distance):
+    """Reset ``env`` and return the start pose, if a straight move of ``heading, distance`` there is collision-free."""
+    _, info = env.reset(seed=seed)
+    mover = Mover(AGENT_RADIUS, 0.05)
+    p, h = np.array(info["position"], float), info["heading"] + heading
+    for _ in range(int(distance / 0.05) + 2):
+        new, hit = mover.forward([env.core.scene[0]], p[None], np.array([h]))
+        if hit[0]:
+            return None
+        p = new[0]
+    return np.array(info["position"], float), info["heading"]
+
+
+def test_waypoint_follower_walks_to_the_waypoint_in_low_level_actions(episodes, store):
+    kw = {"episodes": episodes, "scenes": store, "width": 16, "height": 16}
+    env = gym.make("tinav/VLNCE-Waypoint-v0", waypoint_follower=True, **kw).unwrapped
+    low = gym.make("tinav/VLNCE-v0", **kw).unwrapped
+    heading, distance = 0.6, 1.5
+    for seed in range(20):
+        start = _clear_move(env, seed, heading, distance)
+        if start is not None:
+            break
+    else:
+        pytest.fail("found no clear straight move to test")
+    env.reset(seed=seed)
+    _, _, _, _, info = env.step({"stop": 0, "heading": np.float32(heading), "distance": np.float32(distance)})
+    acts = env.follower_actions[0]
+    # first the turns toward the waypoint (0.6 rad is 34.4 degrees: two of 15), then at most int(1.5 / 0.25) steps
+    assert acts[:2] == [2, 2] and 0 < acts.count(1) <= 6
+    target = start[0] + distance * np.array([-math.sin(start[1] + heading), 0.0, -math.cos(start[1] + heading)])
+    end = np.array(info["position"])
+    assert math.hypot(*(end - target)[[0, 2]]) < 0.125 + distance * math.sin(math.radians(7.5))
+    # the same actions in tinav/VLNCE-v0 from the same start give the same pose and path (a turn there logs its pose again)
+    _, linfo = low.reset(seed=seed)
+    np.testing.assert_array_equal(linfo["position"], start[0])
+    for a in acts:
+        _, _, _, _, linfo = low.step(a)
+    np.testing.assert_array_equal(linfo["position"], info["position"])
+    assert linfo["heading"] == info["heading"]
+    path = np.array(low.core.path[0])
+    moved = np.r_[True, np.any(path[1:] != path[:-1], axis=1)]
+    np.testing.assert_array_equal(path[moved], np.array(env.core.path[0]))
+
+
 def test_panorama_view_k_equals_single_view_turned(episodes, store):
     env = gym.make("tinav/VLNCE-Waypoint-v0", episodes=episodes, scenes=store, width=32, height=32).unwrapped
     obs, info = env.reset(seed=1)
