@@ -111,6 +111,8 @@ FLAG_CASES = [
     ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "replay", "--episodes", "-1"], "--episodes"),
     ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "replay", "--num-envs", "0"], "--num-envs"),
     ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "replay", "--threads", "0"], "--threads"),
+    ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "replay", "--waypoint-follower"], "--waypoint-follower"),
+    ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "random", "--level", "low", "--waypoint-follower"], "--waypoint-"),
     ("tinav.data", ["generate", "--out", "OUT", "--preset", "tiny", "--seed", "-5"], "--seed"),
     ("tinav.data", ["generate", "--out", "OUT", "--preset", "tiny", "--workers", "0"], "--workers"),
     ("tinav.data", ["replay", NOWHERE, "--num-envs", "0"], "--num-envs"),
@@ -211,6 +213,19 @@ def test_a_failing_episode_leaves_the_finished_ones_marked_partial(tiny_dataset,
     assert doc["partial"] is True and f"episode {second}: refused" in doc["error"]
     assert [r["episode_id"] for r in doc["episodes"]] == [first]
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
+
+
+def test_eval_with_the_waypoint_follower_acts_in_low_level_steps(tiny_dataset, predictor, tmp_path):
+    from tinav.eval import EvalConfig, main
+
+    runs = {}
+    for follow in (False, True):
+        out = tmp_path / f"r{follow}.json"
+        main(EvalConfig(tiny_dataset, out, agent="forward", predictor=predictor, episodes=2, threads=1, waypoint_follower=follow))
+        runs[follow] = json.loads(out.read_text())
+    assert runs[True]["config"]["waypoint_follower"] is True and runs[False]["config"]["waypoint_follower"] is False
+    # the follower turns in steps of 15 degrees, so its paths differ from the straight moves'
+    assert [r["trajectory_length"] for r in runs[True]["episodes"]] != [r["trajectory_length"] for r in runs[False]["episodes"]]
 
 
 def test_data_replay_prints_strict_json(tiny_dataset, monkeypatch, capsys):

@@ -54,6 +54,9 @@ class EvalConfig:
     """Action space of a baseline: BG-CMA's waypoints, or VLN-CE's four low-level actions."""
     predictor: Path | None = None
     """Waypoint predictor for the waypoint baselines (default: the checkpoint's)."""
+    waypoint_follower: bool = False
+    """Carry out each waypoint with the point-goal follower in ``tinav/VLNCE-v0``'s low-level actions (turns of
+    15 degrees, 0.25 m steps, re-aimed before each), not by turning straight to it (waypoint-level agents)."""
     split: str = "val_unseen"
     """Which split."""
     episodes: Annotated[int | None, cli.at_least(1)] = None
@@ -118,6 +121,10 @@ def check(cfg: EvalConfig) -> None:
     cli.check_output_file(cfg.out, "--out")
     cli.check_input_file(cfg.checkpoint, "--checkpoint")
     cli.check_input_file(cfg.predictor, "--predictor")
+    if cfg.waypoint_follower and cfg.agent in ("random", "forward", "expert") and cfg.level == "low":
+        raise SystemExit("--waypoint-follower: --level low acts in VLN-CE's four actions already (waypoint-level agents only)")
+    if cfg.waypoint_follower and cfg.agent == "replay":
+        raise SystemExit("--waypoint-follower: --agent replay acts in VLN-CE's four actions already (waypoint-level agents only)")
 
 
 def evaluate(cfg: EvalConfig, progress: bool = True, on_partial=None) -> dict:
@@ -141,6 +148,10 @@ def evaluate(cfg: EvalConfig, progress: bool = True, on_partial=None) -> dict:
     torch.set_num_threads(init_taichi(cfg.threads))
     actor, env_id, env_options = make_actor(cfg, episodes, progress)
     n = max(1, min(cfg.num_envs, len(episodes)))
+    if cfg.waypoint_follower:
+        if env_id != WAYPOINT_ENV:
+            raise SystemExit(f"--waypoint-follower: the agent acts in {env_id}, not in {WAYPOINT_ENV} (waypoint-level agents only)")
+        env_options = {**env_options, "waypoint_follower": True}
     env = make_vec(env_id, n, data=cfg.data, split=cfg.split, **env_options)
     desc = f"{cfg.agent} on {cfg.split}"
     ids = [e.episode_id for e in episodes]
