@@ -105,6 +105,23 @@ _STORE_PRESETS = {
         p=0.75,
     ),
 }
+# SASRA's step costs about 6x cma's over the store (its map transformer: ``tinav.bench train --models sasra``,
+# 183 against 787 frames/s trained with 2 threads), so its default run collects a third of cma's episodes and runs
+# two DAgger iterations, to fit about 2 hours on 2 cores side by side with another run.
+_SASRA_STORE_PRESETS = {
+    **_STORE_PRESETS,
+    "default": StorePreset(
+        episodes=800,
+        tf_epochs=3,
+        iterations=2,
+        dagger_episodes=300,
+        dagger_epochs=1,
+        lanes=32,
+        num_envs=8,
+        eval_episodes=100,
+        p=0.75,
+    ),
+}
 # Low-level episodes are ~10x longer in steps than waypoint ones (the online loop's sizes, ``--loop online``).
 _LOW_LEVEL_PRESETS = {
     "quick": Preset(epochs=2, steps_per_epoch=12, num_envs=2, eval_episodes=2),
@@ -198,7 +215,7 @@ MODELS: dict[str, ModelSpec] = {
             "SASRA: a top-down semantic map keyed by the instruction, and a recurrent decoder",
             with_erg=False,
             semantic_map=True,
-            **_LOW,
+            **{**_LOW, "store_presets": _SASRA_STORE_PRESETS},
         ),
         ModelSpec("bg-cma", "BG-CMA: CMA over the predicted waypoints", with_erg=False, factory=WaypointAgent, **_WAYPOINT),
         ModelSpec("graph-cma", "Graph-CMA: BG-CMA with the ERG and L_G", with_erg=True, factory=GraphAgent, erg_of="bg-cma", **_WAYPOINT),

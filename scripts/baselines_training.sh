@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The two baselines of the paper's Table 1 that came last (the SASRA and Waypoint Models issue): one `default` run each,
+# side by side on the 2 cores (--threads 1), then their val_unseen evals. They use the waypoint runs' frozen encoders
+# (`bash scripts/waypoint_training.sh restore` copies the committed ones).
+# Usage: bash scripts/baselines_training.sh [step...]   (steps: train eval logs analysis)
+# A run cut off (a session's end) continues with the same command plus RESUME=1.
+source "$(dirname "$0")/encoders.sh"
+
+run() {  # run MODEL OUT
+  local resume=${RESUME:+--resume}
+  $PY -m tinav.train --model "$1" --data "$DATA" --out "$2" --preset default --predictor $P --rgb-encoder $R $T $resume
+}
+
+step_train() { run sasra runs/sasra_store > runs/sasra_store.out 2>&1 & run waypoint-models runs/wpn > runs/wpn.out 2>&1 & wait; }
+
+step_eval() {
+  local split=val_unseen
+  $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/sasra_store/best.pt --name "sasra (store)" \
+    --out "results/r2r/$split/sasra, store_s0.json" $T &
+  $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/wpn/best.pt --name "waypoint-models (frozen encoders)" \
+    --out "results/r2r/$split/waypoint-models, frozen encoders_s0.json" $T &
+  wait
+}
+
+step_logs() {  # the training logs and curves into results/training/ (runs/ does not outlive a session)
+  mkdir -p results/training
+  cp runs/sasra_store/log.jsonl results/training/sasra_store_log.jsonl
+  cp runs/sasra_store/curve.png results/training/sasra_store_curve.png
+  cp runs/wpn/log.jsonl results/training/wpn_frozen_log.jsonl
+  cp runs/wpn/curve.png results/training/wpn_frozen_curve.png
+}
+
+for s in "${@:-train eval logs}"; do "step_${s//-/_}"; done
