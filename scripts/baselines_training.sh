@@ -2,7 +2,7 @@
 # The two baselines of the paper's Table 1 that came last (the SASRA and Waypoint Models issue): one `default` run each,
 # side by side on the 2 cores (--threads 1), then their val_unseen evals. They use the waypoint runs' frozen encoders
 # (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/baselines_training.sh [step...]   (steps: train eval logs analysis)
+# Usage: bash scripts/baselines_training.sh [step...]   (steps: train eval eval_follower logs; SPLIT=val_seen for eval)
 # A run cut off (a session's end) continues with the same command plus RESUME=1.
 source "$(dirname "$0")/encoders.sh"
 
@@ -13,13 +13,18 @@ run() {  # run MODEL OUT
 
 step_train() { run sasra runs/sasra_store > runs/sasra_store.out 2>&1 & run waypoint-models runs/wpn > runs/wpn.out 2>&1 & wait; }
 
-step_eval() {
-  local split=val_unseen
-  $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/sasra_store/best.pt --name "sasra (store)" \
-    --out "results/r2r/$split/sasra, store_s0.json" $T &
-  $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/wpn/best.pt --name "waypoint-models (frozen encoders)" \
-    --out "results/r2r/$split/waypoint-models, frozen encoders_s0.json" $T &
+step_eval() {  # val_unseen, then val_seen; WPN also with the low-level follower carrying out its waypoints
+  local split=${SPLIT:-val_unseen}
+  $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/sasra_store/best.pt --name sasra \
+    --out "results/r2r/$split/sasra_s0.json" $T &
+  $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/wpn/best.pt --name waypoint-models \
+    --out "results/r2r/$split/waypoint-models_s0.json" $T &
   wait
+}
+
+step_eval_follower() {
+  $PY -m tinav.eval --data "$DATA" --split val_unseen --checkpoint runs/wpn/best.pt --waypoint-follower \
+    --name "waypoint-models (low-level follower)" --out "results/r2r/val_unseen/waypoint-models, follower_s0.json" $T
 }
 
 step_logs() {  # the training logs and curves into results/training/ (runs/ does not outlive a session)

@@ -91,7 +91,7 @@ def _cell(docs: list[dict], column: str) -> str:
 
 
 # The paper's Table 1 rows, in its order (the waypoint baselines and the expert bound it).
-TABLE1 = ("random", "forward", "cma", "law", "bg-cma", "graph-cma", "expert")
+TABLE1 = ("random", "forward", "cma", "law", "sasra", "waypoint-models", "bg-cma", "graph-cma", "expert")
 
 
 def table(results: list[dict], names=None, exclude=(), title: str = "") -> str:
