@@ -9,7 +9,7 @@ oracle teaches it, its run sizes and how it is built. Adding a model is one entr
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -110,17 +110,7 @@ _STORE_PRESETS = {
 # two DAgger iterations, to fit about 2 hours on 2 cores side by side with another run.
 _SASRA_STORE_PRESETS = {
     **_STORE_PRESETS,
-    "default": StorePreset(
-        episodes=800,
-        tf_epochs=3,
-        iterations=2,
-        dagger_episodes=300,
-        dagger_epochs=1,
-        lanes=32,
-        num_envs=8,
-        eval_episodes=100,
-        p=0.75,
-    ),
+    "default": replace(_STORE_PRESETS["default"], episodes=800, tf_epochs=3, iterations=2, dagger_episodes=300),
 }
 # Low-level episodes are ~10x longer in steps than waypoint ones (the online loop's sizes, ``--loop online``).
 _LOW_LEVEL_PRESETS = {
