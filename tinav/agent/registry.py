@@ -105,9 +105,10 @@ _STORE_PRESETS = {
         p=0.75,
     ),
 }
-# SASRA's step costs about 6x cma's over the store (its map transformer: ``tinav.bench train --models sasra``,
-# 183 against 787 frames/s trained with 2 threads), so its default run collects a third of cma's episodes and runs
-# two DAgger iterations, to fit about 2 hours on 2 cores side by side with another run.
+# SASRA's frame costs about 4x cma's to train over the store (its map transformer; ``tinav.bench train --models
+# sasra cma``, one run, 2 threads: 183 against 787 frames/s, results/bench/train_baselines_r2r.json), so its default
+# run collects a third of cma's episodes and runs two DAgger iterations, to fit about 2 hours on 2 cores side by side
+# with another run.
 _SASRA_STORE_PRESETS = {
     **_STORE_PRESETS,
     "default": replace(_STORE_PRESETS["default"], episodes=800, tf_epochs=3, iterations=2, dagger_episodes=300),
