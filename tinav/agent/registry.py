@@ -107,11 +107,11 @@ _STORE_PRESETS = {
 }
 # SASRA's frame costs about 4x cma's to train over the store (its map transformer; ``tinav.bench train --models
 # sasra cma``, one run, 2 threads: 183 against 787 frames/s, results/bench/train_baselines_r2r.json), so its default
-# run collects a third of cma's teacher-forced episodes and four DAgger iterations of 300 (beta 0.75 to 0.32), each
-# followed by an epoch over the whole store, to fit about 2 hours on 2 cores side by side with another run.
+# run collects a third of cma's episodes and runs two DAgger iterations, to fit about 2 hours on 2 cores side by side
+# with another run.
 _SASRA_STORE_PRESETS = {
     **_STORE_PRESETS,
-    "default": replace(_STORE_PRESETS["default"], episodes=800, tf_epochs=3, iterations=4, dagger_episodes=300),
+    "default": replace(_STORE_PRESETS["default"], episodes=800, tf_epochs=3, iterations=2, dagger_episodes=300),
 }
 # Low-level episodes are ~10x longer in steps than waypoint ones (the online loop's sizes, ``--loop online``).
 _LOW_LEVEL_PRESETS = {
