@@ -13,18 +13,18 @@ run() {  # run MODEL OUT
 
 step_train() { run sasra runs/sasra_store > runs/sasra_store.out 2>&1 & run waypoint-models runs/wpn > runs/wpn.out 2>&1 & wait; }
 
-step_eval() {  # val_unseen, then val_seen; WPN also with the low-level follower carrying out its waypoints
+step_eval() {  # val_unseen (SPLIT=val_seen: the other split); eval_follower: WPN with the low-level follower too
   local split=${SPLIT:-val_unseen}
   $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/sasra_store/best.pt --name sasra \
-    --out "results/r2r/$split/sasra_s0.json" $T &
+    --out "results/r2r/$split/sasra_s0.json" --num-envs 16 $T &
   $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/wpn/best.pt --name waypoint-models \
-    --out "results/r2r/$split/waypoint-models_s0.json" $T &
+    --out "results/r2r/$split/waypoint-models_s0.json" --num-envs 16 $T &
   wait
 }
 
 step_eval_follower() {
   $PY -m tinav.eval --data "$DATA" --split val_unseen --checkpoint runs/wpn/best.pt --waypoint-follower \
-    --name "waypoint-models (low-level follower)" --out "results/r2r/val_unseen/waypoint-models, follower_s0.json" $T
+    --name "waypoint-models (low-level follower)" --out "results/r2r/val_unseen/waypoint-models, follower_s0.json" --num-envs 16 $T
 }
 
 step_logs() {  # the training logs and curves into results/training/ (runs/ does not outlive a session)
