@@ -2,7 +2,7 @@
 # The two baselines of the paper's Table 1 that came last (the SASRA and Waypoint Models issue): one `default` run each,
 # side by side on the 2 cores (--threads 1), then their val_unseen evals. They use the waypoint runs' frozen encoders
 # (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/baselines_training.sh [step...]   (steps: train eval eval_follower logs; SPLIT=val_seen for eval)
+# Usage: bash scripts/baselines_training.sh [step...]   (steps: train eval eval_follower logs analysis; SPLIT=val_seen for eval)
 # A run cut off (a session's end) continues with the same command plus RESUME=1.
 source "$(dirname "$0")/encoders.sh"
 
@@ -25,6 +25,16 @@ step_eval() {  # val_unseen (SPLIT=val_seen: the other split); eval_follower: WP
 step_eval_follower() {
   $PY -m tinav.eval --data "$DATA" --split val_unseen --checkpoint runs/wpn/best.pt --waypoint-follower \
     --name "waypoint-models (low-level follower)" --out "results/r2r/val_unseen/waypoint-models, follower_s0.json" --num-envs 16 $T
+}
+
+step_analysis() {  # WPN's follower against its straight moves, and WPN against BG-CMA, episode by episode
+  local A=results/analysis
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base waypoint-models --other "waypoint-models (low-level follower)" \
+    --data "$DATA" --out $A/wpn_follower_vs_straight.json
+  $PY -m tinav.analysis compare results/r2r/val_unseen --base "bg-cma (frozen encoders)" --other waypoint-models \
+    --data "$DATA" --out $A/wpn_vs_bgcma.json
+  $PY -m tinav.analysis readme $A --readme README.md
+  $PY -m tinav.results results/r2r --readme README.md
 }
 
 step_logs() {  # the training logs and curves into results/training/ (runs/ does not outlive a session)
