@@ -96,6 +96,9 @@ def make_actor(cfg: EvalConfig, episodes, progress: bool) -> tuple[object, str, 
         if cfg.checkpoint is None:
             raise SystemExit("--agent checkpoint needs --checkpoint PATH")
         agent, acfg = load_agent(cfg.checkpoint)
+        if cfg.waypoint_follower and agent.spec.env_id != WAYPOINT_ENV:
+            spec = agent.spec
+            raise SystemExit(f"--waypoint-follower: {cfg.checkpoint} is a {spec.name} model, acting in {spec.env_id}, not {WAYPOINT_ENV}")
         feats = text_features(MiniLM(), episodes, progress)
         sizes = {"width": acfg.view_size, "height": acfg.view_size}
         return actors.PolicyActor(agent, feats), agent.spec.env_id, {**sizes, "semantic": agent.spec.semantic}
@@ -148,9 +151,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True, on_partial=None) -> dict:
     torch.set_num_threads(init_taichi(cfg.threads))
     actor, env_id, env_options = make_actor(cfg, episodes, progress)
     n = max(1, min(cfg.num_envs, len(episodes)))
-    if cfg.waypoint_follower:
-        if env_id != WAYPOINT_ENV:
-            raise SystemExit(f"--waypoint-follower: the agent acts in {env_id}, not in {WAYPOINT_ENV} (waypoint-level agents only)")
+    if cfg.waypoint_follower:  # the agent's level is checked where it is made
         env_options = {**env_options, "waypoint_follower": True}
     env = make_vec(env_id, n, data=cfg.data, split=cfg.split, **env_options)
     desc = f"{cfg.agent} on {cfg.split}"
