@@ -87,16 +87,17 @@ _STORE_PRESETS = {
     "demo": StorePreset(
         episodes=200, tf_epochs=3, iterations=1, dagger_episodes=100, dagger_epochs=1, lanes=8, num_envs=8, eval_episodes=12
     ),
-    # 2,500 teacher-forced episodes (about 163,000 frames) trained 4 epochs, then four DAgger iterations of 800
+    # 2,500 teacher-forced episodes (about 163,000 frames) trained 4 epochs, then six DAgger iterations of 800
     # episodes with beta = 0.75^iteration (VLN-CE's cma_da.yaml, DAgger from scratch: p 0.75, 10 iterations),
-    # each followed by an epoch over the whole store. The base 0.5 (VLN-CE's fine-tuning recipe,
+    # each followed by an epoch over the whole store. (Four iterations until cma's selection SR was seen to be still
+    # rising at the fourth; a run of four is this preset's first 8 epochs, exactly.) The base 0.5 (VLN-CE's fine-tuning recipe,
     # cma_pm_da_aug_tune.yaml, which starts from a converged model) collapsed cma at its third iteration (beta
     # 0.125) into turning in place. On r2r with --threads 1, two runs side by side, cma's epochs ran 63 minutes
     # and law's 90 (README, "Training the low-level agents over a feature store").
     "default": StorePreset(
         episodes=2500,
         tf_epochs=4,
-        iterations=4,
+        iterations=6,
         dagger_episodes=800,
         dagger_epochs=1,
         lanes=32,
@@ -107,11 +108,11 @@ _STORE_PRESETS = {
 }
 # SASRA's frame costs about 4x cma's to train over the store (its map transformer; ``tinav.bench train --models
 # sasra cma``, one run, 2 threads: 183 against 787 frames/s, results/bench/train_baselines_r2r.json), so its default
-# run collects a third of cma's episodes and runs two DAgger iterations, to fit about 2 hours on 2 cores side by side
-# with another run.
+# run collects a third of cma's episodes and runs four DAgger iterations of 300, to fit about 2 hours on 2 cores side by side
+# with another run (four iterations: two were not enough for its curve to level off).
 _SASRA_STORE_PRESETS = {
     **_STORE_PRESETS,
-    "default": replace(_STORE_PRESETS["default"], episodes=800, tf_epochs=3, iterations=2, dagger_episodes=300),
+    "default": replace(_STORE_PRESETS["default"], episodes=800, tf_epochs=3, iterations=4, dagger_episodes=300),
 }
 # Low-level episodes are ~10x longer in steps than waypoint ones (the online loop's sizes, ``--loop online``).
 _LOW_LEVEL_PRESETS = {
