@@ -33,6 +33,11 @@ step_analysis() {  # WPN's follower against its straight moves, and WPN against 
     --data "$DATA" --out $A/wpn_follower_vs_straight.json
   $PY -m tinav.analysis compare results/r2r/val_unseen --base "bg-cma (frozen encoders)" --other waypoint-models \
     --data "$DATA" --out $A/wpn_vs_bgcma.json
+  # SASRA's four DAgger iterations against its first two (the preset had two; their eval is in
+  # results/diagnostics/r2r_store_iterations), and its store's rounds
+  $PY -m tinav.analysis compare results --base "sasra (2 DAgger iterations)" --other sasra --data "$DATA" \
+    --out $A/sasra_vs_2_iterations.json
+  $PY scripts/store_rounds.py runs/sasra_store/store results/diagnostics/r2r_store_iterations/sasra_store_rounds.json
   $PY -m tinav.analysis readme $A --readme README.md
   $PY -m tinav.results results/r2r --readme README.md
 }

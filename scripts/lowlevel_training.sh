@@ -2,7 +2,7 @@
 # The low-level agents' training over a feature store (the low-level training issue): VLN-CE's recipe, teacher forcing
 # then DAgger, at the `default` store preset, two runs at a time on the 2 cores, and their val_unseen evals. They share
 # the waypoint runs' frozen encoders (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe last analysis)
+# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe last collapse rounds analysis)
 # A run cut off (a session's end) continues with the same command plus RESUME=1: the store keeps its finished shards.
 source "$(dirname "$0")/encoders.sh"
 
@@ -74,7 +74,23 @@ step_analysis() {  # the store runs against the online loop's, episode by episod
     --out "$A/cma_store_vs_p0.5.json"
   $PY -m tinav.analysis compare results --base "law (store, p 0.5, in-order oracle)" --other "law (store)" --data "$DATA" \
     --out "$A/law_store_vs_p0.5.json"
+  # Six DAgger iterations against the first four (the preset had four; the four-iteration evals are kept in
+  # results/diagnostics/r2r_store_iterations).
+  $PY -m tinav.analysis compare results --base "cma (store, 4 DAgger iterations)" --other "cma (store)" --data "$DATA" \
+    --out "$A/cma_store_vs_4_iterations.json"
   $PY -m tinav.analysis readme $A --readme README.md
+}
+
+step_collapse() {  # a diagnostic: cma's last epoch (10, after the sixth DAgger iteration) on the selection episodes
+  $PY -m tinav.eval --data "$DATA" --split val_unseen --episodes 100 --checkpoint runs/cma_store/last.pt \
+    --name "cma (store), epoch 10, collapsed" --out "results/diagnostics/r2r_store_iterations/cma, store, epoch 10_s0.json" $T
+}
+
+step_rounds() {  # per collection round of each store: episode length, step-cap share, STOP and TURN labels
+  local m
+  for m in cma law; do
+    $PY scripts/store_rounds.py "runs/${m}_store/store" "results/diagnostics/r2r_store_iterations/${m}_store_rounds.json"
+  done
 }
 
 step_logs() { logs cma_store law_store; }
