@@ -215,6 +215,47 @@ def test_a_failing_episode_leaves_the_finished_ones_marked_partial(tiny_dataset,
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
 
 
+def _complete_eval(path: Path, episodes: int) -> str:
+    text = json.dumps({"name": "kept", "metrics": {}, "episodes": [{"episode_id": i} for i in range(episodes)]})
+    path.write_text(text)
+    return text
+
+
+def test_a_complete_eval_is_not_replaced_by_fewer_episodes(tripwires, monkeypatch, capsys, tmp_path):
+    out = tmp_path / "r.json"
+    kept = _complete_eval(out, 3)
+    code, _, err = run_main("tinav.eval", ["--data", NOWHERE, "--out", out, "--agent", "replay", "--episodes", 2], monkeypatch, capsys)
+    assert_one_line(code, err, "--out", "complete eval of 3 episodes", "--episodes 2")
+    assert out.read_text() == kept and [p.name for p in tmp_path.iterdir()] == ["r.json"]
+    # a partial document there is no complete eval: a shorter run may replace it
+    out.write_text(json.dumps({"partial": True, "episodes": [{"episode_id": i} for i in range(3)]}))
+    code, _, err = run_main("tinav.eval", ["--data", NOWHERE, "--out", out, "--agent", "replay", "--episodes", 2], monkeypatch, capsys)
+    assert code == 2 and "complete eval" not in err
+
+
+def test_a_failing_episode_writes_beside_a_complete_eval(tiny_dataset, monkeypatch, capsys, tmp_path):
+    from tinav.envs.core import BatchCore
+
+    first, second = [e["episode_id"] for e in _episodes(tiny_dataset)[:2]]
+    begin = BatchCore.begin
+
+    def refuse_second(self, row, episode):
+        if episode.episode_id == second:
+            raise InputError(f"episode {second}: refused")
+        return begin(self, row, episode)
+
+    monkeypatch.setattr(BatchCore, "begin", refuse_second)
+    out = tmp_path / "r.json"
+    kept = _complete_eval(out, 3)
+    argv = ["--data", tiny_dataset, "--out", out, "--agent", "replay", "--episodes", 3, "--num-envs", 1, "--threads", 1]
+    code, _, err = run_main("tinav.eval", argv, monkeypatch, capsys)
+    assert_one_line(code, err, f"episode {second}: refused", "r.partial.json", "is kept")
+    assert out.read_text() == kept
+    doc = json.loads((tmp_path / "r.partial.json").read_text())
+    assert doc["partial"] is True and [r["episode_id"] for r in doc["episodes"]] == [first]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json", "r.partial.json"]
+
+
 def test_eval_with_the_waypoint_follower_acts_in_low_level_steps(tiny_dataset, predictor, tmp_path):
     from tinav.eval import EvalConfig, main
 

@@ -14,10 +14,15 @@ the commit, the configuration and the seed; ``python -m tinav.results`` turns a 
 into the README table. Every flag and the output path are checked before anything runs. If an
 episode fails part-way (a bad house file, a refused episode), the episodes finished so far are
 written with ``"partial": true`` and the ``"error"``, and the command exits 2 with that error.
+
+A complete eval already at ``--out`` is never replaced by less: ``--episodes N`` below its count is refused
+before any work, and a run cut off by a failing episode writes its partial document beside it, to
+``NAME.partial.json``.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Literal
@@ -33,6 +38,7 @@ from tinav.agent.registry import LOW_LEVEL_ENV, WAYPOINT_ENV
 from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split
 from tinav.envs import make_vec
+from tinav.errors import InputError
 from tinav.io import atomic_write, commit_id, finite_or_none, strict_json
 from tinav.metrics import METRIC_KEYS, SHORT_NAMES, aggregate
 from tinav.runtime import init_taichi
@@ -118,10 +124,33 @@ def make_actor(cfg: EvalConfig, episodes, progress: bool) -> tuple[object, str, 
     return actors.LowLevelBaseline(cfg.agent, freq, forward_steps, cfg.seed), LOW_LEVEL_ENV, {"width": 64, "height": 64}
 
 
+def complete_episodes(path: Path) -> int | None:
+    """How many episodes the complete eval at ``path`` holds; None if there is none (no file, partial, not an eval)."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("partial") or not isinstance(doc.get("episodes"), list):
+        return None
+    return len(doc["episodes"])
+
+
+def partial_path(out: Path) -> Path:
+    """Where a partial document goes when ``out`` holds a complete eval: ``NAME.partial.json`` beside it."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}.partial{out.suffix}")
+
+
 def check(cfg: EvalConfig) -> None:
     """Check the flags, the named files and the output before any work (one-line errors)."""
     cli.check_flags(cfg)
     cli.check_output_file(cfg.out, "--out")
+    kept = complete_episodes(cfg.out)
+    if kept is not None and cfg.episodes is not None and cfg.episodes < kept:
+        raise SystemExit(
+            f"--out {cfg.out}: holds a complete eval of {kept} episodes, and --episodes {cfg.episodes} would replace it "
+            "with fewer (delete it first, or name another --out)"
+        )
     cli.check_input_file(cfg.checkpoint, "--checkpoint")
     cli.check_input_file(cfg.predictor, "--predictor")
     if cfg.waypoint_follower and cfg.agent in ("random", "forward", "expert") and cfg.level == "low":
@@ -203,7 +232,20 @@ def main(cfg: EvalConfig) -> dict:
     def write(result: dict) -> None:
         atomic_write(cfg.out, strict_json(result, indent=1) + "\n")
 
-    result = finite_or_none(evaluate(cfg, on_partial=write))
+    beside: list[Path] = []
+
+    def write_partial(doc: dict) -> None:  # a complete eval at --out is kept, and the partial one goes beside it
+        if complete_episodes(cfg.out) is None:
+            return write(doc)
+        beside.append(partial_path(cfg.out))
+        atomic_write(beside[0], strict_json(doc, indent=1) + "\n")
+
+    try:
+        result = finite_or_none(evaluate(cfg, on_partial=write_partial))
+    except InputError as e:
+        if beside:
+            raise InputError(f"{e} (the finished episodes are in {beside[0]}; {cfg.out} is kept)") from None
+        raise
     write(result)
     print(strict_json({"name": result["name"], "split": cfg.split, **result["metrics"]}))
     return result
