@@ -193,10 +193,11 @@ def _episodes(data: Path) -> list[dict]:
     return json.loads(gzip.decompress((data / "val_unseen" / "val_unseen.json.gz").read_bytes()))["episodes"]
 
 
-def test_a_failing_episode_leaves_the_finished_ones_marked_partial(tiny_dataset, monkeypatch, capsys, tmp_path):
+def _refuse_the_second_episode(data: Path, monkeypatch) -> tuple[int, int]:
+    """Make the env refuse ``data``'s second val_unseen episode; the first two episode ids."""
     from tinav.envs.core import BatchCore
 
-    first, second = [e["episode_id"] for e in _episodes(tiny_dataset)[:2]]
+    first, second = [e["episode_id"] for e in _episodes(data)[:2]]
     begin = BatchCore.begin
 
     def refuse_second(self, row, episode):
@@ -205,6 +206,11 @@ def test_a_failing_episode_leaves_the_finished_ones_marked_partial(tiny_dataset,
         return begin(self, row, episode)
 
     monkeypatch.setattr(BatchCore, "begin", refuse_second)
+    return first, second
+
+
+def test_a_failing_episode_leaves_the_finished_ones_marked_partial(tiny_dataset, monkeypatch, capsys, tmp_path):
+    first, second = _refuse_the_second_episode(tiny_dataset, monkeypatch)
     out = tmp_path / "r.json"
     argv = ["--data", tiny_dataset, "--out", out, "--agent", "replay", "--episodes", 3, "--num-envs", 1, "--threads", 1]
     code, _, err = run_main("tinav.eval", argv, monkeypatch, capsys)
@@ -234,17 +240,7 @@ def test_a_complete_eval_is_not_replaced_by_fewer_episodes(tripwires, monkeypatc
 
 
 def test_a_failing_episode_writes_beside_a_complete_eval(tiny_dataset, monkeypatch, capsys, tmp_path):
-    from tinav.envs.core import BatchCore
-
-    first, second = [e["episode_id"] for e in _episodes(tiny_dataset)[:2]]
-    begin = BatchCore.begin
-
-    def refuse_second(self, row, episode):
-        if episode.episode_id == second:
-            raise InputError(f"episode {second}: refused")
-        return begin(self, row, episode)
-
-    monkeypatch.setattr(BatchCore, "begin", refuse_second)
+    first, second = _refuse_the_second_episode(tiny_dataset, monkeypatch)
     out = tmp_path / "r.json"
     kept = _complete_eval(out, 3)
     argv = ["--data", tiny_dataset, "--out", out, "--agent", "replay", "--episodes", 3, "--num-envs", 1, "--threads", 1]
