@@ -89,11 +89,12 @@ _STORE_PRESETS = {
     ),
     # 2,500 teacher-forced episodes (about 163,000 frames) trained 4 epochs, then six DAgger iterations of 800
     # episodes with beta = 0.75^iteration (VLN-CE's cma_da.yaml, DAgger from scratch: p 0.75, 10 iterations),
-    # each followed by an epoch over the whole store. (Four iterations until cma's selection SR was seen to be still
-    # rising at the fourth; a run of four is this preset's first 8 epochs, exactly.) The base 0.5 (VLN-CE's fine-tuning recipe,
-    # cma_pm_da_aug_tune.yaml, which starts from a converged model) collapsed cma at its third iteration (beta
-    # 0.125) into turning in place. On r2r with --threads 1, two runs side by side, cma's epochs ran 63 minutes
-    # and law's 90 (README, "Training the low-level agents over a feature store").
+    # each followed by an epoch over the whole store. (Four iterations until cma's selection SR was seen to be
+    # still rising at the fourth; a run of four is this preset's first 8 epochs, exactly.) The base 0.5 (VLN-CE's
+    # fine-tuning recipe, cma_pm_da_aug_tune.yaml, which starts from a converged model) collapsed cma at its third
+    # iteration (beta 0.125) into turning in place; base 0.75 does the same at its sixth (beta 0.18), after its
+    # best epoch at the fifth. On r2r with --threads 1, two runs side by side, cma's epochs ran 111 minutes (README,
+    # "Training the low-level agents over a feature store").
     "default": StorePreset(
         episodes=2500,
         tf_epochs=4,
@@ -108,8 +109,8 @@ _STORE_PRESETS = {
 }
 # SASRA's frame costs about 4x cma's to train over the store (its map transformer; ``tinav.bench train --models
 # sasra cma``, one run, 2 threads: 183 against 787 frames/s, results/bench/train_baselines_r2r.json), so its default
-# run collects a third of cma's episodes and runs four DAgger iterations of 300, to fit about 2 hours on 2 cores side by side
-# with another run (four iterations: two were not enough for its curve to level off).
+# run collects a third of cma's episodes and runs four DAgger iterations of 300, to fit about 2 hours on 2 cores
+# side by side with another run (four iterations: two were not enough for its curve to level off).
 _SASRA_STORE_PRESETS = {
     **_STORE_PRESETS,
     "default": replace(_STORE_PRESETS["default"], episodes=800, tf_epochs=3, iterations=4, dagger_episodes=300),
