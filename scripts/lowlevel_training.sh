@@ -2,7 +2,7 @@
 # The low-level agents' training over a feature store (the low-level training issue): VLN-CE's recipe, teacher forcing
 # then DAgger, at the `default` store preset, two runs at a time on the 2 cores, and their val_unseen evals. They share
 # the waypoint runs' frozen encoders (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe last collapse rounds analysis)
+# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe last collapse probe_prev rounds analysis)
 # A run cut off (a session's end) continues with the same command plus RESUME=1: the store keeps its finished shards.
 source "$(dirname "$0")/encoders.sh"
 
@@ -84,6 +84,15 @@ step_analysis() {  # the store runs against the online loop's, episode by episod
 step_collapse() {  # a diagnostic: cma's last epoch (10, after the sixth DAgger iteration) on the selection episodes
   $PY -m tinav.eval --data "$DATA" --split val_unseen --episodes 100 --checkpoint runs/cma_store/last.pt \
     --name "cma (store), epoch 10, collapsed" --out "results/diagnostics/r2r_store_iterations/cma, store, epoch 10_s0.json" $T
+}
+
+step_probe_prev() {  # a diagnostic: epochs 9 and 10 of cma with the previous-action input held at "none"
+  local D=results/diagnostics/r2r_store_iterations
+  $PY scripts/prev_action_probe.py runs/cma_store/last.pt "$DATA" "$D/cma, store, epoch 10, no previous action_s0.json" \
+    "cma (store), epoch 10, no previous action" &
+  $PY scripts/prev_action_probe.py runs/cma_store/best.pt "$DATA" "$D/cma, store, epoch 9, no previous action_s0.json" \
+    "cma (store), epoch 9, no previous action" &
+  wait
 }
 
 step_rounds() {  # per collection round of each store: episode length, step-cap share, STOP and TURN labels
