@@ -2,7 +2,7 @@
 # The low-level agents' training over a feature store (the low-level training issue): VLN-CE's recipe, teacher forcing
 # then DAgger, at the `default` store preset, two runs at a time on the 2 cores, and their val_unseen evals. They share
 # the waypoint runs' frozen encoders (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe last collapse probe_prev rounds analysis)
+# Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe last collapse probe_prev margins rounds analysis)
 # A run cut off (a session's end) continues with the same command plus RESUME=1: the store keeps its finished shards.
 source "$(dirname "$0")/encoders.sh"
 
@@ -93,6 +93,12 @@ step_probe_prev() {  # a diagnostic: epochs 9 and 10 of cma with the previous-ac
   $PY scripts/prev_action_probe.py runs/cma_store/best.pt "$DATA" "$D/cma, store, epoch 9, no previous action_s0.json" \
     "cma (store), epoch 9, no previous action" &
   wait
+}
+
+step_margins() {  # a diagnostic: epochs 9 and 10 of cma on each other's states (close choices, the oracle's labels there)
+  local D=results/diagnostics/r2r_store_iterations
+  $PY scripts/action_margin_probe.py runs/cma_store/best.pt runs/cma_store/last.pt "$DATA" "$D/cma_action_margins_epoch9_vs_10.json" 30
+  $PY scripts/action_margin_probe.py runs/cma_store/last.pt runs/cma_store/best.pt "$DATA" "$D/cma_action_margins_epoch10_vs_9.json" 30
 }
 
 step_rounds() {  # per collection round of each store: episode length, step-cap share, STOP and TURN labels
