@@ -139,7 +139,9 @@ class TrainConfig:
         if self.store_sizes is not None:
             # The shared parts (the envs, the evaluation, the epochs) read the store's sizes.
             st = self.store_sizes
-            self.sizes = Preset(epochs=st.epochs, steps_per_epoch=0, num_envs=st.num_envs, eval_episodes=st.eval_episodes)
+            self.sizes = Preset(
+                epochs=st.epochs, steps_per_epoch=0, num_envs=st.num_envs, eval_episodes=st.eval_episodes, eval_max_steps=st.eval_max_steps
+            )
         if self.chunk is None:
             self.chunk = spec.chunk
         if self.lr is None:
@@ -465,8 +467,8 @@ def store_phase(cfg: TrainConfig, agent, env, store: FeatureStore, train_eps: li
 
 
 def evaluate(cfg: TrainConfig, agent, split: str, episodes: int, text_feats, num_envs: int = 8) -> dict:
-    """Greedy rollouts of the first ``episodes`` of ``split`` (batched); the aggregated VLN-CE metrics."""
-    env = agent.spec.make_env(cfg.data, split, min(num_envs, episodes), cfg.view_size, cfg.threads)
+    """Greedy rollouts of the first ``episodes`` of ``split`` (batched, under the preset's step cap); the aggregated VLN-CE metrics."""
+    env = agent.spec.make_env(cfg.data, split, min(num_envs, episodes), cfg.view_size, cfg.threads, cfg.sizes.eval_max_steps)
     ids = [e.episode_id for e in env.core.source.episodes[:episodes]]
     return aggregate(rollout(env, ids, PolicyActor(agent, text_feats), progress=cfg.preset != "quick", desc=f"eval {split}"))
 

@@ -47,3 +47,21 @@ def test_an_unknown_model_is_one_line():
 def test_agent_config_keeps_only_its_fields():
     cfg = AgentConfig.from_dict({"model": "cma", "seed": 3, "lr": 1.0, "out": "x"})
     assert cfg.model == "cma" and cfg.seed == 3 and not hasattr(cfg, "lr")
+
+
+def test_the_quick_selection_cuts_a_low_level_episode_at_its_step_cap(tiny_dataset):
+    import numpy as np
+
+    from tinav.actions import TURN_LEFT
+    from tinav.train import TrainConfig
+
+    for loop in ("store", "online"):
+        assert TrainConfig(data=tiny_dataset, out=tiny_dataset / "x", model="cma", preset="quick", loop=loop).sizes.eval_max_steps == 100
+    assert TrainConfig(data=tiny_dataset, out=tiny_dataset / "x", model="cma", preset="default").sizes.eval_max_steps is None
+    env = model_spec("cma").make_env(tiny_dataset, "val_unseen", 1, 16, max_steps=7)
+    env.reset(seed=0)
+    for step in range(1, 8):  # an agent that only turns is truncated at the cap, not before
+        _, _, term, trunc, _ = env.step(np.array([TURN_LEFT]))
+        assert not term[0] and bool(trunc[0]) == (step == 7), step
+    with pytest.raises(ValueError, match="max_steps: bg-cma"):
+        model_spec("bg-cma").make_env(tiny_dataset, "val_unseen", 1, 16, max_steps=7)

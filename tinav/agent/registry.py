@@ -30,6 +30,8 @@ class Preset:
     steps_per_epoch: int
     num_envs: int
     eval_episodes: int
+    eval_max_steps: int | None = None
+    """The selection evaluation's step cap (None: the env's, 500 low-level steps; see ``_QUICK_EVAL_STEPS``)."""
 
 
 _WAYPOINT_PRESETS = {
@@ -62,6 +64,8 @@ class StorePreset:
     eval_episodes: int
     p: float = 0.5
     """DAgger's mixture base (VLN-CE: 0.75 in cma_da.yaml, DAgger from scratch; 0.5 in cma_pm_da_aug_tune.yaml, fine-tuning)."""
+    eval_max_steps: int | None = None
+    """The selection evaluation's step cap (None: the env's 500)."""
 
     @property
     def epochs(self) -> int:
@@ -78,11 +82,24 @@ class StorePreset:
         return self.p**round_
 
 
+# The quick presets' selection evaluation stops a low-level episode after this many steps, not 500: their
+# policies are all but untrained and never stop, so a 500-step episode was half of a quick run's time (the
+# smoke and resume tests'), and tells nothing more about the code than 100 steps do.
+_QUICK_EVAL_STEPS = 100
 _STORE_PRESETS = {
     # An untrained policy seldom stops, so the quick preset's DAgger round lets the oracle act 90 % of the time: its
     # episodes then end near the oracle's length instead of at the step cap.
     "quick": StorePreset(
-        episodes=3, tf_epochs=1, iterations=1, dagger_episodes=2, dagger_epochs=1, lanes=2, num_envs=2, eval_episodes=2, p=0.9
+        episodes=3,
+        tf_epochs=1,
+        iterations=1,
+        dagger_episodes=2,
+        dagger_epochs=1,
+        lanes=2,
+        num_envs=2,
+        eval_episodes=2,
+        p=0.9,
+        eval_max_steps=_QUICK_EVAL_STEPS,
     ),
     "demo": StorePreset(
         episodes=200, tf_epochs=3, iterations=1, dagger_episodes=100, dagger_epochs=1, lanes=8, num_envs=8, eval_episodes=12
@@ -117,7 +134,7 @@ _SASRA_STORE_PRESETS = {
 }
 # Low-level episodes are ~10x longer in steps than waypoint ones (the online loop's sizes, ``--loop online``).
 _LOW_LEVEL_PRESETS = {
-    "quick": Preset(epochs=2, steps_per_epoch=12, num_envs=2, eval_episodes=2),
+    "quick": Preset(epochs=2, steps_per_epoch=12, num_envs=2, eval_episodes=2, eval_max_steps=_QUICK_EVAL_STEPS),
     "demo": Preset(epochs=2, steps_per_epoch=400, num_envs=8, eval_episodes=12),
     "default": Preset(epochs=10, steps_per_epoch=2500, num_envs=8, eval_episodes=100),
 }
@@ -174,10 +191,16 @@ class ModelSpec:
         """The most actions of one episode: 20 waypoint decisions, or 500 low-level steps."""
         return MAX_DECISIONS if self.level == "waypoint" else MAX_LOW_LEVEL_STEPS
 
-    def make_env(self, data: Path, split: str, num_envs: int, view_size: int, threads: int | None = None):
-        """The native vector env this model acts in, with the semantic sensor for the models that detect objects."""
+    def make_env(self, data: Path, split: str, num_envs: int, view_size: int, threads: int | None = None, max_steps: int | None = None):
+        """The native vector env this model acts in, with the semantic sensor for the models that detect objects.
+
+        ``max_steps`` (low-level models only) replaces the env's 500-step episode cap.
+        """
+        if max_steps is not None and self.level != "low":
+            raise ValueError(f"max_steps: {self.name} acts in {self.env_id}, whose cap is its {MAX_DECISIONS} decisions")
+        cap = {} if max_steps is None else {"max_steps": max_steps}
         return make_vec(
-            self.env_id, num_envs, data=data, split=split, width=view_size, height=view_size, threads=threads, semantic=self.semantic
+            self.env_id, num_envs, data=data, split=split, width=view_size, height=view_size, threads=threads, semantic=self.semantic, **cap
         )
 
     def build(self, cfg: AgentConfig, predictor):
