@@ -240,3 +240,22 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps(comp))
     with pytest.raises(SystemExit, match=r"c.json: field 'paired.seeds' missing"):
         render(tmp_path)
+
+
+def test_compare_can_leave_out_the_episodes_a_selection_saw(tmp_path):
+    _split(tmp_path / "data", 6)
+    res = tmp_path / "res"
+    res.mkdir()
+    # a succeeds on the first two episodes only, b on the last four only
+    (res / "a.json").write_text(json.dumps(_eval_doc("a", 0, [1, 1, 0, 0, 0, 0], [1.0] * 2 + [0] * 4, [2] * 6)))
+    (res / "b.json").write_text(json.dumps(_eval_doc("b", 0, [0, 0, 1, 1, 1, 1], [0] * 2 + [1.0] * 4, [2] * 6)))
+    whole = compare(Compare(folder=res, base="a", other="b", data=tmp_path / "data", bootstrap=50))
+    held = compare(Compare(folder=res, base="a", other="b", data=tmp_path / "data", bootstrap=50, skip_first=2))
+    assert whole["episodes"] == 6 and whole["delta_SR"] == pytest.approx(100 * (4 / 6 - 2 / 6))
+    assert held["episodes"] == 4 and held["skipped_first"] == 2 and held["delta_SR"] == pytest.approx(100.0)
+    assert held["paired"]["only_base"] == 0 and held["paired"]["only_other"] == 4
+    (tmp_path / "an").mkdir()
+    (tmp_path / "an" / "held.json").write_text(json.dumps(held))
+    assert "4 episodes after the first 2;" in render(tmp_path / "an")
+    with pytest.raises(SystemExit, match="after the split's first 6"):
+        compare(Compare(folder=res, base="a", other="b", data=tmp_path / "data", skip_first=6))

@@ -66,6 +66,10 @@ class Compare:
     """Write the JSON here (atomically); it is always printed."""
     bootstrap: Annotated[int, cli.at_least(1)] = 2000
     """Bootstrap resamples of the episodes."""
+    skip_first: Annotated[int, cli.at_least(0)] = 0
+    """Leave out the split's first N episodes: those a run's checkpoint selection saw (its preset's ``eval_episodes``:
+    500 for the waypoint models, 100 over the store), so that two checkpoints of one run chosen on them compare on
+    episodes neither choice saw."""
 
 
 @dataclass
@@ -166,8 +170,12 @@ def compare(cfg: Compare) -> dict:
     base, other = _by_seed(results, cfg.base, cfg.split, cfg.folder), _by_seed(results, cfg.other, cfg.split, cfg.folder)
     brows, orows = {s: _rows(d) for s, d in base.items()}, {s: _rows(d) for s, d in other.items()}
     ids = sorted(set.intersection(*(set(r) for r in [*brows.values(), *orows.values()])))
+    if cfg.skip_first:
+        kept = {e.episode_id for e in episodes[cfg.skip_first :]}
+        ids = [e for e in ids if e in kept]
     if not ids:
-        raise SystemExit(f"{cfg.folder}: {cfg.base!r} and {cfg.other!r} share no episodes on {cfg.split}")
+        after = f" after the split's first {cfg.skip_first}" if cfg.skip_first else ""
+        raise SystemExit(f"{cfg.folder}: {cfg.base!r} and {cfg.other!r} share no episodes on {cfg.split}{after}")
     unknown = [e for e in ids if e not in trajectory_of]
     if unknown:
         raise SystemExit(f"{split_path(cfg.data, cfg.split)}: episode {unknown[0]} of the eval files is not in this split")
@@ -194,6 +202,7 @@ def compare(cfg: Compare) -> dict:
         "kind": "compare",
         "split": cfg.split,
         "episodes": len(ids),
+        "skipped_first": cfg.skip_first,
         "base": cfg.base,
         "other": cfg.other,
         "delta_SR": float(100 * gaps["SR"].mean()),
@@ -376,8 +385,9 @@ def render(folder: Path) -> str:
         ]
         for p, d in comps:
             pr = d["paired"]
+            after = f" after the first {d['skipped_first']}" if d.get("skipped_first") else ""
             lines.append(
-                f"| {d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes; seeds {pr['seeds'][1]} vs {pr['seeds'][0]}, "
+                f"| {d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes{after}; seeds {pr['seeds'][1]} vs {pr['seeds'][0]}, "
                 f"{pr['seed_pairs']} paired) "
                 f"| {d['delta_SR']:+.1f} | [{d['delta_SR_95'][0]:+.1f}, {d['delta_SR_95'][1]:+.1f}] | {d['delta_SPL']:+.1f} "
                 f"| {pr['only_base']} | {pr['only_other']} | {pr['sign_test_p']:.2g} | `{p}` |"
