@@ -2,7 +2,7 @@
 # The two baselines of the paper's Table 1 that came last (the SASRA and Waypoint Models issue): one `default` run each,
 # side by side on the 2 cores (--threads 1), then their val_unseen evals. They use the waypoint runs' frozen encoders
 # (`bash scripts/waypoint_training.sh restore` copies the committed ones).
-# Usage: bash scripts/baselines_training.sh [step...]   (steps: train eval eval_follower logs analysis; SPLIT=val_seen for eval)
+# Usage: bash scripts/baselines_training.sh [step...]   (steps: train eval eval_follower logs analysis extend; SPLIT=val_seen for eval)
 # A run cut off (a session's end) continues with the same command plus RESUME=1.
 source "$(dirname "$0")/encoders.sh"
 
@@ -40,6 +40,24 @@ step_analysis() {  # WPN's follower against its straight moves, and WPN against 
   $PY scripts/store_rounds.py runs/sasra_store/store results/diagnostics/r2r_store_iterations/sasra_store_rounds.json
   $PY -m tinav.analysis readme $A --readme README.md
   $PY -m tinav.results results/r2r --readme README.md
+}
+
+step_extend() {  # a diagnostic of the plateau: WPN resumed past its preset's 20 epochs to 30, in a copy (runs/wpn_ext)
+  if [ ! -e runs/wpn_ext/last.pt ]; then mkdir -p runs/wpn_ext && cp runs/wpn/{last.pt,best.pt,log.jsonl} runs/wpn_ext/; fi
+  $PY -m tinav.train --model waypoint-models --data "$DATA" --out runs/wpn_ext --preset default --predictor $P --rgb-encoder $R \
+    $T --resume --epochs 30
+  local D=results/diagnostics/r2r_wpn_extension
+  mkdir -p $D
+  cp runs/wpn_ext/log.jsonl $D/wpn_30_epochs_log.jsonl
+  cp runs/wpn_ext/curve.png $D/wpn_30_epochs_curve.png
+  $PY -m tinav.eval --data "$DATA" --split val_unseen --checkpoint runs/wpn_ext/best.pt --name "waypoint-models (30 epochs)" \
+    --out "$D/waypoint-models, 30 epochs_s0.json" --num-envs 16 $T
+  local A=results/analysis  # on the whole split, and on the episodes after the 500 that the selection saw
+  $PY -m tinav.analysis compare results --base waypoint-models --other "waypoint-models (30 epochs)" --data "$DATA" \
+    --out $A/wpn_30_vs_20_epochs.json
+  $PY -m tinav.analysis compare results --base waypoint-models --other "waypoint-models (30 epochs)" --data "$DATA" \
+    --skip-first 500 --out $A/wpn_30_vs_20_epochs_held_out.json
+  $PY -m tinav.analysis readme $A --readme README.md
 }
 
 step_logs() {  # the training logs and curves into results/training/ (runs/ does not outlive a session)
