@@ -37,6 +37,8 @@ step_analysis() {  # WPN's follower against its straight moves, and WPN against 
   # results/diagnostics/r2r_store_iterations), and its store's rounds
   $PY -m tinav.analysis compare results --base "sasra (2 DAgger iterations)" --other sasra --data "$DATA" \
     --out $A/sasra_vs_2_iterations.json
+  $PY -m tinav.analysis compare results --base "sasra (2 DAgger iterations)" --other sasra --data "$DATA" \
+    --skip-first 100 --out $A/sasra_vs_2_iterations_held_out.json  # the episodes the selection did not see
   $PY scripts/store_rounds.py runs/sasra_store/store results/diagnostics/r2r_store_iterations/sasra_store_rounds.json
   $PY -m tinav.analysis readme $A --readme README.md
   $PY -m tinav.results results/r2r --readme README.md
