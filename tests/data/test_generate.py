@@ -22,7 +22,7 @@ def test_layout_and_counts(tiny_dataset):
         assert len(load_split(out / split / f"{split}.json.gz")[0]) == 3 * PRESETS["tiny"].trajectories[split]
     assert (out / "val_unseen" / "val_unseen_gt.json.gz").exists()
     assert not (out / "test" / "test_gt.json.gz").exists()
-    assert len(list((out / "scenes").glob("*.scene.json.gz"))) == 4
+    assert len(list((out / "scenes").glob("*.scene.json.gz"))) == 5  # 2 train, 1 val_unseen, 1 val_select, 1 test
 
 
 def test_three_instructions_per_trajectory_all_different(tiny_dataset):
@@ -43,8 +43,12 @@ def test_houses_of_unseen_and_test_are_disjoint_from_train(tiny_dataset):
     assert scenes["val_seen"] <= scenes["train"]
     assert not scenes["val_unseen"] & scenes["train"]
     assert not scenes["test"] & (scenes["train"] | scenes["val_unseen"])
+    assert not scenes["val_select"] & (scenes["train"] | scenes["val_unseen"] | scenes["test"])
     seeds = house_seeds(PRESETS["r2r"], 0)
     assert not set(seeds["val_unseen"]) & set(seeds["train"]) and not set(seeds["test"]) & set(seeds["train"])
+    others = set(seeds["train"]) | set(seeds["val_unseen"]) | set(seeds["test"])
+    assert len(seeds["val_select"]) == 8 and not set(seeds["val_select"]) & others
+    assert 3 * PRESETS["r2r"].trajectories["val_select"] >= 500
 
 
 def test_test_split_hides_goals_paths_and_info(tiny_dataset):
@@ -136,7 +140,7 @@ def test_same_seed_same_dataset_replacing_a_folder_as_a_whole(tiny_dataset, tmp_
     assert [p.name for p in tmp_path.iterdir()] == ["data"], "temporary folders left behind"
     marker = json.loads((out / DATASET_MARKER).read_text())
     assert marker["complete"] is True and marker["preset"] == "tiny" and marker["seed"] == 0 and marker["version"] == DATASET_VERSION
-    assert marker["episodes"] == {"train": 12, "val_seen": 6, "val_unseen": 6, "test": 6}
+    assert marker["episodes"] == {"train": 12, "val_seen": 6, "val_unseen": 6, "val_select": 6, "test": 6}
 
 
 def test_an_interrupted_regeneration_leaves_the_old_dataset_as_it_was(tiny_dataset, tmp_path, monkeypatch):
@@ -207,7 +211,7 @@ def test_cli_stats_and_errors(tiny_dataset, tmp_path):
     bad.mkdir(parents=True)
     (bad.parent / DATASET_MARKER).write_text(json.dumps({"complete": True, "version": DATASET_VERSION}))  # complete, but a bad split
     (bad / "train.json.gz").write_bytes(
-        gzip.compress(b'{"episodes": [{"episode_id": 1}], "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}}')
+        gzip.compress(b'{"format_version": 2, "episodes": [{"episode_id": 1}], "instruction_vocab": {"word_list": ["<pad>", "<unk>"]}}')
     )
     r = subprocess.run([sys.executable, "-m", "tinav.data", "stats", str(tmp_path / "bad")], capture_output=True, text=True)
     assert r.returncode != 0

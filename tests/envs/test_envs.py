@@ -90,8 +90,8 @@ def _min_clearance(obstacles, p):
     return min(float(b.distance(p[0], p[2])) for b in obstacles)
 
 
-def _random_walk(n_houses, n_actions, seed):
-    scenes = [generate_scene(1000 + s) for s in range(n_houses)]
+def _random_walk(n_houses, n_actions, seed, **options):
+    scenes = [generate_scene(1000 + s, **options) for s in range(n_houses)]
     obstacles = [s.obstacles() for s in scenes]
     rng = np.random.default_rng(seed)
     mover = Mover()
@@ -116,6 +116,14 @@ def _random_walk(n_houses, n_actions, seed):
 
 def test_random_actions_never_end_inside_an_obstacle():
     worst = _random_walk(n_houses=4, n_actions=6000, seed=0)
+    assert worst >= AGENT_RADIUS - 1e-3, worst
+
+
+@pytest.mark.slow
+def test_100k_random_actions_over_10_v2_buildings_never_inside():
+    from tinav.data.generate import BUILDING_OPTIONS
+
+    worst = _random_walk(n_houses=10, n_actions=100_000, seed=2, **BUILDING_OPTIONS)
     assert worst >= AGENT_RADIUS - 1e-3, worst
 
 

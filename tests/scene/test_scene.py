@@ -94,9 +94,9 @@ def test_sample_navigable_is_deterministic(house):
 
 
 # --- invariants ---------------------------------------------------------------------------------
-def _check_independently(scene: Scene) -> None:
+def _check_independently(scene: Scene, max_rooms: int = 9) -> None:
     """Re-derive the invariants without the generator's own checker."""
-    assert 3 <= len(scene.rooms) <= 9
+    assert 3 <= len(scene.rooms) <= max_rooms
     # Every room is reachable through doorways.
     adj = {r.index: set() for r in scene.rooms}
     for d in scene.doorways:
@@ -150,6 +150,45 @@ def test_hundred_seeds_keep_invariants():
     for seed in range(100):
         scene = generate_scene(seed)
         _check_independently(scene)
+
+
+def _building(seed: int):
+    from tinav.data.generate import BUILDING_OPTIONS
+
+    return generate_scene(seed, **BUILDING_OPTIONS)
+
+
+def test_v2_buildings_keep_invariants_and_repeat_room_types():
+    for seed in (0, 1):
+        scene = _building(seed)
+        check_invariants(scene)
+        _check_independently(scene, max_rooms=34)
+        types = [r.type for r in scene.rooms]
+        assert len(types) >= 12 and types.count("hallway") >= 1
+        assert types.count("bedroom") >= 2 and types.count("bathroom") >= 2
+        # Look-alike rooms differ in colour: two bedrooms never share wall and floor colours.
+        beds = [r for r in scene.rooms if r.type == "bedroom"]
+        assert len({(r.wall, r.floor) for r in beds}) == len(beds)
+
+
+@pytest.mark.slow
+def test_hundred_v2_buildings_keep_invariants():
+    areas = []
+    for seed in range(100):
+        scene = _building(seed)
+        _check_independently(scene, max_rooms=34)
+        areas.append(scene.navigability().free.sum() * 0.05**2)
+        types = [r.type for r in scene.rooms]
+        assert types.count("bedroom") + types.count("bathroom") >= 3
+    assert np.mean(areas) >= 150, np.mean(areas)
+
+
+def test_v1_houses_are_unchanged_by_the_v2_generator():
+    # The default (v1) houses draw the same numbers as before the building layout existed.
+    import hashlib
+
+    d = generate_scene(7).to_dict()
+    assert hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:10] == "7cb9c8b3b4"
 
 
 @settings(max_examples=6, deadline=None)

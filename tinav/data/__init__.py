@@ -3,6 +3,7 @@
 from tinav.data.episodes import (
     DATASET_MARKER,
     DATASET_VERSION,
+    FORMAT_VERSION,
     DatasetFormatError,
     Episode,
     SceneStore,
@@ -21,6 +22,7 @@ from tinav.data.episodes import (
 __all__ = [
     "DATASET_MARKER",
     "DATASET_VERSION",
+    "FORMAT_VERSION",
     "DatasetFormatError",
     "Episode",
     "SceneStore",

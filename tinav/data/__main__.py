@@ -96,6 +96,7 @@ def main(cmd: Generate | Stats | Replay) -> None:
         if not found:
             raise SystemExit(f"{cmd.data}: no split files found (expected e.g. {cmd.data}/train/train.json.gz)")
         rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in found]
+        rows = [r for r in rows if r["episodes"]] or rows  # a subset of a preset leaves some splits empty
         if cmd.json:
             print(strict_json(rows, indent=1))
         else:

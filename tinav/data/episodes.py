@@ -26,6 +26,9 @@ from tinav.nav import reachable
 from tinav.scene import AGENT_RADIUS, Scene, generate_scene
 
 PAD, UNK = "<pad>", "<unk>"
+# 2: benchmark v2 (building-scale houses, the val_select split). A split file without the
+# field is version 1.
+FORMAT_VERSION = 2
 INSTRUCTION_LENGTH = 200
 _SPLIT_RE = re.compile(r"([^\w-]+)")
 
@@ -200,7 +203,7 @@ def split_path(data: str | os.PathLike, split: str) -> Path:
 
 DATASET_MARKER = "tinav_dataset.json"
 """Written last by the generator into a dataset folder: what made it, and that it is complete."""
-DATASET_VERSION = 1
+DATASET_VERSION = FORMAT_VERSION  # the marker and each split file carry the same version
 
 
 def check_dataset(data: str | os.PathLike) -> dict[str, Any]:
@@ -241,12 +244,16 @@ def read_split(data: str | os.PathLike, split: str) -> tuple[list[Episode], Voca
     return load_split(path)
 
 
-def load_split(path: str | os.PathLike, gt_path: str | os.PathLike | None = None) -> tuple[list[Episode], Vocabulary]:
+def load_split(
+    path: str | os.PathLike, gt_path: str | os.PathLike | None = None, version: int | None = FORMAT_VERSION
+) -> tuple[list[Episode], Vocabulary]:
     """Load ``{split}.json.gz`` (and its ``_gt`` file when it exists), validating every field.
 
     Args:
         path: the episodes file.
         gt_path: the ground-truth file; default: ``{split}_gt.json.gz`` beside ``path`` if present.
+        version: the dataset format version required (``format_version``; 1 when absent), or
+            None to read any.
 
     Raises:
         DatasetFormatError: naming the file, the episode id and the field.
@@ -256,6 +263,13 @@ def load_split(path: str | os.PathLike, gt_path: str | os.PathLike | None = None
     c = _Check(path)
     if not isinstance(data, dict) or not isinstance(data.get("episodes"), list):
         c.fail(None, "episodes", "expected a JSON object with a list 'episodes'")
+    found = data.get("format_version", 1)
+    if version is not None and found != version:
+        c.fail(
+            None,
+            "format_version",
+            f"dataset format version {found!r}, expected {version}; regenerate it with `python -m tinav.data generate`",
+        )
     vocab_d = data.get("instruction_vocab")
     if not isinstance(vocab_d, dict) or not isinstance(vocab_d.get("word_list"), list):
         c.fail(None, "instruction_vocab.word_list", "missing or not a list")
@@ -356,7 +370,9 @@ def save_split(path: str | os.PathLike, episodes: list[Episode], vocab: Vocabula
     path = Path(path)
     if not path.name.endswith(".json.gz"):
         raise ValueError(f"{path}: a split file must be named '<split>.json.gz'")
-    _write_json_gz(path, {"episodes": [e.to_dict() for e in episodes], "instruction_vocab": vocab.to_dict()})
+    _write_json_gz(
+        path, {"format_version": FORMAT_VERSION, "episodes": [e.to_dict() for e in episodes], "instruction_vocab": vocab.to_dict()}
+    )
     gt_path = path.with_name(path.name.replace(".json.gz", "_gt.json.gz"))
     if not with_gt:
         gt_path.unlink(missing_ok=True)

@@ -36,6 +36,7 @@ import numpy as np
 from tinav.actions import wrap_angle
 from tinav.data.episodes import DATASET_MARKER, DATASET_VERSION, Episode, Vocabulary, heading_to_quaternion, save_split
 from tinav.data.instructions import Event, Landmark, Route, generate_instructions, mentioned_landmarks
+from tinav.data.sample import ORDINALS, ROOMS_CROSSED, GoalSampler, goal_acceptable, twin_doors_passed
 from tinav.errors import InputError
 from tinav.io import atomic_write
 from tinav.nav import ShortestPathFollower, distance_field, segments_free
@@ -43,36 +44,53 @@ from tinav.render import Renderer
 from tinav.runtime import init_taichi
 from tinav.scene import Scene, generate_scene
 from tinav.scene.categories import DOOR_CATEGORY
+from tinav.scene.generate import BUILDING_ROOMS
 from tinav.sim import Mover
 
-SPLITS = ("train", "val_seen", "val_unseen", "test")
+SPLITS = ("train", "val_seen", "val_unseen", "val_select", "test")
 VIEW_SIZE = 64  # semantic views for the visibility checks
 MIN_PIXELS = 40  # an object counts as visible from a view when it covers this many pixels (~1 %)
 LANDMARK_RANGE = 2.5  # metres from the path
-# Dataset houses are apartment-sized (6-9 rooms of 12-20 m²), so that room-to-room paths reach
-# R2R-CE's lengths; any house the generator makes could be used.
+# Benchmark v1 houses (and the tiny/small presets): apartments of 6-9 rooms of 12-20 m².
 HOUSE_OPTIONS = {"min_rooms": 6, "max_rooms": 9, "room_area": (12.0, 20.0)}
+# Benchmark v2 houses (the r2r preset): buildings of 12-30 rooms along corridors, so that a
+# 3 m success radius covers a small share of the floor and the goal is not guessable.
+BUILDING_OPTIONS = {"min_rooms": 12, "max_rooms": 30, "room_area": (16.0, 26.0)}
 STOP_RANGE = 2.0  # metres from the goal
 MAX_PASSES = 1  # landmarks passed on the way, at most, per route
 NODE_SPACING = (2.5, 4.0)  # metres between reference-path nodes
 MIN_GAP = 1.3  # metres: nodes closer than this are merged where possible
+# Starts are kept where the goals drawn from them spread over enough floor: at least this many
+# m² lie at a geodesic distance in START_BAND (the central part of the distance distribution).
+# A start in a dead-end room at the end of a building has all its goals down one corridor,
+# where a blind agent's one stopping point covers a third of them; this keeps such starts out
+# of the buildings (benchmark v2; at most 40 % of a small building's free floor), and is off for
+# the v1 houses, which have no such floor.
+START_BAND = (5.5, 11.5)
+MIN_BAND_AREA = 100.0
+KEEP_HEADING = math.radians(15)  # the expert walks on within 15 degrees of its wanted heading
 
 
 @dataclass(frozen=True)
 class Preset:
-    """Sizes of a dataset: houses per split and trajectories per split (3 instructions each)."""
+    """Sizes of a dataset: houses per split, trajectories per split (3 instructions each), house options."""
 
     train_houses: int
     unseen_houses: int
     test_houses: int
     trajectories: dict[str, int]
+    select_houses: int = 1
+    house: dict = field(default_factory=lambda: dict(HOUSE_OPTIONS))
 
 
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset(2, 1, 1, {"train": 4, "val_seen": 2, "val_unseen": 2, "test": 2}),
-    "small": Preset(8, 3, 2, {"train": 60, "val_seen": 12, "val_unseen": 24, "test": 12}),
-    # R2R-CE: 10,819 / 778 / 1,839 / 3,408 episodes on 61 / 53 (of the 61) / 11 / 18 scenes.
-    "r2r": Preset(61, 11, 18, {"train": 3606, "val_seen": 259, "val_unseen": 613, "test": 1136}),
+    "tiny": Preset(2, 1, 1, {"train": 4, "val_seen": 2, "val_unseen": 2, "val_select": 2, "test": 2}),
+    "small": Preset(8, 3, 2, {"train": 60, "val_seen": 12, "val_unseen": 24, "val_select": 12, "test": 12}),
+    # R2R-CE: 10,819 / 778 / 1,839 / 3,408 episodes on 61 / 53 (of the 61) / 11 / 18 scenes;
+    # val_select (tinav's own, for choosing checkpoints) has 510 episodes on 8 more houses.
+    "r2r": Preset(
+        61, 11, 18, {"train": 3606, "val_seen": 259, "val_unseen": 613, "val_select": 170, "test": 1136}, 8, dict(BUILDING_OPTIONS)
+    ),
 }
 
 
@@ -82,7 +100,8 @@ def house_seeds(preset: Preset, seed: int) -> dict[str, list[int]]:
     train = [base + k for k in range(preset.train_houses)]
     unseen = [base + 500 + k for k in range(preset.unseen_houses)]
     test = [base + 800 + k for k in range(preset.test_houses)]
-    return {"train": train, "val_seen": train, "val_unseen": unseen, "test": test}
+    select = [base + 900 + k for k in range(preset.select_houses)]
+    return {"train": train, "val_seen": train, "val_unseen": unseen, "val_select": select, "test": test}
 
 
 # =============================================================================================
@@ -106,12 +125,20 @@ class Trajectory:
     rooms: list[str] = field(default_factory=list)
 
 
-def house_trajectories(task: tuple[int, int, int]) -> list[Trajectory]:
-    """Generate ``count`` trajectories in house ``house_seed`` with generator seed ``seed``."""
-    house_seed, count, seed = task
+def house_trajectories(task: tuple) -> list[Trajectory]:
+    """Generate ``count`` trajectories in house ``house_seed`` with generator seed ``seed``.
+
+    ``task`` is ``(house_seed, count, seed[, house_options[, scene_path]])``; with a scene path,
+    the house is also saved there (atomically) unless it exists, so it is built once.
+    """
+    house_seed, count, seed = task[:3]
+    options = task[3] if len(task) > 3 else HOUSE_OPTIONS
+    scene_path = task[4] if len(task) > 4 else None
 
     init_taichi(1)  # one thread per worker process: the pool uses the cores
-    scene = generate_scene(house_seed, **HOUSE_OPTIONS)
+    scene = generate_scene(house_seed, **options)
+    if scene_path is not None and not Path(scene_path).exists():
+        scene.save(scene_path)
     rng = np.random.default_rng(np.random.SeedSequence([seed, house_seed, count]))
     maker = _TrajectoryMaker(scene)
     out: list[Trajectory] = []
@@ -132,7 +159,10 @@ class _TrajectoryMaker:
         self.grid = scene.navigability(radius=0.05)
         # Short segments at corners are merged when the line clears the furniture itself.
         self.thin_grid = scene.navigability(radius=0.0)
-        self.follower = ShortestPathFollower(scene)
+        self.follower = ShortestPathFollower(scene, keep_heading=KEEP_HEADING)
+        # A small building has less such floor anywhere: there the bar is 40 % of its free floor.
+        free_area = float(self.grid.free.sum() * self.grid.resolution**2)
+        self.min_band = min(MIN_BAND_AREA, 0.4 * free_area) if len(scene.rooms) >= BUILDING_ROOMS else 0.0
         self.mover = Mover()
         self.renderer = Renderer(VIEW_SIZE, VIEW_SIZE, hfov=90.0)
         self.objects = {o.instance_id: o for o in scene.objects}
@@ -144,23 +174,29 @@ class _TrajectoryMaker:
     # -----------------------------------------------------------------------------------------
     def make(self, rng: np.random.Generator) -> Trajectory | None:
         scene = self.scene
-        goal = scene.sample_navigable(rng)
-        field = distance_field(scene, goal)
-        starts = np.stack([scene.sample_navigable(rng) for _ in range(12)])
-        d = np.asarray(field.distance(starts))
-        ok = (d >= 5.0) & (d <= 20.0) & np.isfinite(d)
-        if not ok.any():
+        # The start first, then a goal from the start's own distribution (GoalSampler), so that
+        # the blind bound of `stats` samples exactly the goals this draws.
+        start = scene.sample_navigable(rng)
+        sampler = GoalSampler(distance_field(scene, start))
+        if sampler.area_within(*START_BAND) < self.min_band:
+            return None  # from here the goal would be guessable (see MIN_BAND_AREA)
+        goal = sampler.draw(rng)
+        if goal is None:
             return None
-        # Drawn a little above R2R-CE's 8.9 m mean: long pairs are rejected more often below.
-        target = float(np.clip(rng.lognormal(math.log(9.6), 0.3), 5.0, 20.0))
-        k = int(np.argmin(np.where(ok, np.abs(d - target), np.inf)))
-        start, geo = starts[k], float(d[k])
+        ok, _ = goal_acceptable(scene, distance_field(scene, start), goal)
+        if not ok:
+            return None
+        field = distance_field(scene, goal)
+        geo = float(field.distance(start))
+        if not np.isfinite(geo):
+            return None
+        # The reference route from the goal's field, as the follower and the metrics see it.
         dense = field.path(start)
         if len(dense) < 2:
             return None
         dense = np.concatenate([start[None], dense])
         rooms = self._room_sequence(dense)
-        if not 2 <= len(set(rooms)) <= 5:
+        if not ROOMS_CROSSED[0] <= len(set(rooms)) <= ROOMS_CROSSED[1]:
             return None
         nodes = self._nodes(dense)
         if nodes is None:
@@ -170,7 +206,11 @@ class _TrajectoryMaker:
         if expert is None:
             return None
         locations, actions = expert
-        route, stop_id = self._route(nodes, heading, goal, rooms)
+        # Look-alike rooms on the way: "the second bedroom" tells the goal room from the twin passed.
+        twins = twin_doors_passed(scene, nodes)
+        goal_kind = scene.rooms[scene.room_at(goal[0], goal[2])].type
+        goal_phrase = f"{ORDINALS[len(twins) + 1]} {goal_kind}" if twins and len(twins) + 1 in ORDINALS else None
+        route, stop_id = self._route(nodes, heading, goal, rooms, goal_phrase)
         if stop_id is None:
             return None  # the stop must be tied to a landmark seen from the goal
         # Of a few drafts, keep the three shortest that name the stop landmark and at least one
@@ -274,6 +314,11 @@ class _TrajectoryMaker:
         locations, actions = [start.copy()], []
         node = 0
         self.follower.reset()
+        # Local fields: the follower heads for one node at a time from the one before it, and a
+        # field over the whole building would cost several times more. Out of reach reads as a
+        # failed expert, so a too-small limit can only reject a trajectory, never corrupt one.
+        seg = float(np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T).max())
+        self.follower.field_limit = 1.5 * seg + 3.0
         for _ in range(499):
             a, node = self.follower.get_next_action_path(pos[0], head[0], nodes, node)
             actions.append(int(a))
@@ -302,8 +347,9 @@ class _TrajectoryMaker:
                     best[i] = c
         return best
 
-    def _route(self, nodes: np.ndarray, heading: float, goal: np.ndarray, rooms: list[int]):
+    def _route(self, nodes: np.ndarray, heading: float, goal: np.ndarray, rooms: list[int], goal_phrase: str | None = None):
         scene = self.scene
+        goal_room = scene.room_at(goal[0], goal[2])
         dirs = np.diff(nodes[:, [0, 2]], axis=0)
         seg_heading = np.arctan2(-dirs[:, 0], -dirs[:, 1])  # heading that walks along each segment
         events: list[Event] = []
@@ -367,15 +413,14 @@ class _TrajectoryMaker:
                 if door is not None and door.instance_id in seen and n_doors == 0:
                     events.append(Event("door", landmark=self._landmark(door, a, b, seen)))  # the first door only
                     n_doors += 1
-                events.append(Event("enter", room=scene.rooms[rb].type))
+                events.append(Event("enter", room=(goal_phrase if rb == goal_room and goal_phrase else scene.rooms[rb].type)))
         # Keep the MAX_PASSES most salient landmarks passed, so that instructions stay R2R-long.
         drop = {i for _, i in sorted(pass_scores, reverse=True)[MAX_PASSES:]}
         events = [e for i, e in enumerate(events) if i not in drop]
         stop_lm = None
         if stop_obj is not None:
             stop_lm = self._landmark(stop_obj, nodes[-2], nodes[-1], pano)
-        goal_room = scene.room_at(goal[0], goal[2])
-        events.append(Event("stop", room=scene.rooms[goal_room].type, landmark=stop_lm))
+        events.append(Event("stop", room=goal_phrase or scene.rooms[goal_room].type, landmark=stop_lm))
         route = Route(scene.rooms[rooms[0]].type, initial, tuple(events))
         return route, (stop_obj.instance_id if stop_obj is not None else None)
 
@@ -503,14 +548,18 @@ def _generate_into(out: Path, preset: str | Preset, seed: int, workers: int | No
 
     p = PRESETS[preset] if isinstance(preset, str) else preset
     houses = house_seeds(p, seed)
+    scenes_dir = out / "scenes"
+    scenes_dir.mkdir(parents=True, exist_ok=True)
     tasks = []
     for si, split in enumerate(SPLITS):
         hs = houses[split]
-        n = p.trajectories[split]
+        n = p.trajectories.get(split, 0)
         for k, h in enumerate(hs):
             count = n // len(hs) + (1 if k < n % len(hs) else 0)
+            # val_seen reuses train's houses; its tasks never save them (no two writers).
+            path = None if split == "val_seen" else str(scenes_dir / f"house_{h:06d}.scene.json.gz")
             if count:
-                tasks.append((split, (h, count, seed * 10 + si)))
+                tasks.append((split, (h, count, seed * 10 + si, dict(p.house), path)))
     workers = workers or min(mp.cpu_count(), len(tasks))
     results: dict[str, list[Trajectory]] = {s: [] for s in SPLITS}
     bar = tqdm(total=len(tasks), desc="houses", unit="house", disable=not progress)
@@ -528,10 +577,10 @@ def _generate_into(out: Path, preset: str | Preset, seed: int, workers: int | No
 
     # Vocabulary over every instruction, as R2R's is one fixed word list.
     vocab = Vocabulary.build([text for trajs in results.values() for t in trajs for text in t.instructions])
-    scenes_dir = out / "scenes"
     for h in sorted({h for hs in houses.values() for h in hs}):
-        scene = generate_scene(h, **HOUSE_OPTIONS)
-        scene.save(scenes_dir / f"{scene.scene_id}.scene.json.gz")
+        path = scenes_dir / f"house_{h:06d}.scene.json.gz"
+        if not path.exists():
+            generate_scene(h, **p.house).save(path)
     summary = {}
     for split in SPLITS:
         episodes = []

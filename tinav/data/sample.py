@@ -57,3 +57,115 @@ def random_episode(
                 reference_path=nodes,
             )
     raise RuntimeError(f"{scene.scene_id}: found no start/goal pair {min_geodesic}-{max_geodesic} m apart")
+
+
+# =============================================================================================
+# The dataset generator's goal distribution, shared with the blind-bound estimator
+# =============================================================================================
+GEODESIC_RANGE = (4.0, 20.0)  # metres, start to goal; R2R-CE's minimum on val_unseen is 3.85 m
+GEODESIC_MEDIAN = 8.4  # R2R-CE val_unseen: median 8.4 m, mean 8.9 m
+GEODESIC_SIGMA = 0.34  # with the median, gives R2R-CE's mean: 8.4 exp(0.34² / 2) = 8.9
+SHELL = 0.25  # metres: half-width of the band of cells a drawn distance picks from
+ROOMS_CROSSED = (2, 5)  # a route crosses this many rooms, the start's and the goal's included
+
+
+class GoalSampler:
+    """The goals the dataset generator draws for one start (and the blind bound samples from).
+
+    A goal is drawn in two steps: a distance from R2R-CE's distribution (log-normal, median
+    8.4 m, sigma 0.3, kept within ``GEODESIC_RANGE``), then the centre of a uniformly drawn free
+    cell whose geodesic distance from the start lies within ``SHELL`` of it. So the goals of one
+    start spread over every direction the house offers at that distance, which is what keeps a
+    blind agent's best guess poor.
+
+    Args:
+        start_field: the :class:`tinav.nav.DistanceField` of the start.
+    """
+
+    def __init__(self, start_field):
+        self.field = start_field
+        values = start_field.values
+        self.cols = values.shape[1]
+        flat = np.flatnonzero(np.isfinite(values))
+        order = np.argsort(values.ravel()[flat], kind="stable")
+        self.cells = flat[order]
+        self.dist = values.ravel()[self.cells]
+
+    def area_within(self, lo: float, hi: float) -> float:
+        """Free floor (m²) at a geodesic distance in ``[lo, hi)`` from the start."""
+        a, b = np.searchsorted(self.dist, [lo, hi])
+        return float((b - a) * self.field.grid.resolution**2)
+
+    def draw(self, rng: np.random.Generator) -> np.ndarray | None:
+        """Return a goal ``[x, 0, z]``, or None when no cell lies at the drawn distance."""
+        target = float(np.clip(rng.lognormal(np.log(GEODESIC_MEDIAN), GEODESIC_SIGMA), *GEODESIC_RANGE))
+        lo, hi = np.searchsorted(self.dist, [target - SHELL, target + SHELL])
+        if hi <= lo:
+            return None
+        i, j = divmod(int(self.cells[lo + rng.integers(hi - lo)]), self.cols)
+        x, z = self.field.grid.cell_center(i, j)
+        return np.array([x, 0.0, z], dtype=np.float64)
+
+
+def route_rooms(scene: Scene, dense: np.ndarray) -> list[int]:
+    """The rooms a dense route passes through, in order, without repeats in a row."""
+    seq: list[int] = []
+    for p in dense:
+        r = scene.room_at(p[0], p[2])
+        if r >= 0 and (not seq or seq[-1] != r):
+            seq.append(r)
+    return seq
+
+
+def dense_route(start_field, start: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The shortest route from the start of ``start_field`` to ``goal``, start first, goal last."""
+    back = start_field.path(goal)  # goal's side first, the start last
+    if len(back) == 0:
+        return back
+    return np.concatenate([back[::-1], goal[None]])
+
+
+def goal_acceptable(scene: Scene, start_field, goal: np.ndarray) -> tuple[bool, np.ndarray]:
+    """The generator's cheap tests of a drawn goal: reachable, and 2-5 rooms crossed on the way.
+
+    Returns:
+        ``(ok, dense route)``.
+    """
+    dense = dense_route(start_field, start_field.goal, goal)
+    if len(dense) < 2:
+        return False, dense
+    n = len(set(route_rooms(scene, dense)))
+    return ROOMS_CROSSED[0] <= n <= ROOMS_CROSSED[1], dense
+
+
+TWIN_DOOR_RANGE = 1.5  # metres: a doorway this near the path is passed
+ORDINALS = {2: "second", 3: "third", 4: "fourth", 5: "fifth", 6: "sixth"}
+
+
+def twin_doors_passed(scene, nodes: np.ndarray) -> list[int]:
+    """Rooms of the goal room's type whose doorway the reference path passes before it reaches the goal room.
+
+    A doorway counts when its centre lies within ``TWIN_DOOR_RANGE`` of the path (the nodes joined by
+    straight lines) before the path's first point in the goal room; the start room and the goal
+    room never count. In path order.
+    """
+    pts = []
+    for a, b in zip(nodes[:-1], nodes[1:]):
+        n = max(int(np.hypot(*(b - a)[[0, 2]]) / 0.1), 1)
+        pts += [a + (b - a) * t for t in np.linspace(0.0, 1.0, n, endpoint=False)]
+    pts.append(nodes[-1])
+    pts = np.array(pts)[:, [0, 2]]
+    goal_room = scene.room_at(nodes[-1][0], nodes[-1][2])
+    start_room = scene.room_at(nodes[0][0], nodes[0][2])
+    kind = scene.rooms[goal_room].type
+    entry = next(k for k, p in enumerate(pts) if scene.room_at(p[0], p[1]) == goal_room)
+    found: dict[int, int] = {}
+    for d in scene.doorways:
+        for r in d.rooms:
+            if r in (goal_room, start_room) or scene.rooms[r].type != kind:
+                continue
+            dist = np.hypot(*(pts[:entry] - np.array(d.center)).T) if entry else np.array([np.inf])
+            k = int(np.argmin(dist))
+            if dist[k] < TWIN_DOOR_RANGE:
+                found[r] = min(found.get(r, k), k)
+    return sorted(found, key=found.get)

@@ -7,12 +7,52 @@ from pathlib import Path
 import numpy as np
 
 from tinav.data.episodes import SceneStore, read_split, tokenize
-from tinav.nav import distance_field
+from tinav.data.sample import ORDINALS, GoalSampler, goal_acceptable, twin_doors_passed
+from tinav.nav import coverage_counts, distance_field
 from tinav.render import Renderer
 
 VIEW_SIZE = 64
 MIN_PIXELS = 40
 SUCCESS_DISTANCE = 3.0  # VLN-CE's
+BLIND_GOALS = 100  # goals sampled per start for the blind bound
+BLIND_STARTS = 200  # starts (trajectories) per split for the blind bound, evenly spread
+
+
+def blind_bound_at(scene, start: np.ndarray, rng: np.random.Generator, goals: int = BLIND_GOALS) -> float:
+    """The best success rate of a single stopping point, over the goals the generator draws from ``start``.
+
+    The estimator: draw ``goals`` goals from the dataset generator's own distribution for this
+    start (:class:`tinav.data.sample.GoalSampler`, then its cheap acceptance test
+    :func:`tinav.data.sample.goal_acceptable`, redrawing rejected goals); count, for every free
+    cell, the goals within ``SUCCESS_DISTANCE`` geodesic of it (:func:`tinav.nav.coverage_counts`);
+    return the largest count over ``goals``. An agent that does not read the instruction sees
+    only the start pose, so whatever it does, it stops at one point per start (a distribution of
+    points does no better than the best one): this share bounds its SR from above, up to the
+    sampling error (about ``sqrt(b (1 - b) / goals)`` per start) and to what the estimator leaves
+    out (the generator's later, expensive rejections: expert, landmarks, wording).
+
+    Args:
+        scene: the house.
+        start: ``[x, y, z]``.
+        rng: the sampling generator.
+        goals: how many goals to draw.
+
+    Returns:
+        The bound for this start, in ``[0, 1]``; 0 when no goal could be drawn.
+    """
+    field = distance_field(scene, start)
+    sampler = GoalSampler(field)
+    drawn = []
+    for _ in range(50 * goals):
+        if len(drawn) == goals:
+            break
+        g = sampler.draw(rng)
+        if g is not None and goal_acceptable(scene, field, g)[0]:
+            drawn.append(g)
+    if not drawn:
+        return 0.0
+    counts = coverage_counts(scene.navigability(), np.stack(drawn), SUCCESS_DISTANCE)
+    return float(counts.max() / len(drawn))
 
 
 def _words(text: str) -> int:
@@ -56,11 +96,13 @@ class _Visibility:
         return {i for i, c in counts.items() if c >= MIN_PIXELS and i > 0}
 
 
-def split_stats(data: Path, split: str, check_visibility: bool = True) -> dict:
+def split_stats(data: Path, split: str, check_visibility: bool = True, blind_starts: int = BLIND_STARTS) -> dict:
     """Statistics of one split; with ``check_visibility``, re-render to check landmark grounding.
 
     Only what a split has is summarised: an empty split gives its counts alone, and the path,
     chance and visibility columns count only the episodes with a reference path and a goal.
+    ``blind_bound`` (see :func:`blind_bound_at`) is averaged over at most ``blind_starts``
+    trajectories, evenly spread over the split (``blind_bound_starts`` says how many).
     """
     episodes, vocab = read_split(data, split)
     row = {
@@ -102,6 +144,36 @@ def split_stats(data: Path, split: str, check_visibility: bool = True) -> dict:
                 area[e.trajectory_id] = float(reach.sum() * scene.navigability().resolution ** 2)
         row["chance_success_mean"] = float(np.mean([chance[e.trajectory_id] for e in with_path]))
         row["reachable_area_mean"] = float(np.mean([area[e.trajectory_id] for e in with_path]))
+        # The expert's actions (the ground truth), as R2R-CE's 54.6 per episode, 66 % FORWARD.
+        acts = [e.gt_actions for e in with_path if e.gt_actions]
+        if acts:
+            row["expert_actions_mean"] = float(np.mean([len(a) for a in acts]))
+            row["expert_forward_share"] = float(sum(a.count(1) for a in acts) / sum(len(a) for a in acts))
+        # Language dependence: the blind bound over evenly spread trajectories, seeded by split.
+        trajs = sorted({e.trajectory_id: e for e in with_path}.items())
+        pick = trajs if len(trajs) <= blind_starts else [trajs[k] for k in np.linspace(0, len(trajs) - 1, blind_starts).astype(int)]
+        bounds = {}
+        for tid, e in pick:
+            rng = np.random.default_rng(np.random.SeedSequence([tid, 0xB11D]))
+            bounds[tid] = blind_bound_at(store.get(e.scene_id), e.start_position, rng)
+        # Averaged over episodes: every trajectory has the same number of episodes (3).
+        row["blind_bound"] = float(np.mean(list(bounds.values())))
+        row["blind_bound_starts"] = len(bounds)
+        # Look-alike rooms: the goal room has a twin (same type) in the house; one is passed on the way.
+        twin, passed, resolved = 0, 0, 0
+        for e in with_path:
+            scene = store.get(e.scene_id)
+            goal_room = scene.room_at(e.goal_position[0], e.goal_position[2])
+            kind = scene.rooms[goal_room].type
+            twin += int(kind != "hallway" and sum(r.type == kind for r in scene.rooms) >= 2)
+            on_way = twin_doors_passed(scene, e.reference_path) if kind != "hallway" else []
+            if on_way:
+                passed += 1
+                word = ORDINALS.get(len(on_way) + 1, "")
+                resolved += int(bool(word) and f"{word} {kind}" in e.instruction_text.lower())
+        row["share_goal_room_twin"] = twin / len(with_path)
+        row["share_twin_on_the_way"] = passed / len(with_path)
+        row["share_twin_on_the_way_named"] = resolved / passed if passed else 1.0
     if check_visibility and with_path:
         scenes = SceneStore(Path(data) / "scenes")
         vis = _Visibility()

@@ -5,13 +5,23 @@
 """
 
 from tinav.nav.follower import ShortestPathFollower
-from tinav.nav.geodesic import SNAP_DISTANCE, DistanceField, clear_cache, distance_field, geodesic_distance, reachable, segments_free
+from tinav.nav.geodesic import (
+    SNAP_DISTANCE,
+    DistanceField,
+    clear_cache,
+    coverage_counts,
+    distance_field,
+    geodesic_distance,
+    reachable,
+    segments_free,
+)
 
 __all__ = [
     "SNAP_DISTANCE",
     "DistanceField",
     "ShortestPathFollower",
     "clear_cache",
+    "coverage_counts",
     "distance_field",
     "geodesic_distance",
     "reachable",

@@ -48,6 +48,11 @@ class ShortestPathFollower:
         radius: the agent radius of the grid.
         lookahead: how far ahead along the geodesic to aim, metres.
         max_expansions: the search budget of one plan (states expanded).
+        field_limit: build the goal fields only this far (metres; see :class:`DistanceField`),
+            for a follower that heads for near points, as along a reference path.
+        keep_heading: walk on while the wanted heading is within this angle (radians) of the
+            current one and the step makes progress; 0 (the default) always takes the nearest
+            lattice heading, which zigzags along directions between two of them.
     """
 
     def __init__(
@@ -59,8 +64,12 @@ class ShortestPathFollower:
         radius: float = AGENT_RADIUS,
         lookahead: float = 0.5,
         max_expansions: int = 20000,
+        field_limit: float = np.inf,
+        keep_heading: float = 0.0,
     ):
         self.scene = scene
+        self.field_limit = float(field_limit)
+        self.keep_heading = float(keep_heading)
         self.goal_radius = float(goal_radius)
         # A micrometre inside, so that float rounding in the field (a sum of many moves) never
         # stops an agent at a straight-line distance of exactly goal_radius.
@@ -134,7 +143,7 @@ class ShortestPathFollower:
         pos = np.asarray(position, dtype=np.float64).reshape(3)
         k = min(max(int(node_index), 0), len(nodes) - 1)
         while k < len(nodes) - 1:
-            d = distance_field(self.scene, nodes[k], self.radius).distance(pos)
+            d = distance_field(self.scene, nodes[k], self.radius, self.field_limit).distance(pos)
             if d < self._stop_radius or not np.isfinite(d):
                 k += 1
             else:
@@ -185,7 +194,7 @@ class ShortestPathFollower:
     # Internals
     # -----------------------------------------------------------------------------------------
     def _next_action(self, pos: np.ndarray, heading: float, goal: npt.ArrayLike) -> int:
-        field = distance_field(self.scene, goal, self.radius)
+        field = distance_field(self.scene, goal, self.radius, self.field_limit)
         d = float(field.distance(pos))
         if d < self._stop_radius or not np.isfinite(d):
             self._plan = None
@@ -245,7 +254,10 @@ class ShortestPathFollower:
         _, free, d_end = self._steps(field, pos[[0, 2]], headings)
         free &= self._unblocked(pos[[0, 2]], headings)
         better = free & (d_end < d0 - 1e-6)
-        if better[0]:
+        ahead = np.flatnonzero(order == 0)
+        if abs(rel) < self.keep_heading and len(ahead) and better[ahead[0]]:
+            k = 0  # near enough the wanted heading: walk on rather than zigzag on the turn lattice
+        elif better[0]:
             k = int(order[0])
         elif better.any():
             # The wanted step is blocked or gains nothing: take the free step that gets nearest

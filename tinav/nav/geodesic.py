@@ -44,7 +44,16 @@ from scipy.sparse import csgraph
 
 from tinav.scene.scene import AGENT_RADIUS, NavGrid, Scene
 
-__all__ = ["SNAP_DISTANCE", "DistanceField", "clear_cache", "distance_field", "geodesic_distance", "reachable", "segments_free"]
+__all__ = [
+    "SNAP_DISTANCE",
+    "DistanceField",
+    "clear_cache",
+    "coverage_counts",
+    "distance_field",
+    "geodesic_distance",
+    "reachable",
+    "segments_free",
+]
 
 
 SNAP_DISTANCE = 0.3
@@ -206,13 +215,15 @@ class DistanceField:
         snap_distance: how far a point off the free cells is snapped onto them.
     """
 
-    def __init__(self, grid: NavGrid, goal: npt.ArrayLike, snap_distance: float = SNAP_DISTANCE):
+    def __init__(self, grid: NavGrid, goal: npt.ArrayLike, snap_distance: float = SNAP_DISTANCE, limit: float = np.inf):
         """Run Dijkstra from the goal.
 
         Args:
             grid: the grid, e.g. ``scene.navigability(radius)``.
             goal: the goal point ``(3,)``; only ``x`` and ``z`` are used.
             snap_distance: see the module docstring.
+            limit: cells farther than this (metres) are left unreached (``inf``); a local field
+                is much cheaper in a big house.
         """
         self.grid = grid
         self.goal = np.asarray(goal, dtype=np.float64).reshape(3).copy()
@@ -240,7 +251,7 @@ class DistanceField:
             (np.concatenate([graph.data, w[order]]), np.concatenate([graph.indices, src[order].astype(graph.indices.dtype)]), indptr),
             shape=graph.shape,
         )
-        dist, pred = csgraph.dijkstra(g, directed=True, indices=n, return_predecessors=True)
+        dist, pred = csgraph.dijkstra(g, directed=True, indices=n, return_predecessors=True, limit=float(limit))
         self._dist = dist[:n]
         self._pred = pred[:n].astype(np.int32)  # n: the goal is next; -9999: unreachable
 
@@ -533,7 +544,7 @@ _fields: OrderedDict[tuple, tuple[weakref.ref, DistanceField]] = OrderedDict()
 _fields_lock = threading.Lock()
 
 
-def distance_field(scene: Scene, goal: npt.ArrayLike, radius: float = AGENT_RADIUS) -> DistanceField:
+def distance_field(scene: Scene, goal: npt.ArrayLike, radius: float = AGENT_RADIUS, limit: float = np.inf) -> DistanceField:
     """Return the (cached) :class:`DistanceField` of ``goal`` on ``scene.navigability(radius)``.
 
     The per-process LRU cache holds the 256 most recently used fields (about 12 bytes per free
@@ -546,22 +557,58 @@ def distance_field(scene: Scene, goal: npt.ArrayLike, radius: float = AGENT_RADI
         scene: the house.
         goal: ``[x, y, z]``.
         radius: the agent radius of the grid (resolution 0.05 m).
+        limit: see :class:`DistanceField`; part of the cache key, so a local field never
+            answers for a full one.
     """
     # The field is built for the rounded goal, so that it never depends on who asked first.
     g = np.round(np.asarray(goal, dtype=np.float64).reshape(3), 6)
-    key = (id(scene), *(float(v) for v in g), round(float(radius), 4))
+    key = (id(scene), *(float(v) for v in g), round(float(radius), 4), float(limit))
     with _fields_lock:
         hit = _fields.get(key)
         if hit is not None and hit[0]() is scene:
             _fields.move_to_end(key)
             return hit[1]
-    field = DistanceField(scene.navigability(radius), g)
+    field = DistanceField(scene.navigability(radius), g, limit=limit)
     with _fields_lock:
         _fields[key] = (weakref.ref(scene), field)
         _fields.move_to_end(key)
         while len(_fields) > _CACHE_SIZE:
             _fields.popitem(last=False)
     return field
+
+
+def coverage_counts(grid: NavGrid, points: npt.ArrayLike, radius: float, chunk: int = 16) -> np.ndarray:
+    """Count, for every cell, the points within geodesic ``radius`` (strict ``<``) of its centre.
+
+    Each point is taken at the centre of its own free cell (points off the free cells are
+    skipped), and distances are the grid graph's, as :class:`DistanceField` has them between
+    cell centres. One Dijkstra per point, each stopped at ``radius``, so it is cheap for a small
+    radius in a big house.
+
+    Args:
+        grid: the navigability grid.
+        points: ``(K, 3)`` points.
+        radius: metres.
+        chunk: points per Dijkstra call (memory: ``chunk`` x free cells floats).
+
+    Returns:
+        ``(rows, cols)`` int array; 0 off the free cells.
+    """
+    tables, graph = _grid_graph(grid)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    i, j = grid.cell_of(p[:, 0], p[:, 2])
+    rows, cols = tables.node.shape
+    inside = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
+    src = tables.node[i[inside], j[inside]]
+    src = src[src >= 0]
+    n = len(tables.cells)
+    hits = np.zeros(n + 1, dtype=np.int64)
+    for k in range(0, len(src), chunk):
+        d = csgraph.dijkstra(graph, directed=True, indices=src[k : k + chunk], limit=float(radius))
+        hits += (d < radius).sum(axis=0)
+    out = np.zeros((rows, cols), dtype=np.int64)
+    out[tables.cells[:, 0], tables.cells[:, 1]] = hits[:n]
+    return out
 
 
 def clear_cache() -> None:

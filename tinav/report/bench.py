@@ -25,6 +25,7 @@ from gymnasium.vector import SyncVectorEnv
 import tinav.envs
 from tinav import cli, timing
 from tinav.data import SceneStore, read_split, split_path
+from tinav.data.generate import BUILDING_OPTIONS
 from tinav.data.sample import random_episode
 from tinav.io import atomic_write, replace_section, strict_json
 from tinav.runtime import init_taichi
@@ -41,6 +42,8 @@ class Render:
     """Batch sizes (views per kernel launch)."""
     houses: Annotated[int, cli.at_least(1)] = 4
     """Distinct houses in each batch (rows cycle through them)."""
+    house_kind: str = "v2"
+    """v2: benchmark v2's buildings (the r2r preset's houses, 12-30 rooms); v1: the default 3-9 room houses."""
     repeats: Annotated[int, cli.at_least(1)] = 25
     """Timed calls per configuration; the median is reported."""
     naive_repeats: Annotated[int, cli.at_least(1)] = 3
@@ -69,6 +72,8 @@ class Env:
     """Waypoint panorama view size."""
     houses: Annotated[int, cli.at_least(1)] = 4
     """Distinct houses the episodes are drawn from."""
+    house_kind: str = "v2"
+    """v2: benchmark v2's buildings (the r2r preset's houses, 12-30 rooms); v1: the default 3-9 room houses."""
     chunks: Annotated[int, cli.at_least(1)] = 5
     """Timed chunks per configuration; the median chunk rate is reported."""
     chunk_steps: Annotated[int, cli.at_least(1)] = 20
@@ -153,11 +158,25 @@ def _median_rate(fn, items: int, repeats: int) -> float:
     return items / statistics.median(times)
 
 
+def _houses(kind: str, seed: int, n: int) -> list:
+    """The benchmark's houses: ``n`` of benchmark ``kind`` (v1 or v2) from ``seed`` on."""
+    if kind not in ("v1", "v2"):
+        raise SystemExit(f"--house-kind: expected v1 or v2, got {kind!r}")
+    options = BUILDING_OPTIONS if kind == "v2" else {}
+    return [generate_scene(seed + k, **options) for k in range(n)]
+
+
+def _house_info(kind: str, scenes: list) -> dict:
+    free = [float(s.navigability().free.sum()) * s.navigability().resolution ** 2 for s in scenes]
+    rooms = float(np.mean([len(s.rooms) for s in scenes]))
+    return {"kind": kind, "count": len(scenes), "rooms_mean": rooms, "free_m2_mean": round(float(np.mean(free)), 1)}
+
+
 def bench_render(cfg: Render) -> dict:
     """Measure frames/s of rgb+depth+semantic for every size and batch."""
     from tinav.render import Renderer  # lazy: pulls taichi
 
-    scenes = [generate_scene(cfg.seed + k) for k in range(cfg.houses)]
+    scenes = _houses(cfg.house_kind, cfg.seed, cfg.houses)
     rng = np.random.default_rng(cfg.seed)
     rows = []
     for size in cfg.sizes:
@@ -185,7 +204,7 @@ def bench_render(cfg: Render) -> dict:
                     "speedup_vs_naive": round(fps / naive_fps, 1),
                 }
             )
-    return {"render": rows, "machine": _machine(cfg.threads)}
+    return {"render": rows, "machine": _machine(cfg.threads), "houses": _house_info(cfg.house_kind, scenes)}
 
 
 def _chunk_rate(step, items_per_step: int, chunks: int, steps: int) -> float:
@@ -203,7 +222,7 @@ def _chunk_rate(step, items_per_step: int, chunks: int, steps: int) -> float:
 def bench_env(cfg: Env) -> dict:
     """Measure agent steps/s of the native vector envs and of SyncVectorEnv, in one run."""
     store = SceneStore()
-    scenes = [generate_scene(cfg.seed + k) for k in range(cfg.houses)]
+    scenes = _houses(cfg.house_kind, cfg.seed, cfg.houses)
     for sc in scenes:
         store.add(sc)
     rng = np.random.default_rng(cfg.seed)
@@ -236,7 +255,7 @@ def bench_env(cfg: Env) -> dict:
             rows.append(_env_row("tinav/VLNCE-v0", n, size, "rgb+depth", nat, syn))
     nat, syn = measure("tinav/VLNCE-Waypoint-v0", cfg.waypoint_envs, cfg.waypoint_size, waypoint_actions)
     rows.append(_env_row("tinav/VLNCE-Waypoint-v0", cfg.waypoint_envs, cfg.waypoint_size, "12-view rgb+depth", nat, syn))
-    return {"env": rows, "machine": _machine(cfg.threads)}
+    return {"env": rows, "machine": _machine(cfg.threads), "houses": _house_info(cfg.house_kind, scenes)}
 
 
 def _env_row(env_id, n, size, sensors, native, sync) -> dict:
@@ -423,7 +442,11 @@ def update_readme(cfg: Readme) -> None:
         except (OSError, json.JSONDecodeError) as e:
             raise SystemExit(f"{path}: cannot read benchmark JSON ({e})") from None
         machine = result.get("machine", {})
-        parts.append(f"From `{path}` ({machine.get('cpus')} CPUs, {machine.get('threads')} Taichi threads):\n")
+        h = result.get("houses")
+        where = ""
+        if h:
+            where = f"; {h['count']} {h['kind']} houses, {h['rooms_mean']:.1f} rooms and {h['free_m2_mean']:.0f} m² free floor on average"
+        parts.append(f"From `{path}` ({machine.get('cpus')} CPUs, {machine.get('threads')} Taichi threads{where}):\n")
         parts.append(_table(result))
     replace_section(cfg.readme, "bench", "\n".join(parts))
 

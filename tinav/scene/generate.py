@@ -20,6 +20,15 @@ from tinav.scene.scene import Box, Doorway, Room, Scene, SceneObject
 WALL_HALF = 0.05  # each room owns a 5 cm half of every wall it touches
 JAMB = 0.06  # door-frame jamb width, each side of the opening
 DOOR_CLEARANCE = 1.0  # furniture keeps this far from a doorway, on both sides
+MAX_ROOMS = 30
+MAX_ROOMS_BUILT = 34  # a building's spurs may add a few hallways to the rooms drawn
+BUILDING_ROOMS = 10  # from this many rooms on, a house is laid out as a building along corridors
+_PUBLIC = {"living room", "dining room", "kitchen", "family room"}
+# Wall tones any room may take in a building, so that two rooms of one type differ in colour.
+_WALL_TONES = (
+    (226, 214, 196), (196, 206, 226), (206, 226, 200), (236, 226, 190), (230, 200, 200),
+    (214, 200, 230), (240, 236, 228), (188, 200, 196), (220, 190, 160), (200, 220, 232),
+)  # fmt: skip
 
 
 class SceneInvariantError(AssertionError):
@@ -32,13 +41,17 @@ class SceneOptions:
 
     Attributes:
         min_rooms: fewest rooms (at least 3).
-        max_rooms: most rooms (at most 9).
+        max_rooms: most rooms (at most 30). A house of 10 rooms or more is a building: strips of
+            rooms along one or two corridors (joined by a connecting hallway), with open-plan
+            areas and rooms of one type repeated.
         room_area: range of the mean room area in square metres.
         ceiling: range of the ceiling height in metres.
         door_width: range of the clear doorway width in metres.
         door_height: clear doorway height in metres.
         furniture: scales the expected furniture count of every category.
-        hallway_prob: chance of a central hallway when there are 5 rooms or more.
+        hallway_prob: chance of a central hallway when there are 5 to 9 rooms.
+        open_plan: in a building, chance that two adjacent living/dining/kitchen/family rooms are
+            joined by a wide opening (2.2-3.6 m) instead of a doorway.
     """
 
     min_rooms: int = 3
@@ -49,11 +62,12 @@ class SceneOptions:
     door_height: float = 2.1
     furniture: float = 1.0
     hallway_prob: float = 0.8
+    open_plan: float = 0.6
 
     def __post_init__(self) -> None:
         """Validate the ranges."""
-        if not 3 <= self.min_rooms <= self.max_rooms <= 9:
-            raise ValueError(f"rooms: need 3 <= min_rooms <= max_rooms <= 9, got {self.min_rooms}..{self.max_rooms}")
+        if not 3 <= self.min_rooms <= self.max_rooms <= MAX_ROOMS:
+            raise ValueError(f"rooms: need 3 <= min_rooms <= max_rooms <= {MAX_ROOMS}, got {self.min_rooms}..{self.max_rooms}")
         if self.furniture < 0:
             raise ValueError(f"furniture: must be >= 0, got {self.furniture}")
 
@@ -91,10 +105,10 @@ class _HouseBuilder:
     def build(self) -> Scene:
         # A layout with too few rooms, or whose rooms cannot all be joined, is drawn again.
         for _ in range(50):
-            rects, hallway = self._layout()
+            rects, halls = self._layout()
             if len(rects) < self.opts.min_rooms:
                 continue
-            types = self._room_types(rects, hallway)
+            types = self._room_types(rects, halls)
             rooms = [self._room(i, t, r) for i, (t, r) in enumerate(zip(types, rects, strict=True))]
             doorways = self._doorways(rooms)
             if _connected(len(rooms), doorways):
@@ -110,9 +124,12 @@ class _HouseBuilder:
     # -----------------------------------------------------------------------------------------
     # 1. Layout: rooms tile the house rectangle.
     # -----------------------------------------------------------------------------------------
-    def _layout(self) -> tuple[list[tuple[float, float, float, float]], int]:
+    def _layout(self) -> tuple[list[tuple[float, float, float, float]], list[int]]:
         rng, o = self.rng, self.opts
         n = int(rng.integers(o.min_rooms, o.max_rooms + 1))
+        self.building = n >= BUILDING_ROOMS
+        if self.building:
+            return self._building(n)
         area = n * rng.uniform(*o.room_area)
         aspect = rng.uniform(1.1, 1.7)
         w, d = round(math.sqrt(area * aspect), 3), round(math.sqrt(area / aspect), 3)
@@ -131,7 +148,64 @@ class _HouseBuilder:
         else:
             rects = self._bsp([(0.0, 0.0, w, d)], n)
         self.width, self.depth = w, d
-        return [tuple(round(v, 4) for v in r) for r in rects], hallway
+        return [tuple(round(v, 4) for v in r) for r in rects], ([hallway] if hallway >= 0 else [])
+
+    def _building(self, n: int) -> tuple[list[tuple[float, float, float, float]], list[int]]:
+        """Strips of rooms along ``c`` corridors (south to north: strip, corridor, strip, ...).
+
+        Strips are cut by connector hallways (two across a middle strip, a loop between the
+        corridors; sometimes a spur across an outer strip), and rooms of one strip often open into
+        each other, so the plan is a grid of passages with loops rather than one line.
+        """
+        rng, o = self.rng, self.opts
+        c = 1 if n <= 14 else 2
+        n_strip_rooms = n - c - 2 * (c - 1) - 1  # corridors, middle connectors, about one spur
+        depths = [round(float(rng.uniform(3.4, 5.4)), 3) for _ in range(c + 1)]
+        halls_w = [round(float(rng.uniform(1.5, 2.1)), 3) for _ in range(c)]
+        mean_area = float(rng.uniform(*o.room_area))
+        w = round(max(n_strip_rooms * mean_area / sum(depths), 8.0), 3)
+        counts = np.full(c + 1, n_strip_rooms // (c + 1))
+        counts[: n_strip_rooms % (c + 1)] += 1
+        rng.shuffle(counts)
+        rects, halls, z = [], [], 0.0
+        for s in range(c + 1):
+            z1 = z + depths[s]
+            # Connectors: hallways across a strip. Two across a middle strip close a loop between
+            # the corridors; one across an outer strip is a spur. So the plan is a grid of
+            # passages, not one line, and a goal at 9 m lies in many directions.
+            m = 2 if 0 < s < c else int(rng.random() < 0.5)
+            k = int(counts[s])
+            m = min(m, max(k - 1, 0), int((w - 2.3 * k) / 2.0))
+            for r, is_hall in self._cut_strip((0.0, z, w, z1), k, m):
+                rects.append(r)
+                if is_hall:
+                    halls.append(len(rects) - 1)
+            z = round(z1, 3)
+            if s < c:
+                rects.append((0.0, z, w, z + halls_w[s]))
+                halls.append(len(rects) - 1)
+                z = round(z + halls_w[s], 3)
+        self.width, self.depth = w, round(z, 3)
+        return [tuple(round(v, 4) for v in r) for r in rects], halls
+
+    def _cut_strip(self, rect, k: int, m: int) -> list[tuple[tuple[float, float, float, float], bool]]:
+        """``k`` rooms and ``m`` connector hallways across a strip, west to east, as ``(rect, is_hallway)``."""
+        x0, z0, x1, z1 = rect
+        if m <= 0:
+            return [(r, False) for r in self._strip(rect, k)]
+        groups = np.full(m + 1, k // (m + 1))
+        groups[: k % (m + 1)] += 1
+        out, x = [], x0
+        cw = 1.8
+        room_width = (x1 - x0) - cw * m
+        for g in range(m + 1):
+            xe = x1 if g == m else round(x + room_width * groups[g] / k, 3)
+            if groups[g]:
+                out += [(r, False) for r in self._strip((x, z0, xe, z1), int(groups[g]))]
+            if g < m:
+                out.append(((xe, z0, round(xe + cw, 3), z1), True))
+                x = round(xe + cw, 3)
+        return out
 
     def _strip(self, rect, k: int) -> list:
         """Cut a strip next to the hallway into ``k`` rooms, each touching the hallway."""
@@ -186,11 +260,28 @@ class _HouseBuilder:
     }
     _EXTRA = {"bedroom": 3.0, "bathroom": 1.2, "dining room": 1.5, "office": 1.5, "laundry room": 1.0, "closet": 1.0, "family room": 0.8}
 
-    def _room_types(self, rects, hallway: int) -> list[str]:
+    # A building repeats bedrooms and bathrooms, as real homes do.
+    _BUILDING_BASE = ["living room", "kitchen", "bedroom", "bedroom", "bathroom", "bathroom", "dining room"]
+    _BUILDING_EXTRA = {
+        "bedroom": 3.0,
+        "bathroom": 1.6,
+        "office": 1.5,
+        "family room": 0.8,
+        "laundry room": 0.8,
+        "closet": 0.8,
+        "dining room": 0.5,
+    }
+
+    def _room_types(self, rects, halls: list[int]) -> list[str]:
         rng = self.rng
-        idx = [i for i in range(len(rects)) if i != hallway]
-        types = ["living room", "kitchen", "bedroom", "bathroom"][: len(idx)]
-        names, weights = zip(*self._EXTRA.items(), strict=True)
+        idx = [i for i in range(len(rects)) if i not in halls]
+        base, extra = (
+            (self._BUILDING_BASE, self._BUILDING_EXTRA)
+            if self.building
+            else (["living room", "kitchen", "bedroom", "bathroom"], self._EXTRA)
+        )
+        types = base[: len(idx)]
+        names, weights = zip(*extra.items(), strict=True)
         p = np.array(weights) / sum(weights)
         while len(types) < len(idx):
             types.append(names[rng.choice(len(names), p=p)])
@@ -204,9 +295,18 @@ class _HouseBuilder:
     def _room(self, index: int, rtype: str, rect) -> Room:
         m = MATERIALS[rtype]
 
-        def jitter(c):
-            return tuple(int(v) for v in np.clip(np.array(c) + self.rng.integers(-12, 13, 3), 0, 255))
+        def jitter(c, k=12):
+            return tuple(int(v) for v in np.clip(np.array(c) + self.rng.integers(-k, k + 1, 3), 0, 255))
 
+        if self.building and rtype != "hallway":
+            # Look-alike rooms: a wall tone of any room, a floor of its type but darker or lighter,
+            # another tile size; what tells two bedrooms apart is then what stands in them.
+            wall = _WALL_TONES[int(self.rng.integers(len(_WALL_TONES)))] if self.rng.random() < 0.7 else m.wall
+            shade = float(self.rng.uniform(0.75, 1.2))
+            floor = tuple(min(int(v * shade), 255) for v in m.floor)
+            alt = tuple(min(int(v * shade), 255) for v in m.floor_alt)
+            tile = round(m.tile * float(self.rng.uniform(0.7, 1.4)), 3)
+            return Room(index, rtype, rect, jitter(floor, 18), jitter(alt, 18), tile, jitter(wall, 14), jitter(m.ceiling))
         return Room(index, rtype, rect, jitter(m.floor), jitter(m.floor_alt), m.tile, jitter(m.wall), jitter(m.ceiling))
 
     # -----------------------------------------------------------------------------------------
@@ -246,11 +346,15 @@ class _HouseBuilder:
             if ra != rb:
                 parent[ra] = rb
                 chosen.append(e)
-            elif rooms[e[0]].type not in private and rooms[e[1]].type not in private and rng.random() < 0.2:
+            elif rooms[e[0]].type not in private and rooms[e[1]].type not in private and rng.random() < (0.5 if self.building else 0.2):
                 chosen.append(e)
         doorways = []
         for a, b, (axis, line, s0, s1) in chosen:
-            width = float(min(rng.uniform(*o.door_width), s1 - s0 - 2 * JAMB - 0.6))
+            # (A building's narrowest walls are exactly a connector wide: keep float rounding off the jambs.)
+            width = float(min(rng.uniform(*o.door_width), s1 - s0 - 2 * JAMB - (0.62 if self.building else 0.6)))
+            if self.building and {rooms[a].type, rooms[b].type} <= _PUBLIC | {"hallway"} and rng.random() < o.open_plan:
+                # Open plan: a wide opening, a public room flowing into the next or into the corridor.
+                width = float(min(rng.uniform(2.2, 3.6), s1 - s0 - 2 * JAMB - 0.62))
             half_gap = width / 2 + JAMB
             c = float(rng.uniform(s0 + 0.3 + half_gap, s1 - 0.3 - half_gap))
             center = (c, line) if axis == "x" else (line, c)
@@ -413,8 +517,11 @@ class _HouseBuilder:
         return SceneObject(0, cat.name, room.index, box, parts, self._color(color_name), color_name)
 
 
+_PLACEMENT = {c.name: c.placement for c in CATEGORIES}
+
+
 def _category_placement(name: str) -> str:
-    return CATEGORIES[[c.name for c in CATEGORIES].index(name)].placement if name != DOOR_CATEGORY else "wall"
+    return _PLACEMENT[name] if name != DOOR_CATEGORY else "wall"
 
 
 def _is_obstacle_object(obj: SceneObject) -> bool:
@@ -440,7 +547,7 @@ def _connected(n_rooms: int, doorways: list[Doorway]) -> bool:
 def check_invariants(scene: Scene) -> None:
     """Assert what every generated house guarantees.
 
-    - 3 to 9 rooms tile the house rectangle without overlap;
+    - 3 to 34 rooms (30 drawn, plus a building's spurs) tile the house rectangle without overlap;
     - the doorways connect every room;
     - no furniture obstacle stands in a doorway's clearance;
     - every doorway and every room is reachable on the navigability grid from every other;
@@ -454,7 +561,7 @@ def check_invariants(scene: Scene) -> None:
         if not ok:
             raise SceneInvariantError(f"scene {scene.scene_id}: {what}")
 
-    require(3 <= len(scene.rooms) <= 9, f"{len(scene.rooms)} rooms, expected 3..9")
+    require(3 <= len(scene.rooms) <= MAX_ROOMS_BUILT, f"{len(scene.rooms)} rooms, expected 3..{MAX_ROOMS_BUILT}")
     total = sum(r.area for r in scene.rooms)
     require(abs(total - scene.width * scene.depth) < 1e-3, "rooms do not tile the house")
     for a in scene.rooms:

@@ -82,6 +82,10 @@ def boxes_overlap(a: Box, b: Box, gap: float = 0.0) -> bool:
     """Return whether two boxes intersect in 3D, footprints grown by ``gap`` (separating axes)."""
     if a.y1 <= b.y0 or b.y1 <= a.y0:
         return False
+    # Far apart footprints cannot meet (1 m of slack keeps this exact for the test below);
+    # this spares the separating-axes test for almost every pair in a building.
+    if math.hypot(a.cx - b.cx, a.cz - b.cz) > math.hypot(a.hx, a.hz) + math.hypot(b.hx, b.hz) + gap + 1.0:
+        return False
     pa, pb = a.corners(), b.corners()
     for poly in (pa, pb):
         for k in range(2):
