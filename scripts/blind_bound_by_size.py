@@ -1,9 +1,10 @@
 """How the blind bound falls as houses grow: the bound of `stats` on a few house kinds, to JSON and the README.
 
-For each kind, ``--houses`` houses and ``--starts`` starts per house; a start is drawn as the dataset
-generator draws it (uniform on the free floor, then, where the kind filters starts, kept only
-where START_BAND holds enough floor), and its bound is ``tinav.data.stats.blind_bound_at`` with
-100 goals. Writes ``results/bench/blind_bound_by_size.json`` and the README section between the
+For each kind, ``--houses`` houses and ``--starts`` starts per house; a start is drawn uniformly on
+the free floor or, where the kind says "as generated", as the dataset generator picks it (its
+coarse band and blind-share tests, ``tinav.data.generate.generated_starts``), and its bound
+is ``tinav.data.stats.blind_bound_at`` (400 goals, on the 5 cm grid, independent of the draws
+the generator's test made). Writes ``results/bench/blind_bound_by_size.json`` and the README section between the
 ``blind`` markers.
 
 Usage::
@@ -19,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tinav.data.generate import BUILDING_OPTIONS, HOUSE_OPTIONS, MIN_BAND_AREA, START_BAND
-from tinav.data.sample import GoalSampler
-from tinav.data.stats import SUCCESS_DISTANCE, blind_bound_at
+from tinav.data.generate import BUILDING_OPTIONS, HOUSE_OPTIONS, generated_starts
+from tinav.data.sample import SUCCESS_DISTANCE
+from tinav.data.stats import blind_bound_at
 from tinav.nav import distance_field
 from tinav.readme import atomic_write, replace_section
 from tinav.scene import generate_scene
@@ -30,7 +31,7 @@ KINDS = {
     "v1 (6-9 rooms, 12-20 m²)": (HOUSE_OPTIONS, False),
     "v2 buildings, any start": (BUILDING_OPTIONS, False),
     "v2 buildings, starts as generated (r2r preset)": (BUILDING_OPTIONS, True),
-    "bigger buildings (20-30 rooms, 24-36 m²), starts as generated": ({"min_rooms": 20, "max_rooms": 30, "room_area": (24.0, 36.0)}, True),
+    "bigger buildings (24-30 rooms, 26-34 m²), starts as generated": ({"min_rooms": 24, "max_rooms": 30, "room_area": (26.0, 34.0)}, True),
 }
 
 
@@ -40,19 +41,11 @@ def measure(options: dict, filtered: bool, houses: int, starts: int, seed: int) 
         scene = generate_scene(seed + h, **options)
         grid = scene.navigability()
         area = float(grid.free.sum() * grid.resolution**2)
-        min_band = min(MIN_BAND_AREA, 0.4 * area) if filtered else 0.0
         rng = np.random.default_rng([seed, h])
-        kept = 0
-        for _ in range(50 * starts):
-            if kept == starts:
-                break
-            start = scene.sample_navigable(rng)
-            field = distance_field(scene, start)
-            if GoalSampler(field).area_within(*START_BAND) < min_band:
-                continue
-            kept += 1
+        picks = generated_starts(scene, rng, starts) if filtered else [scene.sample_navigable(rng) for _ in range(starts)]
+        for start in picks:
             bounds.append(blind_bound_at(scene, start, rng))
-            d = field.values
+            d = distance_field(scene, start).values
             chance.append(float((d[np.isfinite(d)] < SUCCESS_DISTANCE).mean()))
         free.append(area)
     return {

@@ -223,24 +223,31 @@ def test_oracle_over_ground_truth_candidates_reaches_goals(tiny_dataset, tmp_pat
     from tinav.agent.candidates import propose_ground_truth, to_env_actions
     from tinav.agent.oracles import waypoint_oracle as oracle
 
-    data = tiny_dataset
+    # Over the trajectories of three splits (eight of them in the tiny preset), not one split's
+    # three, so that one hard trajectory is an eighth of the result, not a third.
+    results: dict[tuple[str, int], float] = {}
     n = 3
-    env = gym.make_vec(
-        "tinav/VLNCE-Waypoint-v0", num_envs=n, vectorization_mode="vector_entry_point", data=data, split="train", width=16, height=16
-    )
-    env.reset(seed=0)
-    core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
     rows = np.arange(n)
-    results = []
-    for _ in range(60):
-        cands = propose_ground_truth(core, rows, 5)
-        _, _, term, trunc, info = env.step(to_env_actions(cands, oracle(core, rows, cands)))
-        for i in np.flatnonzero(term | trunc):
-            results.append(info["success"][i])
-        if len(results) >= 9:
-            break
-    assert len(results) >= 6
-    assert np.mean(results) >= 0.8, results
+    for split in ("train", "val_unseen", "val_select"):
+        env = gym.make_vec(
+            "tinav/VLNCE-Waypoint-v0",
+            num_envs=n,
+            vectorization_mode="vector_entry_point",
+            data=tiny_dataset,
+            split=split,
+            width=16,
+            height=16,
+        )
+        env.reset(seed=0)
+        core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
+        for _ in range(60):
+            cands = propose_ground_truth(core, rows, 5)
+            _, _, term, trunc, info = env.step(to_env_actions(cands, oracle(core, rows, cands)))
+            for i in np.flatnonzero(term | trunc):
+                results.setdefault((split, int(info["episode_id"][i])), float(info["success"][i]))
+        env.close()
+    assert len(results) >= 12, len(results)
+    assert np.mean(list(results.values())) >= 0.8, results
 
 
 def test_average_precision_by_hand():
@@ -283,3 +290,25 @@ def test_minilm_batched_features_match_one_by_one(tmp_path):
     assert len(list(tmp_path.glob("*.npy"))) == 3  # one file per distinct text
     for a, b in zip(first, cached.tokens_many(texts)):
         np.testing.assert_array_equal(a, b)
+
+
+def test_an_agent_the_physics_left_on_a_blocked_cell_still_gets_waypoints():
+    # The collision kernel lets the agent's disc end a few cm nearer an obstacle than the grid's
+    # conservative cells allow; from such a cell every line test would fail.
+    from tinav.agent.waypoints import ground_truth_waypoints, ray_origin
+    from tinav.nav import SNAP_DISTANCE
+    from tinav.scene import generate_scene
+
+    scene = generate_scene(4)
+    grid = scene.navigability()
+    # A blocked cell next to a free one, in the middle of open floor's edge.
+    edge = np.argwhere(~grid.free[1:-1, 1:-1] & grid.free[1:-1, 2:]) + 1
+    i, j = edge[len(edge) // 2]
+    x, z = grid.cell_center(i, j)
+    pos = np.array([x, 0.0, z])
+    origin = ray_origin(scene, pos)
+    assert grid.is_free(origin[0], origin[2]) and np.hypot(*(origin - pos)[[0, 2]]) <= SNAP_DISTANCE
+    assert len(ground_truth_waypoints(scene, pos, 0.0)) >= 1
+    fx, fz = grid.cell_center(i, j + 1)
+    free_pos = np.array([fx, 0.0, fz])
+    assert np.array_equal(ray_origin(scene, free_pos), free_pos)  # a free cell is its own origin

@@ -118,3 +118,30 @@ def test_generated_v2_instructions_name_the_goal_room_by_its_order():
             assert all(phrase in text.lower() for text in t.instructions), (phrase, t.instructions)
             checked += 1
     assert checked >= 1
+
+
+def test_the_generator_s_starts_leave_a_blind_agent_less_than_random_starts():
+    # The start picker keeps starts whose goals no one stopping point covers well (estimated on a
+    # coarse grid); measured again on the 5 cm grid with independent draws, their bound must be
+    # lower than that of starts drawn uniformly in the same building, and near the picker's bar.
+    from tinav.data.generate import BUILDING_OPTIONS, MAX_START_SHARE, generated_starts
+
+    scene = generate_scene(1, **BUILDING_OPTIONS)
+    rng = np.random.default_rng(5)
+    picked = generated_starts(scene, rng, 4)
+    assert len(picked) == 4
+    uniform = [scene.sample_navigable(rng) for _ in range(8)]
+    b_picked = np.mean([blind_bound_at(scene, s, rng, goals=150) for s in picked])
+    b_uniform = np.mean([blind_bound_at(scene, s, rng, goals=150) for s in uniform])
+    assert b_picked < b_uniform - 0.03, (b_picked, b_uniform)  # 0.175 vs 0.24 when written
+    assert b_picked < MAX_START_SHARE + 0.06, b_picked
+
+
+def test_blind_share_is_none_where_no_goal_can_be_drawn():
+    from tinav.data.sample import GoalSampler, blind_share
+    from tinav.nav import distance_field
+
+    scene = _corridor(length=4.0)  # one 4 m room: nothing lies 4-20 m away
+    sampler = GoalSampler(distance_field(scene, np.array([0.3, 0.0, 0.6])))
+    assert blind_share(scene, sampler, np.random.default_rng(0), 10) is None
+    assert blind_bound_at(scene, np.array([0.3, 0.0, 0.6]), np.random.default_rng(0), goals=10) == 0.0

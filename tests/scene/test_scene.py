@@ -164,7 +164,7 @@ def test_v2_buildings_keep_invariants_and_repeat_room_types():
         check_invariants(scene)
         _check_independently(scene, max_rooms=34)
         types = [r.type for r in scene.rooms]
-        assert len(types) >= 12 and types.count("hallway") >= 1
+        assert len(types) >= 16 and types.count("hallway") >= 1
         assert types.count("bedroom") >= 2 and types.count("bathroom") >= 2
         # Look-alike rooms differ in colour: two bedrooms never share wall and floor colours.
         beds = [r for r in scene.rooms if r.type == "bedroom"]

@@ -11,6 +11,10 @@ relative heading ``k * 3°``, counter-clockwise like the panorama) × 12 distanc
    the far, open parts of a room;
 3. **doorways**: every doorway centre within 3 m that is in a straight free line;
 4. the two are merged by NMS in metric space and blurred with a Gaussian into the target map.
+
+The rays and line tests start from the agent's cell, or, where the physics left the agent on a
+cell the (conservative) grid marks blocked, from the nearest free cell within ``SNAP_DISTANCE``
+(from a blocked cell every line would read as blocked, and the agent would get no waypoint).
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import math
 
 import numpy as np
 
-from tinav.nav import segments_free
+from tinav.nav import SNAP_DISTANCE, segments_free
 from tinav.scene import Scene
 
 NUM_ANGLES = 120
@@ -61,8 +65,27 @@ def free_profile(scene: Scene, position: np.ndarray, heading: float, step: float
     return np.where(blocked.any(axis=1), reach, MAX_DISTANCE)
 
 
+def ray_origin(scene: Scene, position: np.ndarray) -> np.ndarray:
+    """``position`` if its cell is free, else the centre of the nearest free cell within ``SNAP_DISTANCE`` (or ``position``)."""
+    grid = scene.navigability()
+    i, j = grid.cell_of(position[0], position[2])
+    if grid.free[i, j]:
+        return position
+    r = int(math.ceil(SNAP_DISTANCE / grid.resolution))
+    i0, j0 = max(int(i) - r, 0), max(int(j) - r, 0)
+    ii, jj = np.nonzero(grid.free[i0 : int(i) + r + 1, j0 : int(j) + r + 1])
+    if len(ii) == 0:
+        return position
+    x, z = grid.cell_center(ii + i0, jj + j0)
+    k = int(np.argmin(np.hypot(x - position[0], z - position[2])))
+    if math.hypot(x[k] - position[0], z[k] - position[2]) > SNAP_DISTANCE:
+        return position
+    return np.array([x[k], position[1], z[k]])
+
+
 def ground_truth_waypoints(scene: Scene, position: np.ndarray, heading: float) -> np.ndarray:
     """Ground-truth waypoints around an agent, as ``(K, 2)`` (relative heading, distance)."""
+    position = ray_origin(scene, np.asarray(position, dtype=np.float64))
     prof = free_profile(scene, position, heading)
     # Circular smoothing, then local maxima of the reach.
     kernel = np.array([1, 2, 3, 2, 1], dtype=float) / 9.0

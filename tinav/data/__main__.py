@@ -52,6 +52,8 @@ class Stats:
     """Print JSON instead of a table."""
     no_visibility: bool = False
     """Skip the (rendering) landmark-visibility checks."""
+    splits: tuple[str, ...] = SPLITS
+    """Which splits to summarise (those present; default: all)."""
     readme: Path | None = None
     """Also write the table into this README's data section."""
 
@@ -92,7 +94,10 @@ def main(cmd: Generate | Stats | Replay) -> None:
         if cmd.readme is not None:
             section_bounds(cmd.readme, "data")  # before the statistics: a README without the section fails at once
             cli.check_output_file(cmd.readme, "--readme")
-        found = [s for s in SPLITS if split_path(cmd.data, s).exists()]
+        unknown = [s for s in cmd.splits if s not in SPLITS]
+        if unknown:
+            raise InputError(f"--splits: unknown split {unknown[0]!r}; choose from {', '.join(SPLITS)}")
+        found = [s for s in SPLITS if s in cmd.splits and split_path(cmd.data, s).exists()]
         if not found:
             raise SystemExit(f"{cmd.data}: no split files found (expected e.g. {cmd.data}/train/train.json.gz)")
         rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in found]

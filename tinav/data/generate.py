@@ -36,10 +36,10 @@ import numpy as np
 from tinav.actions import wrap_angle
 from tinav.data.episodes import DATASET_MARKER, DATASET_VERSION, Episode, Vocabulary, heading_to_quaternion, save_split
 from tinav.data.instructions import Event, Landmark, Route, generate_instructions, mentioned_landmarks
-from tinav.data.sample import ORDINALS, ROOMS_CROSSED, GoalSampler, goal_acceptable, twin_doors_passed
+from tinav.data.sample import ORDINALS, ROOMS_CROSSED, GoalSampler, blind_share, goal_acceptable, twin_doors_passed
 from tinav.errors import InputError
 from tinav.io import atomic_write
-from tinav.nav import ShortestPathFollower, distance_field, segments_free
+from tinav.nav import DistanceField, ShortestPathFollower, distance_field, segments_free
 from tinav.render import Renderer
 from tinav.runtime import init_taichi
 from tinav.scene import Scene, generate_scene
@@ -53,9 +53,9 @@ MIN_PIXELS = 40  # an object counts as visible from a view when it covers this m
 LANDMARK_RANGE = 2.5  # metres from the path
 # Benchmark v1 houses (and the tiny/small presets): apartments of 6-9 rooms of 12-20 m².
 HOUSE_OPTIONS = {"min_rooms": 6, "max_rooms": 9, "room_area": (12.0, 20.0)}
-# Benchmark v2 houses (the r2r preset): buildings of 12-30 rooms along corridors, so that a
+# Benchmark v2 houses (the r2r preset): buildings of 16-30 rooms along 2-3 corridors, so that a
 # 3 m success radius covers a small share of the floor and the goal is not guessable.
-BUILDING_OPTIONS = {"min_rooms": 12, "max_rooms": 30, "room_area": (16.0, 26.0)}
+BUILDING_OPTIONS = {"min_rooms": 16, "max_rooms": 30, "room_area": (18.0, 26.0)}
 STOP_RANGE = 2.0  # metres from the goal
 MAX_PASSES = 1  # landmarks passed on the way, at most, per route
 NODE_SPACING = (2.5, 4.0)  # metres between reference-path nodes
@@ -68,6 +68,16 @@ MIN_GAP = 1.3  # metres: nodes closer than this are merged where possible
 # the v1 houses, which have no such floor.
 START_BAND = (5.5, 11.5)
 MIN_BAND_AREA = 100.0
+# Starts are kept, further, only where no one stopping point lies within the success distance of
+# more than MAX_START_SHARE of the goals drawn from them (``tinav.data.sample.blind_share``), as
+# estimated on the coarse COARSE_RESOLUTION grid over START_GOALS goals: a blind agent's best
+# guess from such a start is poor by construction. (``stats`` measures the bound again, on the
+# 5 cm grid and independent draws.) An accepted start serves START_USES trajectories, with
+# different goals and headings.
+COARSE_RESOLUTION = 0.2
+START_GOALS = 120
+MAX_START_SHARE = 0.17
+START_USES = 2
 KEEP_HEADING = math.radians(15)  # the expert walks on within 15 degrees of its wanted heading
 
 
@@ -151,6 +161,25 @@ def house_trajectories(task: tuple) -> list[Trajectory]:
     return out
 
 
+def generated_starts(scene: Scene, rng: np.random.Generator, count: int, tries: int = 200) -> list[np.ndarray]:
+    """Up to ``count`` distinct starts in ``scene``, picked as the generator picks them (see ``MAX_START_SHARE``).
+
+    For measuring the start selection (``scripts/blind_bound_by_size.py``, the tests): each start
+    is a fresh pick, never one reused for a second trajectory. Gives up after ``tries`` picks a start.
+    """
+    init_taichi(1)  # the picker's trajectory maker holds a renderer
+    maker = _TrajectoryMaker(scene)
+    starts: list[np.ndarray] = []
+    for _ in range(tries * count):
+        if len(starts) == count:
+            break
+        maker.start_left = None
+        picked = maker._start(rng)
+        if picked is not None:
+            starts.append(picked[0])
+    return starts
+
+
 class _TrajectoryMaker:
     def __init__(self, scene: Scene):
         self.scene = scene
@@ -162,7 +191,10 @@ class _TrajectoryMaker:
         self.follower = ShortestPathFollower(scene, keep_heading=KEEP_HEADING)
         # A small building has less such floor anywhere: there the bar is 40 % of its free floor.
         free_area = float(self.grid.free.sum() * self.grid.resolution**2)
-        self.min_band = min(MIN_BAND_AREA, 0.4 * free_area) if len(scene.rooms) >= BUILDING_ROOMS else 0.0
+        self.building = len(scene.rooms) >= BUILDING_ROOMS
+        self.min_band = min(MIN_BAND_AREA, 0.4 * free_area)
+        self.coarse = scene.navigability(resolution=COARSE_RESOLUTION) if self.building else None
+        self.start_left: tuple[np.ndarray, GoalSampler, int] | None = None  # an accepted start and its uses left
         self.mover = Mover()
         self.renderer = Renderer(VIEW_SIZE, VIEW_SIZE, hfov=90.0)
         self.objects = {o.instance_id: o for o in scene.objects}
@@ -176,10 +208,10 @@ class _TrajectoryMaker:
         scene = self.scene
         # The start first, then a goal from the start's own distribution (GoalSampler), so that
         # the blind bound of `stats` samples exactly the goals this draws.
-        start = scene.sample_navigable(rng)
-        sampler = GoalSampler(distance_field(scene, start))
-        if sampler.area_within(*START_BAND) < self.min_band:
-            return None  # from here the goal would be guessable (see MIN_BAND_AREA)
+        picked = self._start(rng)
+        if picked is None:
+            return None
+        start, sampler = picked
         goal = sampler.draw(rng)
         if goal is None:
             return None
@@ -232,6 +264,31 @@ class _TrajectoryMaker:
             scene.scene_id, start, heading, goal, geo, nodes, locations, actions, texts, mentions, stop_id,
             [scene.rooms[r].type for r in rooms],
         )  # fmt: skip
+
+    def _start(self, rng: np.random.Generator) -> tuple[np.ndarray, GoalSampler] | None:
+        """A start and its goal sampler: in a building, one whose goals are not guessable (see MAX_START_SHARE).
+
+        Both tests run on the coarse grid, the cheap one first: the band's floor (MIN_BAND_AREA),
+        then the blind share (MAX_START_SHARE); only a start that passes gets its 5 cm field. It
+        then serves ``START_USES`` calls.
+        """
+        if self.start_left is not None:
+            start, sampler, uses = self.start_left
+            self.start_left = (start, sampler, uses - 1) if uses > 1 else None
+            return start, sampler
+        start = self.scene.sample_navigable(rng)
+        if not self.building:
+            return start, GoalSampler(distance_field(self.scene, start))
+        coarse = GoalSampler(DistanceField(self.coarse, start))
+        if coarse.area_within(*START_BAND) < self.min_band:
+            return None  # from here the goal would be guessable (see MIN_BAND_AREA)
+        share = blind_share(self.scene, coarse, rng, START_GOALS)
+        if share is None or share > MAX_START_SHARE:
+            return None
+        sampler = GoalSampler(distance_field(self.scene, start))
+        if START_USES > 1:
+            self.start_left = (start, sampler, START_USES - 1)
+        return start, sampler
 
     def _room_sequence(self, pts: np.ndarray) -> list[int]:
         seq = []

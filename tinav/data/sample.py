@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from tinav.data.episodes import Episode, heading_to_quaternion
-from tinav.nav import distance_field
+from tinav.nav import coverage_counts, distance_field
 from tinav.scene import Scene
 
 
@@ -63,8 +63,10 @@ def random_episode(
 # The dataset generator's goal distribution, shared with the blind-bound estimator
 # =============================================================================================
 GEODESIC_RANGE = (4.0, 20.0)  # metres, start to goal; R2R-CE's minimum on val_unseen is 3.85 m
-GEODESIC_MEDIAN = 8.4  # R2R-CE val_unseen: median 8.4 m, mean 8.9 m
-GEODESIC_SIGMA = 0.34  # with the median, gives R2R-CE's mean: 8.4 exp(0.34² / 2) = 8.9
+# R2R-CE val_unseen: median 8.4 m, mean 8.9 m. Drawn a little longer (8.8 exp(0.34² / 2) = 9.3 m),
+# since the routes kept (2-5 rooms, a start whose goals spread) run shorter than those drawn.
+GEODESIC_MEDIAN = 8.8
+GEODESIC_SIGMA = 0.34
 SHELL = 0.25  # metres: half-width of the band of cells a drawn distance picks from
 ROOMS_CROSSED = (2, 5)  # a route crosses this many rooms, the start's and the goal's included
 
@@ -72,8 +74,8 @@ ROOMS_CROSSED = (2, 5)  # a route crosses this many rooms, the start's and the g
 class GoalSampler:
     """The goals the dataset generator draws for one start (and the blind bound samples from).
 
-    A goal is drawn in two steps: a distance from R2R-CE's distribution (log-normal, median
-    8.4 m, sigma 0.3, kept within ``GEODESIC_RANGE``), then the centre of a uniformly drawn free
+    A goal is drawn in two steps: a distance from a log-normal near R2R-CE's distribution
+    (median ``GEODESIC_MEDIAN``, sigma 0.34, kept within ``GEODESIC_RANGE``), then the centre of a uniformly drawn free
     cell whose geodesic distance from the start lies within ``SHELL`` of it. So the goals of one
     start spread over every direction the house offers at that distance, which is what keeps a
     blind agent's best guess poor.
@@ -136,6 +138,40 @@ def goal_acceptable(scene: Scene, start_field, goal: np.ndarray) -> tuple[bool, 
         return False, dense
     n = len(set(route_rooms(scene, dense)))
     return ROOMS_CROSSED[0] <= n <= ROOMS_CROSSED[1], dense
+
+
+SUCCESS_DISTANCE = 3.0  # VLN-CE's success radius
+
+
+def draw_goals(scene: Scene, sampler: GoalSampler, rng: np.random.Generator, goals: int) -> list[np.ndarray]:
+    """Up to ``goals`` goals from ``sampler`` that pass :func:`goal_acceptable` (rejected ones are redrawn, 50 tries each)."""
+    drawn: list[np.ndarray] = []
+    for _ in range(50 * goals):
+        if len(drawn) == goals:
+            break
+        g = sampler.draw(rng)
+        if g is not None and goal_acceptable(scene, sampler.field, g)[0]:
+            drawn.append(g)
+    return drawn
+
+
+def blind_share(scene: Scene, sampler: GoalSampler, rng: np.random.Generator, goals: int) -> float | None:
+    """The largest share of a start's goals that one stopping point has within the success distance.
+
+    Draws ``goals`` goals (:func:`draw_goals`) and counts, for every free cell of the sampler's
+    grid, the goals within ``SUCCESS_DISTANCE`` geodesic of it (:func:`tinav.nav.coverage_counts`).
+    The maximum of those counts over the draws is biased up by the sampling noise (more so for few
+    draws: about +0.06 at 100 draws where the truth is near 0.2, +0.03 at 400), so as an estimate of
+    the best share it errs on the high side.
+
+    Returns:
+        The share in ``[0, 1]``; None when no goal could be drawn (a start with nowhere to go).
+    """
+    drawn = draw_goals(scene, sampler, rng, goals)
+    if not drawn:
+        return None
+    counts = coverage_counts(sampler.field.grid, np.stack(drawn), SUCCESS_DISTANCE)
+    return float(counts.max() / len(drawn))
 
 
 TWIN_DOOR_RANGE = 1.5  # metres: a doorway this near the path is passed

@@ -7,29 +7,30 @@ from pathlib import Path
 import numpy as np
 
 from tinav.data.episodes import SceneStore, read_split, tokenize
-from tinav.data.sample import ORDINALS, GoalSampler, goal_acceptable, twin_doors_passed
-from tinav.nav import coverage_counts, distance_field
+from tinav.data.sample import ORDINALS, SUCCESS_DISTANCE, GoalSampler, blind_share, twin_doors_passed
+from tinav.nav import distance_field
 from tinav.render import Renderer
 
 VIEW_SIZE = 64
 MIN_PIXELS = 40
-SUCCESS_DISTANCE = 3.0  # VLN-CE's
-BLIND_GOALS = 100  # goals sampled per start for the blind bound
+BLIND_GOALS = 400  # goals sampled per start for the blind bound (the issue asks >= 100; more err less on the high side)
 BLIND_STARTS = 200  # starts (trajectories) per split for the blind bound, evenly spread
 
 
 def blind_bound_at(scene, start: np.ndarray, rng: np.random.Generator, goals: int = BLIND_GOALS) -> float:
     """The best success rate of a single stopping point, over the goals the generator draws from ``start``.
 
-    The estimator: draw ``goals`` goals from the dataset generator's own distribution for this
-    start (:class:`tinav.data.sample.GoalSampler`, then its cheap acceptance test
+    The estimator (:func:`tinav.data.sample.blind_share` on the 5 cm grid): draw ``goals`` goals
+    from the dataset generator's own distribution for this start
+    (:class:`tinav.data.sample.GoalSampler`, then its cheap acceptance test
     :func:`tinav.data.sample.goal_acceptable`, redrawing rejected goals); count, for every free
     cell, the goals within ``SUCCESS_DISTANCE`` geodesic of it (:func:`tinav.nav.coverage_counts`);
     return the largest count over ``goals``. An agent that does not read the instruction sees
     only the start pose, so whatever it does, it stops at one point per start (a distribution of
     points does no better than the best one): this share bounds its SR from above, up to the
-    sampling error (about ``sqrt(b (1 - b) / goals)`` per start) and to what the estimator leaves
-    out (the generator's later, expensive rejections: expert, landmarks, wording).
+    sampling error (the maximum over cells of noisy counts errs on the high side, by about 0.03
+    at 400 goals) and to what the estimator leaves out (the generator's later, expensive
+    rejections: expert, landmarks, wording).
 
     Args:
         scene: the house.
@@ -40,19 +41,8 @@ def blind_bound_at(scene, start: np.ndarray, rng: np.random.Generator, goals: in
     Returns:
         The bound for this start, in ``[0, 1]``; 0 when no goal could be drawn.
     """
-    field = distance_field(scene, start)
-    sampler = GoalSampler(field)
-    drawn = []
-    for _ in range(50 * goals):
-        if len(drawn) == goals:
-            break
-        g = sampler.draw(rng)
-        if g is not None and goal_acceptable(scene, field, g)[0]:
-            drawn.append(g)
-    if not drawn:
-        return 0.0
-    counts = coverage_counts(scene.navigability(), np.stack(drawn), SUCCESS_DISTANCE)
-    return float(counts.max() / len(drawn))
+    share = blind_share(scene, GoalSampler(distance_field(scene, start)), rng, goals)
+    return 0.0 if share is None else share
 
 
 def _words(text: str) -> int:

@@ -43,7 +43,7 @@ class Render:
     houses: Annotated[int, cli.at_least(1)] = 4
     """Distinct houses in each batch (rows cycle through them)."""
     house_kind: str = "v2"
-    """v2: benchmark v2's buildings (the r2r preset's houses, 12-30 rooms); v1: the default 3-9 room houses."""
+    """v2: benchmark v2's buildings (the r2r preset's houses, 16-30 rooms); v1: the default 3-9 room houses."""
     repeats: Annotated[int, cli.at_least(1)] = 25
     """Timed calls per configuration; the median is reported."""
     naive_repeats: Annotated[int, cli.at_least(1)] = 3
@@ -73,7 +73,7 @@ class Env:
     houses: Annotated[int, cli.at_least(1)] = 4
     """Distinct houses the episodes are drawn from."""
     house_kind: str = "v2"
-    """v2: benchmark v2's buildings (the r2r preset's houses, 12-30 rooms); v1: the default 3-9 room houses."""
+    """v2: benchmark v2's buildings (the r2r preset's houses, 16-30 rooms); v1: the default 3-9 room houses."""
     chunks: Annotated[int, cli.at_least(1)] = 5
     """Timed chunks per configuration; the median chunk rate is reported."""
     chunk_steps: Annotated[int, cli.at_least(1)] = 20

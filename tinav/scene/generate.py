@@ -23,6 +23,9 @@ DOOR_CLEARANCE = 1.0  # furniture keeps this far from a doorway, on both sides
 MAX_ROOMS = 30
 MAX_ROOMS_BUILT = 34  # a building's spurs may add a few hallways to the rooms drawn
 BUILDING_ROOMS = 10  # from this many rooms on, a house is laid out as a building along corridors
+# In a building, the chance that two public rooms (or hallways) that touch get a second doorway
+# beyond the spanning tree: loops, so that a goal 9 m away lies in many directions.
+BUILDING_LOOPS = 0.8
 _PUBLIC = {"living room", "dining room", "kitchen", "family room"}
 # Wall tones any room may take in a building, so that two rooms of one type differ in colour.
 _WALL_TONES = (
@@ -158,7 +161,9 @@ class _HouseBuilder:
         each other, so the plan is a grid of passages with loops rather than one line.
         """
         rng, o = self.rng, self.opts
-        c = 1 if n <= 14 else 2
+        # Corridors: more of them in a bigger building, so that it grows squarer rather than longer
+        # and the floor within 9 m of a point grows with the area, not with one corridor's length.
+        c = 1 if n <= 14 else (2 if n <= 20 else 3)
         n_strip_rooms = n - c - 2 * (c - 1) - 1  # corridors, middle connectors, about one spur
         depths = [round(float(rng.uniform(3.4, 5.4)), 3) for _ in range(c + 1)]
         halls_w = [round(float(rng.uniform(1.5, 2.1)), 3) for _ in range(c)]
@@ -346,7 +351,11 @@ class _HouseBuilder:
             if ra != rb:
                 parent[ra] = rb
                 chosen.append(e)
-            elif rooms[e[0]].type not in private and rooms[e[1]].type not in private and rng.random() < (0.5 if self.building else 0.2):
+            elif (
+                rooms[e[0]].type not in private
+                and rooms[e[1]].type not in private
+                and rng.random() < (BUILDING_LOOPS if self.building else 0.2)
+            ):
                 chosen.append(e)
         doorways = []
         for a, b, (axis, line, s0, s1) in chosen:

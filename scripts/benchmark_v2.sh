@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Benchmark v2 (issue 14): the r2r preset generated whole, its statistics, the expert on every split, the blind
+# baselines on val_unseen and the bound by house size; the README's v2 tables come from these files.
+# Usage: bash scripts/benchmark_v2.sh [step...]   (steps: data stats replay blind size; default: all, in order)
+# Two steps at a time fit the 2 cores: `stats` and `replay` were run side by side.
+set -euo pipefail
+PY=${PY:-.venv/bin/python}
+DATA=${DATA:-DATA_r2r_v2}
+OUT=results/r2r_v2
+
+step_data() {  # the whole preset; its JSON line (with the wall seconds) goes to $OUT/generate.json
+  mkdir -p "$OUT"
+  $PY -m tinav.data generate --out "$DATA" --preset r2r > "$OUT/generate.json.tmp"
+  mv "$OUT/generate.json.tmp" "$OUT/generate.json"
+}
+
+step_stats() {  # every split's statistics, the visibility checks and the blind bound; the README data table
+  $PY -m tinav.data stats "$DATA" --json > "$OUT/stats.json.tmp"
+  mv "$OUT/stats.json.tmp" "$OUT/stats.json"
+  $PY -m tinav.data stats "$DATA" --splits val_unseen val_select --no-visibility --readme README.md > /dev/null
+}
+
+step_replay() {  # the expert's ground-truth actions replayed in tinav/VLNCE-v0, every split with goals
+  for split in val_unseen val_select val_seen train; do
+    $PY -m tinav.data replay "$DATA" --split "$split" > "$OUT/replay_$split.json.tmp"
+    mv "$OUT/replay_$split.json.tmp" "$OUT/replay_$split.json"
+  done
+}
+
+step_blind() {  # random and forward, low level, on val_unseen (action statistics from train)
+  for a in random forward; do
+    $PY -m tinav.eval --data "$DATA" --split val_unseen --agent $a --level low --name "$a (low-level)" \
+      --out "$OUT/val_unseen/$a (low-level).json" --threads 1
+  done
+}
+
+step_size() { $PY scripts/blind_bound_by_size.py --houses 4 --starts 8; }
+
+steps=("$@")
+[ ${#steps[@]} -eq 0 ] && steps=(data stats replay blind size)
+for s in "${steps[@]}"; do "step_$s"; done
