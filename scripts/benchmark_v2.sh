@@ -2,7 +2,7 @@
 # Benchmark v2 (issue 14): the r2r preset generated whole, its statistics, the expert on every split, the blind
 # baselines on val_unseen and the bound by house size; the README's v2 tables come from these files.
 # Usage: bash scripts/benchmark_v2.sh [step...]   (steps: data stats replay blind size; default: all, in order)
-# Two steps at a time fit the 2 cores: `stats` and `replay` were run side by side.
+# Two steps at a time fit the 2 cores: `stats` and `replay` were run side by side, then `blind` and `size`.
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 DATA=${DATA:-DATA_r2r_v2}
@@ -14,10 +14,12 @@ step_data() {  # the whole preset; its JSON line (with the wall seconds) goes to
   mv "$OUT/generate.json.tmp" "$OUT/generate.json"
 }
 
-step_stats() {  # every split's statistics, the visibility checks and the blind bound; the README data table
-  $PY -m tinav.data stats "$DATA" --json > "$OUT/stats.json.tmp"
+step_stats() {  # the README data tables: val_unseen and val_select whole (visibility, blind bound); every split's paths
+  $PY -m tinav.data stats "$DATA" --splits val_unseen val_select --json --readme README.md > "$OUT/stats.json.tmp"
   mv "$OUT/stats.json.tmp" "$OUT/stats.json"
-  $PY -m tinav.data stats "$DATA" --splits val_unseen val_select --no-visibility --readme README.md > /dev/null
+  $PY -m tinav.data stats "$DATA" --no-visibility --blind-starts 0 --json --readme README.md --section data-splits \
+    > "$OUT/stats_splits.json.tmp"
+  mv "$OUT/stats_splits.json.tmp" "$OUT/stats_splits.json"
 }
 
 step_replay() {  # the expert's ground-truth actions replayed in tinav/VLNCE-v0, every split with goals

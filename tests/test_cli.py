@@ -117,6 +117,7 @@ FLAG_CASES = [
     ("tinav.data", ["generate", "--out", "OUT", "--preset", "tiny", "--workers", "0"], "--workers"),
     ("tinav.data", ["replay", NOWHERE, "--num-envs", "0"], "--num-envs"),
     ("tinav.data", ["stats", NOWHERE, "--splits", "val_unseen", "valid"], "--splits"),
+    ("tinav.data", ["stats", NOWHERE, "--blind-starts", "-1"], "--blind-starts"),
     ("tinav.bench", ["render", "--house-kind", "v3"], "--house-kind"),
     ("tinav.demo", ["--data", NOWHERE, "--out", "OUT/d.mp4", "--size", "100000x100000"], "--size"),
     ("tinav.demo", ["--data", NOWHERE, "--out", "OUT/d.mp4", "--threads", "0"], "--threads"),

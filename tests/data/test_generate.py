@@ -207,6 +207,19 @@ def test_cli_stats_and_errors(tiny_dataset, tmp_path):
     out = tiny_dataset
     r = subprocess.run([sys.executable, "-m", "tinav.data", "stats", str(out), "--no-visibility"], capture_output=True, text=True)
     assert r.returncode == 0 and "| val_unseen |" in r.stdout, r.stderr
+    # --json with --readme: JSON on stdout, the table (and the command that made it) in the named section.
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n<!-- data:start -->\nold\n<!-- data:end -->\n<!-- splits:start -->\nold\n<!-- splits:end -->\n")
+    cmd = ["stats", str(out), "--no-visibility", "--blind-starts", "0", "--splits", "val_unseen", "--json"]
+    r = subprocess.run(
+        [sys.executable, "-m", "tinav.data", *cmd, "--readme", str(readme), "--section", "splits"], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    assert [row["split"] for row in rows] == ["val_unseen"] and "blind_bound" not in rows[0]
+    text = readme.read_text()
+    assert "<!-- data:start -->\nold\n" in text and "| val_unseen |" in text.split("<!-- splits:start -->")[1]
+    assert "--json" not in text and "--section splits" in text and "--blind-starts 0" in text
     bad = tmp_path / "bad" / "train"
     bad.mkdir(parents=True)
     (bad.parent / DATASET_MARKER).write_text(json.dumps({"complete": True, "version": DATASET_VERSION}))  # complete, but a bad split

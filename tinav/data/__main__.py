@@ -9,6 +9,8 @@ Usage::
 
 from __future__ import annotations
 
+import shlex
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +21,7 @@ import tyro
 from tinav import cli
 from tinav.data.episodes import read_split, split_path
 from tinav.data.generate import PRESETS, SPLITS, generate_dataset
-from tinav.data.stats import split_stats
+from tinav.data.stats import BLIND_STARTS, split_stats
 from tinav.envs import make_vec
 from tinav.errors import InputError
 from tinav.io import replace_section, section_bounds, strict_json
@@ -54,8 +56,12 @@ class Stats:
     """Skip the (rendering) landmark-visibility checks."""
     splits: tuple[str, ...] = SPLITS
     """Which splits to summarise (those present; default: all)."""
+    blind_starts: Annotated[int, cli.at_least(0)] = BLIND_STARTS
+    """Trajectories the blind bound is averaged over, evenly spread (0: leave the bound out; it costs ~2 s each)."""
     readme: Path | None = None
-    """Also write the table into this README's data section."""
+    """Also write the table into this README's section (with --json too)."""
+    section: str = "data"
+    """Which README section --readme replaces (between <!-- NAME:start --> and <!-- NAME:end -->)."""
 
 
 @dataclass
@@ -92,7 +98,7 @@ def main(cmd: Generate | Stats | Replay) -> None:
         )
     elif isinstance(cmd, Stats):
         if cmd.readme is not None:
-            section_bounds(cmd.readme, "data")  # before the statistics: a README without the section fails at once
+            section_bounds(cmd.readme, cmd.section)  # before the statistics: a README without the section fails at once
             cli.check_output_file(cmd.readme, "--readme")
         unknown = [s for s in cmd.splits if s not in SPLITS]
         if unknown:
@@ -100,18 +106,16 @@ def main(cmd: Generate | Stats | Replay) -> None:
         found = [s for s in SPLITS if s in cmd.splits and split_path(cmd.data, s).exists()]
         if not found:
             raise SystemExit(f"{cmd.data}: no split files found (expected e.g. {cmd.data}/train/train.json.gz)")
-        rows = [split_stats(cmd.data, s, not cmd.no_visibility) for s in found]
+        rows = [split_stats(cmd.data, s, not cmd.no_visibility, cmd.blind_starts) for s in found]
         rows = [r for r in rows if r["episodes"]] or rows  # a subset of a preset leaves some splits empty
-        if cmd.json:
-            print(strict_json(rows, indent=1))
-        else:
-            keys = list(dict.fromkeys(k for r in rows for k in r))
-            lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-            lines += ["| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
-            table = "\n".join(lines)
-            print(table)
-            if cmd.readme is not None:
-                replace_section(cmd.readme, "data", f"`python -m tinav.data stats {cmd.data} --readme {cmd.readme}`:\n\n{table}")
+        keys = list(dict.fromkeys(k for r in rows for k in r))
+        lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+        lines += ["| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
+        table = "\n".join(lines)
+        print(strict_json(rows, indent=1) if cmd.json else table)
+        if cmd.readme is not None:
+            command = shlex.join(["python", "-m", "tinav.data", *(a for a in sys.argv[1:] if a != "--json")])
+            replace_section(cmd.readme, cmd.section, f"`{command}`:\n\n{table}")
     else:
         # The short form of ``python -m tinav.eval --agent replay``: the same actor, printed rather than written.
         from tinav.agent.actors import ReplayActor, rollout  # lazy: pulls torch, which generate and stats never need

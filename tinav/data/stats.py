@@ -92,7 +92,8 @@ def split_stats(data: Path, split: str, check_visibility: bool = True, blind_sta
     Only what a split has is summarised: an empty split gives its counts alone, and the path,
     chance and visibility columns count only the episodes with a reference path and a goal.
     ``blind_bound`` (see :func:`blind_bound_at`) is averaged over at most ``blind_starts``
-    trajectories, evenly spread over the split (``blind_bound_starts`` says how many).
+    trajectories, evenly spread over the split (``blind_bound_starts`` says how many; with 0,
+    both are left out).
     """
     episodes, vocab = read_split(data, split)
     row = {
@@ -139,16 +140,17 @@ def split_stats(data: Path, split: str, check_visibility: bool = True, blind_sta
         if acts:
             row["expert_actions_mean"] = float(np.mean([len(a) for a in acts]))
             row["expert_forward_share"] = float(sum(a.count(1) for a in acts) / sum(len(a) for a in acts))
-        # Language dependence: the blind bound over evenly spread trajectories, seeded by split.
+        # Language dependence: the blind bound over evenly spread trajectories (0 starts: left out).
         trajs = sorted({e.trajectory_id: e for e in with_path}.items())
         pick = trajs if len(trajs) <= blind_starts else [trajs[k] for k in np.linspace(0, len(trajs) - 1, blind_starts).astype(int)]
         bounds = {}
-        for tid, e in pick:
+        for tid, e in pick if blind_starts > 0 else []:
             rng = np.random.default_rng(np.random.SeedSequence([tid, 0xB11D]))
             bounds[tid] = blind_bound_at(store.get(e.scene_id), e.start_position, rng)
-        # Averaged over episodes: every trajectory has the same number of episodes (3).
-        row["blind_bound"] = float(np.mean(list(bounds.values())))
-        row["blind_bound_starts"] = len(bounds)
+        if bounds:
+            # Averaged over episodes: every trajectory has the same number of episodes (3).
+            row["blind_bound"] = float(np.mean(list(bounds.values())))
+            row["blind_bound_starts"] = len(bounds)
         # Look-alike rooms: the goal room has a twin (same type) in the house; one is passed on the way.
         twin, passed, resolved = 0, 0, 0
         for e in with_path:

@@ -23,8 +23,8 @@ DOOR_CLEARANCE = 1.0  # furniture keeps this far from a doorway, on both sides
 MAX_ROOMS = 30
 MAX_ROOMS_BUILT = 34  # a building's spurs may add a few hallways to the rooms drawn
 BUILDING_ROOMS = 10  # from this many rooms on, a house is laid out as a building along corridors
-# In a building, the chance that two public rooms (or hallways) that touch get a second doorway
-# beyond the spanning tree: loops, so that a goal 9 m away lies in many directions.
+# In a building, the chance that two touching rooms, neither a bathroom, closet nor laundry room, get a
+# doorway beyond the spanning tree: loops, so that a goal 9 m away lies in many directions.
 BUILDING_LOOPS = 0.8
 _PUBLIC = {"living room", "dining room", "kitchen", "family room"}
 # Wall tones any room may take in a building, so that two rooms of one type differ in colour.
