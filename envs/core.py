@@ -19,7 +19,7 @@ from tinav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 from tinav.data import Episode, SceneStore, check_episodes, read_split, split_path
 from tinav.errors import InputError
 from tinav.metrics import EpisodeMetrics
-from tinav.nav import distance_field
+from tinav.nav import distance_each, distance_field
 from tinav.render import Renderer
 from tinav.scene import AGENT_RADIUS
 from tinav.sim import Mover
@@ -227,7 +227,7 @@ class BatchCore:
         self.collided[rows] = False
         if len(fwd):
             with timing.section("env: move"):
-                new, hit = self.mover.forward([self.scene[r] for r in fwd], self.position[fwd], self.heading[fwd], rows=fwd)
+                new, hit = self.mover.forward([self.scene[r] for r in fwd], self.position[fwd], self.heading[fwd])
             self.position[fwd] = new
             self.collided[fwd] = hit
         turn = np.where(actions == TURN_LEFT, 1.0, np.where(actions == TURN_RIGHT, -1.0, 0.0))
@@ -235,23 +235,31 @@ class BatchCore:
         if turning.any():
             self.heading[rows[turning]] = self.mover.turn(self.heading[rows[turning]], turn[turning])
         self.steps[rows] += 1
-        for r in rows:
-            self.record(r)
+        self.record_rows(rows)
 
     def record(self, row: int) -> None:
         """Log the row's position in its path and metrics, and refresh its distance to goal."""
         self.record_steps(row, self.position[row][None])
 
-    def record_steps(self, row: int, positions: np.ndarray) -> None:
+    def record_rows(self, rows: np.ndarray) -> None:
+        """:meth:`record` for every row, with the distance queries of the rows in one house batched (same floats)."""
+        goal_rows = [int(r) for r in rows if self.metrics[r] is not None]
+        d = distance_each([self.fields[r] for r in goal_rows], self.position[goal_rows]) if goal_rows else []
+        known = dict(zip(goal_rows, d, strict=True))
+        for r in rows:
+            self.record_steps(int(r), self.position[r][None], known.get(int(r)))
+
+    def record_steps(self, row: int, positions: np.ndarray, distance: float | None = None) -> None:
         """Log ``row``'s positions after each of several steps (a waypoint move), with one batched distance query.
 
         The metrics get each step's snapped distance (:meth:`DistanceField.distance_snapped`), the
-        row its last distance to goal, as :meth:`record` step by step would give them.
+        row its last distance to goal, as :meth:`record` step by step would give them. ``distance``:
+        the field's distance at the one position, already computed (:meth:`record_rows`).
         """
         self.path[row].extend(p.copy() for p in positions)
         if self.metrics[row] is not None:
             field = self.fields[row]
-            d = np.atleast_1d(field.distance(positions))
+            d = np.atleast_1d(field.distance(positions) if distance is None else distance).astype(np.float64)
             snapped = d.copy()
             lost = ~np.isfinite(d)
             if lost.any():

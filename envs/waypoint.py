@@ -93,7 +93,7 @@ class _Waypoints:
             for k in range(int(steps.max(initial=0))):
                 go = moving[steps > k]
                 with timing.section("env: move"):
-                    new, hit = core.mover.forward([core.scene[r] for r in go], core.position[go], core.heading[go], rows=go)
+                    new, hit = core.mover.forward([core.scene[r] for r in go], core.position[go], core.heading[go])
                 core.position[go] = new
                 core.collided[go] |= hit
                 for r, p in zip(go, new):
@@ -148,7 +148,7 @@ def follow(core: BatchCore, rows: np.ndarray, offsets: np.ndarray, distances: np
         if go.any():
             g = r[go]
             with timing.section("env: move"):
-                new, hit = core.mover.forward([core.scene[x] for x in g], core.position[g], core.heading[g], rows=g)
+                new, hit = core.mover.forward([core.scene[x] for x in g], core.position[g], core.heading[g])
             blocked = np.linalg.norm(new - core.position[g], axis=1) < 0.01
             core.position[g] = new
             core.collided[g] |= hit

@@ -23,8 +23,8 @@ import numpy as np
 from tinav.data.generate import BUILDING_OPTIONS, HOUSE_OPTIONS, generated_starts
 from tinav.data.sample import SUCCESS_DISTANCE
 from tinav.data.stats import blind_bound_at
+from tinav.io import atomic_write, replace_section
 from tinav.nav import distance_field
-from tinav.readme import atomic_write, replace_section
 from tinav.scene import generate_scene
 
 KINDS = {
@@ -73,4 +73,5 @@ if __name__ == "__main__":
     lines += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
     table = "\n".join(lines)
     print(table)
-    replace_section(args.readme, "blind", f"`python scripts/blind_bound_by_size.py` (`{args.out}`):\n\n{table}")
+    command = f"python scripts/blind_bound_by_size.py --houses {args.houses} --starts {args.starts} --seed {args.seed}"
+    replace_section(args.readme, "blind", f"`{command}` (`{args.out}`):\n\n{table}")

@@ -105,3 +105,19 @@ def test_an_inner_corner_stops_the_move():
     end, hit = _move(_Walls(X_WALL, floor), (4.80, 4.20), -math.radians(60))
     assert hit
     np.testing.assert_allclose(end, [4.85, 4.15], atol=TOL)
+
+
+def test_agents_in_one_house_share_its_pymunk_space_and_move_as_if_alone():
+    # Eight agents sliding along walls of one house, then of a second: one space per house, built
+    # once, and every agent's end is what a fresh Mover gives it alone.
+    houses = [_Walls(X_WALL, SLOPE), _Walls(Z_WALL)]
+    starts = np.array([[4.80, 0.0, 4.0 + 0.25 * k] for k in range(8)])
+    heading = np.full(8, -math.radians(60))
+    mover = Mover(radius=R, forward_step=STEP)
+    for walls in houses:
+        end, hit = mover.forward([walls] * 8, starts, heading)
+        assert hit.any()
+        for k in range(8):
+            alone, alone_hit = Mover(radius=R, forward_step=STEP).forward([walls], starts[k : k + 1], heading[k : k + 1])
+            assert np.array_equal(end[k], alone[0]) and hit[k] == alone_hit[0]
+    assert [s.scene for s in mover._sliders.values()] == houses

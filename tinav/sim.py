@@ -11,8 +11,9 @@ The split between the two engines:
   along it is kept; that slide is swept by the kernel again and cut at its first contact, so
   the agent never ends inside an obstacle. A second pass handles corners.
 
-Each agent owns its own pymunk space (rebuilt when its house changes) and queries are
-stateless, so a move depends only on (house, start, move), never on other agents or history.
+Each house has one pymunk space, built on the first contact there and shared by the agents in
+it; it holds only static polygons and queries are stateless, so a move depends only on (house,
+start, move), never on other agents or history.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from tinav.scene import AGENT_RADIUS, Scene
 
 # Moves stop this far short of a contact, so float32 round-off never puts the disc inside.
 CONTACT_SKIN = 1e-3
+MAX_SLIDERS = 128  # houses whose pymunk spaces a Mover keeps (a train split has 61)
 
 
 def forward_moves(headings: np.ndarray, distances: np.ndarray) -> np.ndarray:
@@ -97,12 +99,17 @@ class Collider:
 
 
 class _Slider:
-    """One agent's pymunk space: the static obstacle polygons of its house, and its disc."""
+    """One house's pymunk space: its static obstacle polygons, and a probe disc.
+
+    It holds no agent state (the probe is attached for one query and detached), and its static
+    index depends only on the order the polygons were added, so every agent in the house shares it
+    and no agent's moves depend on another's.
+    """
 
     def __init__(self, scene: Scene, radius: float):
         import pymunk
 
-        self.scene_id = id(scene)
+        self.scene = scene  # held, so that the cache's id(scene) key is never reused while cached
         self.radius = radius
         self.space = pymunk.Space()
         for b in scene.obstacles():
@@ -162,7 +169,7 @@ class Mover:
         self.forward_step = forward_step
         self.turn_angle = turn_angle
         self.allow_sliding = allow_sliding
-        self._sliders: dict[int, _Slider] = {}
+        self._sliders: dict[int, _Slider] = {}  # by id(scene), the most recently used last
 
     def forward(
         self,
@@ -170,7 +177,6 @@ class Mover:
         positions: np.ndarray,
         headings: np.ndarray,
         distance: float | np.ndarray | None = None,
-        rows: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Move every agent forward; return ``(new_positions (N, 3), collided (N,))``.
 
@@ -179,11 +185,8 @@ class Mover:
             positions: ``(N, 3)`` floor positions.
             headings: ``(N,)`` radians.
             distance: per-row distance (default ``forward_step``); 0 leaves a row in place.
-            rows: the agent id of each row (default ``0..N-1``); each agent keeps its own pymunk
-                space, so that its moves never depend on other agents'.
         """
         n = len(positions)
-        agents = np.arange(n) if rows is None else np.asarray(rows)
         dist = np.broadcast_to(np.asarray(self.forward_step if distance is None else distance, dtype=np.float64), (n,))
         move = forward_moves(np.asarray(headings, dtype=np.float64), dist)
         start = positions[:, [0, 2]].astype(np.float64)
@@ -202,7 +205,7 @@ class Mover:
                 for _ in range(2):
                     slide = np.zeros_like(rem)
                     for k, r in enumerate(blocked):
-                        normal = self._slider(int(agents[r]), scenes[r]).contact_normal(at[k], rem[k])
+                        normal = self._slider(scenes[r]).contact_normal(at[k], rem[k])
                         if normal is not None:
                             slide[k] = rem[k] - min(float(rem[k] @ normal), 0.0) * normal
                     _, t2 = self.collider.query(slots[blocked], at, slide)
@@ -221,11 +224,15 @@ class Mover:
         collided[blocked] = True
         return out, collided
 
-    def _slider(self, row: int, scene: Scene) -> _Slider:
-        s = self._sliders.get(row)
-        if s is None or s.scene_id != id(scene):
+    def _slider(self, scene: Scene) -> _Slider:
+        # One pymunk space per house, built on the first contact there (~90 ms for a v2 building),
+        # not on every agent's first contact after each reset; the least recently used go past MAX_SLIDERS.
+        s = self._sliders.pop(id(scene), None)
+        if s is None or s.scene is not scene:
             s = _Slider(scene, self.radius)
-            self._sliders[row] = s
+        self._sliders[id(scene)] = s
+        while len(self._sliders) > MAX_SLIDERS:
+            del self._sliders[next(iter(self._sliders))]
         return s
 
     def turn(self, headings: np.ndarray, direction: np.ndarray) -> np.ndarray:

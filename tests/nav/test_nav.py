@@ -14,7 +14,7 @@ from tinav.nav import (
     segments_free,
 )
 from tinav.nav import geodesic as nav
-from tinav.scene import generate_scene
+from tinav.scene import AGENT_RADIUS, generate_scene
 
 TURN = math.radians(15)
 STEP = 0.25
@@ -440,6 +440,22 @@ def test_distances_of_many_fields_at_one_point_are_each_fields_distance(houses):
     assert np.isinf(expected).any() and np.isfinite(expected).any()
     got = np.array([nav.distances(fields, p) for p in points])
     assert np.array_equal(got, expected)  # the same floats, inf included
+
+
+def test_each_field_at_its_own_point_is_that_fields_distance(houses):
+    # The vector env's batched query: fields of two houses and two grids, points on and off the floor.
+    rng = np.random.default_rng(23)
+    fields, points = [], []
+    for k in range(24):
+        scene = houses[k % 2]
+        fields.append(distance_field(scene, scene.sample_navigable(rng), radius=0.2 if k % 5 == 0 else AGENT_RADIUS))
+        p = scene.sample_navigable(rng)
+        points.append(p if k % 3 else p + np.array([rng.uniform(-1.5, 1.5), 0.0, rng.uniform(-1.5, 1.5)]))
+    expected = np.array([f.distance(p) for f, p in zip(fields, points, strict=True)])
+    assert np.isinf(expected).any() and np.isfinite(expected).sum() > 12
+    assert np.array_equal(nav.distance_each(fields, np.stack(points)), expected)  # the same floats, inf included
+    with pytest.raises(ValueError, match="one per field"):
+        nav.distance_each(fields, np.stack(points[:3]))
 
 
 def test_law_oracle_heads_for_the_nearest_node_ahead_never_back(houses):

@@ -49,6 +49,7 @@ __all__ = [
     "DistanceField",
     "clear_cache",
     "coverage_counts",
+    "distance_each",
     "distance_field",
     "geodesic_distance",
     "reachable",
@@ -450,6 +451,31 @@ def distances(fields: list[DistanceField], point: npt.ArrayLike) -> np.ndarray:
         if key not in shared:
             shared[key] = f._entries(xz)
         out[i] = f._best_entry(xz, shared[key])[1][0]
+    return out
+
+
+def distance_each(fields: list[DistanceField], points: npt.ArrayLike) -> np.ndarray:
+    """``[f.distance(p) for f, p in zip(fields, points)]``: each field at its own point, one entry batch per grid.
+
+    The points of fields that share a grid (the agents of one house) get their entry cells in one
+    vectorised :meth:`DistanceField._entries` call, which is elementwise, so the values are the same
+    floats as :meth:`DistanceField.distance`'s; a vector env's step asks this once, not once per agent.
+
+    Args:
+        fields: K distance fields.
+        points: ``(K, 3)`` points ``[x, y, z]``, row k for field k.
+    """
+    xz = np.asarray(points, dtype=np.float64).reshape(-1, 3)[:, [0, 2]]
+    if len(xz) != len(fields):
+        raise ValueError(f"points: expected {len(fields)} rows, one per field, got {len(xz)}")
+    out = np.empty(len(fields))
+    groups: dict[tuple[int, float], list[int]] = {}
+    for k, f in enumerate(fields):
+        groups.setdefault((id(f._tables), f.snap_distance), []).append(k)
+    for ks in groups.values():
+        nodes, dist, own = fields[ks[0]]._entries(xz[ks])
+        for m, k in enumerate(ks):
+            out[k] = fields[k]._best_entry(xz[k : k + 1], (nodes[m : m + 1], dist[m : m + 1], own[m : m + 1]))[1][0]
     return out
 
 
