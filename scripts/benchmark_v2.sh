@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Benchmark v2 (issue 14): the r2r preset generated whole, its statistics, the expert on every split, the blind
 # baselines on val_unseen and the bound by house size; the README's v2 tables come from these files.
-# Usage: bash scripts/benchmark_v2.sh [step...]   (steps: data stats replay blind size; default: all, in order)
+# Usage: bash scripts/benchmark_v2.sh [step...]   (steps: data stats replay blind size tables; default: all, in order)
 # Two steps at a time fit the 2 cores: `stats` and `replay` were run side by side, then `blind` and `size`.
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
@@ -38,6 +38,11 @@ step_blind() {  # random and forward, low level, on val_unseen (action statistic
 
 step_size() { $PY scripts/blind_bound_by_size.py --houses 4 --starts 8; }
 
+step_tables() {  # the README tables of the expert's replays and of the blind baselines
+  $PY scripts/replay_table.py "$OUT" --readme README.md --section replay-v2
+  $PY -m tinav.results "$OUT/val_unseen" --readme README.md --section blind-v2
+}
+
 steps=("$@")
-[ ${#steps[@]} -eq 0 ] && steps=(data stats replay blind size)
+[ ${#steps[@]} -eq 0 ] && steps=(data stats replay blind size tables)
 for s in "${steps[@]}"; do "step_$s"; done

@@ -282,3 +282,19 @@ def test_results_put_table1_rows_in_the_papers_order_and_the_rest_after(tmp_path
     assert rows == ["agent", "random", "cma", "graph-cma", "expert"]
     rest = table(res, exclude=TABLE1)
     assert "graph-cma, no L_G" in rest and "| random |" not in rest
+
+
+def test_results_write_the_named_readme_section_and_leave_the_others(tmp_path):
+    from tinav.report.results import Args, main
+
+    doc = {"name": "random", "split": "val_unseen", "metrics": {"SR": 0.02}, "episodes": [{}], "train_seed": 0}
+    (tmp_path / "res").mkdir()
+    (tmp_path / "res" / "random.json").write_text(json.dumps(doc))
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- results:start -->\nv1\n<!-- results:end -->\n<!-- results-v2:start -->\nold\n<!-- results-v2:end -->\n")
+    main(Args(tmp_path / "res", readme=readme, section="results-v2"))
+    text = readme.read_text()
+    assert text.startswith("<!-- results:start -->\nv1\n") and "old" not in text
+    assert "--section results-v2`" in text and "| random |" in text.split("results-v2:start")[1]
+    with pytest.raises(SystemExit, match="no <!-- v3:start -->"):
+        main(Args(tmp_path / "res", readme=readme, section="v3"))

@@ -28,7 +28,9 @@ class Args:
     folder: Annotated[Path, tyro.conf.Positional]
     """Folder of eval JSON files (searched recursively)."""
     readme: Path | None = None
-    """Also write the table into this README's results section."""
+    """Also write the table into this README's section."""
+    section: str = "results"
+    """Which README section --readme replaces (between <!-- NAME:start --> and <!-- NAME:end -->)."""
 
 
 def json_documents(folder: Path, keep) -> list[tuple[Path, dict]]:
@@ -149,7 +151,7 @@ def main(args: Args) -> str:
     if not args.folder.is_dir():
         raise SystemExit(f"{args.folder}: no such folder")
     if args.readme is not None:
-        section_bounds(args.readme, "results")
+        section_bounds(args.readme, args.section)
     results = load_results(args.folder)
     if not results:
         raise SystemExit(f"{args.folder}: no eval JSON files (write them with python -m tinav.eval)")
@@ -162,7 +164,8 @@ def main(args: Args) -> str:
         text += "\n" + rest
     print(text)
     if args.readme is not None:
-        replace_section(args.readme, "results", f"`python -m tinav.results {args.folder} --readme {args.readme}`:\n\n{text}")
+        flag = "" if args.section == "results" else f" --section {args.section}"
+        replace_section(args.readme, args.section, f"`python -m tinav.results {args.folder} --readme {args.readme}{flag}`:\n\n{text}")
     return text
 
 
