@@ -518,19 +518,37 @@ def check(cfg: TrainConfig) -> None:
             raise SystemExit(f"--store {cfg.store}: exists and is not a feature store (no meta.json)")
 
 
+def selection_split(data: Path, log_path: Path | None = None) -> str:
+    """The split ``best.pt`` is picked on: ``val_select`` where the dataset has one (benchmark v2), else ``val_unseen``.
+
+    So that the numbers reported on val_unseen are not chosen on val_unseen. A resumed run
+    (``log_path``: its log) keeps the split its earlier epochs were picked on (``val_unseen`` for a
+    log written before this choice existed).
+    """
+    if log_path is not None and log_path.exists():
+        for line in log_path.read_text().splitlines():
+            if line.strip():
+                return json.loads(line).get("select_split", "val_unseen")
+    if split_path(data, "val_select").exists() and read_split(data, "val_select")[0]:
+        return "val_select"
+    return "val_unseen"
+
+
 def train(cfg: TrainConfig) -> dict:
     """Run (or resume) training; return the last log row."""
     check(cfg)
     dist = Dist(cfg.device)
     torch.set_num_threads(init_taichi(cfg.threads))
     spec = model_spec(cfg.model)
+    last, log_path = cfg.out / "last.pt", cfg.out / "log.jsonl"
     # --- data and models --------------------------------------------------------------------
     train_eps, _ = read_split(cfg.data, "train")  # before pretraining: a bad dataset fails at once
-    val_eps, _ = read_split(cfg.data, "val_unseen")
+    select = selection_split(cfg.data, log_path if cfg.resume else None)
+    val_eps, _ = read_split(cfg.data, select)
     # The train env checks every train episode against its house, and the evaluated val episodes
     # are checked here: a refused episode fails now, not after pretraining or a whole epoch.
     env = spec.make_env(cfg.data, "train", cfg.sizes.num_envs, cfg.view_size, cfg.threads)
-    check_episodes(val_eps[: cfg.sizes.eval_episodes], SceneStore(Path(cfg.data) / "scenes"), str(split_path(cfg.data, "val_unseen")))
+    check_episodes(val_eps[: cfg.sizes.eval_episodes], SceneStore(Path(cfg.data) / "scenes"), str(split_path(cfg.data, select)))
     cfg.out.mkdir(parents=True, exist_ok=True)  # only now: a refused dataset leaves no empty run folder
     if cfg.loop == "store" and dist.world > 1:
         raise SystemExit("--loop store: runs in one process (use --loop online under torchrun)")
@@ -547,7 +565,6 @@ def train(cfg: TrainConfig) -> dict:
     dist.broadcast(agent.params)
     opt = make_optimizer(cfg, agent.params)
     start, best = 0, -1.0
-    last, log_path = cfg.out / "last.pt", cfg.out / "log.jsonl"
     if cfg.resume:
         start, best = _resume(cfg, agent, opt, last, log_path, dist)
     store = open_store(cfg, agent, predictor_path, rgb_path, train_eps) if cfg.loop == "store" else None
@@ -570,8 +587,9 @@ def train(cfg: TrainConfig) -> dict:
             stats["rank_weight_spread"] = dist.spread(agent.params)
             stats["world_size"] = dist.world
         if dist.main:
-            val = evaluate(cfg, agent, "val_unseen", cfg.sizes.eval_episodes, val_feats, cfg.sizes.num_envs)
-            row = {"epoch": epoch + 1, **stats, **{f"val_unseen_{k}": v for k, v in val.items()}, "seconds": round(time.time() - t0, 1)}
+            val = evaluate(cfg, agent, select, cfg.sizes.eval_episodes, val_feats, cfg.sizes.num_envs)
+            row = {"epoch": epoch + 1, **stats, "select_split": select, **{f"{select}_{k}": v for k, v in val.items()}}
+            row["seconds"] = round(time.time() - t0, 1)
             with log_path.open("a") as f:
                 f.write(strict_json(row) + "\n")
             if val.get("spl", -1.0) > best:

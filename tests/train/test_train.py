@@ -26,7 +26,8 @@ def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny_dataset, predicto
     assert r.returncode == 0, r.stderr[-2000:]
     rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
     assert [x["epoch"] for x in rows] == [1, 2]
-    assert all(x["loss"] > 0 for x in rows) and "val_unseen_spl" in rows[-1]
+    assert all(x["loss"] > 0 for x in rows) and "val_select_spl" in rows[-1]
+    assert {x["select_split"] for x in rows} == {"val_select"}  # best.pt is not picked on val_unseen
     for f in ("last.pt", "curve.png") + (("predictor/waypoint_predictor.pt", "rgb/rgb_encoder.pt") if model == "bg-cma" else ()):
         assert (run / f).exists(), f
     assert not list(run.glob(".*tmp*"))
@@ -298,3 +299,15 @@ def test_results_write_the_named_readme_section_and_leave_the_others(tmp_path):
     assert "--section results-v2`" in text and "| random |" in text.split("results-v2:start")[1]
     with pytest.raises(SystemExit, match="no <!-- v3:start -->"):
         main(Args(tmp_path / "res", readme=readme, section="v3"))
+
+
+def test_selection_is_on_val_select_and_a_resumed_run_keeps_its_logs_split(tiny_dataset, tmp_path):
+    from tinav.train import selection_split
+
+    assert selection_split(tiny_dataset) == "val_select"
+    log = tmp_path / "log.jsonl"
+    log.write_text(json.dumps({"epoch": 1, "loss": 1.0, "val_unseen_spl": 0.1}) + "\n")  # a log from before val_select
+    assert selection_split(tiny_dataset, log) == "val_unseen"
+    log.write_text(json.dumps({"epoch": 1, "select_split": "val_select", "val_select_spl": 0.1}) + "\n")
+    assert selection_split(tiny_dataset, log) == "val_select"
+    assert selection_split(tiny_dataset, tmp_path / "none.jsonl") == "val_select"

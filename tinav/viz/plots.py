@@ -11,7 +11,7 @@ import numpy as np
 def learning_curve(log_path: Path, out: Path) -> None:
     """Plot a training log (``log.jsonl``: one JSON row per epoch) to the PNG ``out``, atomically.
 
-    Left: the imitation loss per epoch; right: the val_unseen SR and SPL per epoch (0 where not evaluated).
+    Left: the imitation loss per epoch; right: the selection split's SR and SPL per epoch (0 where not evaluated).
     """
     import matplotlib  # lazy: heavy, and the Agg backend must be chosen before pyplot loads
 
@@ -24,9 +24,10 @@ def learning_curve(log_path: Path, out: Path) -> None:
     ax[0].plot(ep, [r["loss"] for r in rows], marker="o")
     ax[0].set_xlabel("epoch")
     ax[0].set_ylabel("imitation loss")
-    ax[1].plot(ep, [r.get("val_unseen_success") or 0.0 for r in rows], marker="o", label="SR")
-    ax[1].plot(ep, [r.get("val_unseen_spl") or 0.0 for r in rows], marker="o", label="SPL")
-    ax[1].set_xlabel("epoch")
+    split = rows[0].get("select_split", "val_unseen") if rows else "val_unseen"  # older logs: val_unseen
+    ax[1].plot(ep, [r.get(f"{split}_success") or 0.0 for r in rows], marker="o", label="SR")
+    ax[1].plot(ep, [r.get(f"{split}_spl") or 0.0 for r in rows], marker="o", label="SPL")
+    ax[1].set_xlabel(f"epoch ({split})")
     ax[1].legend()
     fig.tight_layout()
     tmp = out.with_name(f".{out.stem}.tmp.png")
