@@ -237,12 +237,11 @@ class BatchCore:
         self.steps[rows] += 1
         self.record_rows(rows)
 
-    def record(self, row: int) -> None:
-        """Log the row's position in its path and metrics, and refresh its distance to goal."""
-        self.record_steps(row, self.position[row][None])
-
     def record_rows(self, rows: np.ndarray) -> None:
-        """:meth:`record` for every row, with the distance queries of the rows in one house batched (same floats)."""
+        """Log every row's position in its path and metrics, and refresh its distance to goal.
+
+        The distance queries of the rows in one house go in one batch (the same floats as one by one).
+        """
         goal_rows = [int(r) for r in rows if self.metrics[r] is not None]
         d = distance_each([self.fields[r] for r in goal_rows], self.position[goal_rows]) if goal_rows else []
         known = dict(zip(goal_rows, d, strict=True))
@@ -253,7 +252,7 @@ class BatchCore:
         """Log ``row``'s positions after each of several steps (a waypoint move), with one batched distance query.
 
         The metrics get each step's snapped distance (:meth:`DistanceField.distance_snapped`), the
-        row its last distance to goal, as :meth:`record` step by step would give them. ``distance``:
+        row its last distance to goal, as :meth:`record_rows` step by step would give them. ``distance``:
         the field's distance at the one position, already computed (:meth:`record_rows`).
         """
         self.path[row].extend(p.copy() for p in positions)
