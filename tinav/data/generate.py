@@ -618,19 +618,25 @@ def _generate_into(out: Path, preset: str | Preset, seed: int, workers: int | No
             if count:
                 tasks.append((split, (h, count, seed * 10 + si, dict(p.house), path)))
     workers = workers or min(mp.cpu_count(), len(tasks))
-    results: dict[str, list[Trajectory]] = {s: [] for s in SPLITS}
+    done: list[list[Trajectory]] = [[] for _ in tasks]
     bar = tqdm(total=len(tasks), desc="houses", unit="house", disable=not progress)
     if workers > 1:
-        # Taichi does not survive fork: each worker is a fresh (spawned) interpreter.
+        # Taichi does not survive fork: each worker is a fresh (spawned) interpreter. The biggest
+        # tasks go first, so that no worker is left with a big one at the end while the others idle;
+        # each task is seeded on its own, so the order changes no output.
+        order = sorted(range(len(tasks)), key=lambda k: -tasks[k][1][1])
         with mp.get_context("spawn").Pool(workers) as pool:
-            for (split, _), trajs in zip(tasks, pool.imap(house_trajectories, [t for _, t in tasks])):
-                results[split].extend(trajs)
+            for k, trajs in zip(order, pool.imap(house_trajectories, [tasks[k][1] for k in order])):
+                done[k] = trajs
                 bar.update()
     else:
-        for split, t in tasks:
-            results[split].extend(house_trajectories(t))
+        for k, (_, t) in enumerate(tasks):
+            done[k] = house_trajectories(t)
             bar.update()
     bar.close()
+    results: dict[str, list[Trajectory]] = {s: [] for s in SPLITS}
+    for (split, _), trajs in zip(tasks, done, strict=True):
+        results[split].extend(trajs)
 
     # Vocabulary over every instruction, as R2R's is one fixed word list.
     vocab = Vocabulary.build([text for trajs in results.values() for t in trajs for text in t.instructions])
