@@ -190,6 +190,34 @@ def test_field_agrees_with_an_independent_8_connected_dijkstra(houses):
         assert np.mean(values[far] / d8[far]) < 0.99
 
 
+def test_fields_sharing_a_grid_graph_equal_fields_on_a_fresh_graph(houses):
+    """Each field writes its goal's links into the shared graph's virtual row: a field built
+    after others (one goal with 25 links, one snapped with 1, one outside) must equal the same
+    field on a graph of its own."""
+    import copy
+
+    scene = houses[0]
+    grid = scene.navigability()
+    rng = np.random.default_rng(11)
+    open_goal = scene.sample_navigable(rng)
+    blocked = np.argwhere(~grid.free[1:-1, 1:-1] & ndimage_dilated(grid.free)[1:-1, 1:-1]) + 1
+    x, z = grid.cell_center(*blocked[0])
+    goals = [open_goal, np.array([x, 0.0, z]), np.array([-5.0, 0.0, -5.0]), scene.sample_navigable(rng)]
+    assert np.isfinite(DistanceField(grid, goals[1]).values).any()  # the snapped goal is linked
+    for limit in (np.inf, 3.0):
+        for goal in goals + goals[::-1]:
+            shared = DistanceField(grid, goal, limit=limit)
+            alone = DistanceField(copy.copy(grid), goal, limit=limit)
+            np.testing.assert_array_equal(shared.values, alone.values)
+            np.testing.assert_array_equal(shared._pred, alone._pred)
+
+
+def ndimage_dilated(free: np.ndarray) -> np.ndarray:
+    from scipy import ndimage
+
+    return ndimage.binary_dilation(free)
+
+
 def test_unreachable_points_are_infinite(houses):
     scene = houses[0]
     inside = scene.sample_navigable(np.random.default_rng(4))

@@ -133,8 +133,10 @@ class _GridTables:
 def _build_tables(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
     """Number the free cells and build the grid graph (weights in metres, both directions).
 
-    The graph has one extra node, ``n``, without edges: each field links it to the cells
-    around its goal (see :class:`DistanceField`).
+    The graph has one extra node, ``n``: each field links it to the cells around its goal (see
+    :class:`DistanceField`). Its row holds ``len(_STENCIL)`` slots, self-loops of weight 0 (which
+    no search can use) until a field writes its goal's links into them, so that a field never
+    copies the whole graph.
     """
     free = grid.free
     rows, cols = free.shape
@@ -161,6 +163,15 @@ def _build_tables(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
         weight += [w, w]
     graph = sparse.csr_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(n + 1, n + 1))
     graph.sort_indices()
+    # The virtual node's slots, the last row's entries, appended as they are (a COO build would
+    # sum the duplicate self-loops into one).
+    slots = len(_STENCIL)
+    indptr = graph.indptr.copy()
+    indptr[n + 1] += slots
+    graph = sparse.csr_matrix(
+        (np.concatenate([graph.data, np.zeros(slots)]), np.concatenate([graph.indices, np.full(slots, n, graph.indices.dtype)]), indptr),
+        shape=graph.shape,
+    )
     if n:
         _, (ni, nj) = ndimage.distance_transform_edt(~free, return_indices=True)
         nearest = node[ni, nj]
@@ -178,6 +189,7 @@ def _build_tables(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
 _GRAPH_CACHE_SIZE = 8
 _graphs: OrderedDict[int, tuple[weakref.ref, _GridTables, sparse.csr_matrix]] = OrderedDict()
 _graphs_lock = threading.Lock()
+_search_lock = threading.Lock()  # a field writes its goal into the shared graph's virtual row, then searches
 
 
 def _grid_graph(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
@@ -242,17 +254,18 @@ class DistanceField:
         cell = self._snap(gxz)[0][0]
         self.goal_cell = tuple(int(v) for v in self._tables.cells[cell])
         self._goal_in_cell = bool(own[0])
-        # Link the virtual node n to the goal's entry cells, then search from it.
+        # Link the virtual node n to the goal's entry cells (its row's slots, in node order; the
+        # rest stay self-loops), then search from it.
         keep = nodes[0] >= 0
         src, w = nodes[0][keep], offsets[0][keep]
         order = np.argsort(src)
-        indptr = graph.indptr.copy()
-        indptr[n + 1] += len(src)
-        g = sparse.csr_matrix(
-            (np.concatenate([graph.data, w[order]]), np.concatenate([graph.indices, src[order].astype(graph.indices.dtype)]), indptr),
-            shape=graph.shape,
-        )
-        dist, pred = csgraph.dijkstra(g, directed=True, indices=n, return_predecessors=True, limit=float(limit))
+        a, k = graph.indptr[n], len(src)
+        with _search_lock:
+            graph.indices[a : a + k] = src[order]
+            graph.data[a : a + k] = w[order]
+            graph.indices[a + k :] = n
+            graph.data[a + k :] = 0.0
+            dist, pred = csgraph.dijkstra(graph, directed=True, indices=n, return_predecessors=True, limit=float(limit))
         self._dist = dist[:n]
         self._pred = pred[:n].astype(np.int32)  # n: the goal is next; -9999: unreachable
 
