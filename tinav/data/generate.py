@@ -144,21 +144,34 @@ def house_trajectories(task: tuple) -> list[Trajectory]:
     house_seed, count, seed = task[:3]
     options = task[3] if len(task) > 3 else HOUSE_OPTIONS
     scene_path = task[4] if len(task) > 4 else None
+    return house_parts((house_seed, ((count, seed),), options, scene_path))[0]
 
+
+def house_parts(task: tuple) -> list[list[Trajectory]]:
+    """:func:`house_trajectories` for several ``(count, seed)`` parts in one house, built once.
+
+    ``task`` is ``(house_seed, parts, house_options, scene_path)``. Each part gets what
+    :func:`house_trajectories` gives it alone: its own generator and trajectory maker, so that
+    sharing the house (a train house and its val_seen episodes) changes no output.
+    """
+    house_seed, parts, options, scene_path = task
     init_taichi(1)  # one thread per worker process: the pool uses the cores
     scene = generate_scene(house_seed, **options)
     if scene_path is not None and not Path(scene_path).exists():
         scene.save(scene_path)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, house_seed, count]))
-    maker = _TrajectoryMaker(scene)
-    out: list[Trajectory] = []
-    attempts = 0
-    while len(out) < count and attempts < 60 * count:
-        attempts += 1
-        t = maker.make(rng)
-        if t is not None:
-            out.append(t)
-    return out
+    results = []
+    for count, seed in parts:
+        rng = np.random.default_rng(np.random.SeedSequence([seed, house_seed, count]))
+        maker = _TrajectoryMaker(scene)
+        out: list[Trajectory] = []
+        attempts = 0
+        while len(out) < count and attempts < 60 * count:
+            attempts += 1
+            t = maker.make(rng)
+            if t is not None:
+                out.append(t)
+        results.append(out)
+    return results
 
 
 def generated_starts(scene: Scene, rng: np.random.Generator, count: int, tries: int = 200) -> list[np.ndarray]:
@@ -607,36 +620,42 @@ def _generate_into(out: Path, preset: str | Preset, seed: int, workers: int | No
     houses = house_seeds(p, seed)
     scenes_dir = out / "scenes"
     scenes_dir.mkdir(parents=True, exist_ok=True)
-    tasks = []
+    # One task per house: (house seed, its parts, options, scene path), each part (split, count,
+    # seed). val_seen's episodes are in train's houses, so they are a second part of those tasks
+    # and each house is built once.
+    tasks: dict[int, tuple] = {}
     for si, split in enumerate(SPLITS):
         hs = houses[split]
         n = p.trajectories.get(split, 0)
         for k, h in enumerate(hs):
             count = n // len(hs) + (1 if k < n % len(hs) else 0)
-            # val_seen reuses train's houses; its tasks never save them (no two writers).
-            path = None if split == "val_seen" else str(scenes_dir / f"house_{h:06d}.scene.json.gz")
             if count:
-                tasks.append((split, (h, count, seed * 10 + si, dict(p.house), path)))
-    workers = workers or min(mp.cpu_count(), len(tasks))
-    done: list[list[Trajectory]] = [[] for _ in tasks]
-    bar = tqdm(total=len(tasks), desc="houses", unit="house", disable=not progress)
+                if h not in tasks:
+                    tasks[h] = (h, [], dict(p.house), str(scenes_dir / f"house_{h:06d}.scene.json.gz"))
+                tasks[h][1].append((split, count, seed * 10 + si))
+    jobs = [(h, tuple((c, sd) for _, c, sd in parts), opts, path) for h, parts, opts, path in tasks.values()]
+    splits_of = [[sp for sp, _, _ in parts] for _, parts, _, _ in tasks.values()]
+    workers = workers or min(mp.cpu_count(), len(jobs))
+    done: list[list[list[Trajectory]]] = [[] for _ in jobs]
+    bar = tqdm(total=len(jobs), desc="houses", unit="house", disable=not progress)
     if workers > 1:
         # Taichi does not survive fork: each worker is a fresh (spawned) interpreter. The biggest
         # tasks go first, so that no worker is left with a big one at the end while the others idle;
-        # each task is seeded on its own, so the order changes no output.
-        order = sorted(range(len(tasks)), key=lambda k: -tasks[k][1][1])
+        # each part is seeded on its own, so the order changes no output.
+        order = sorted(range(len(jobs)), key=lambda k: -sum(c for c, _ in jobs[k][1]))
         with mp.get_context("spawn").Pool(workers) as pool:
-            for k, trajs in zip(order, pool.imap(house_trajectories, [tasks[k][1] for k in order])):
-                done[k] = trajs
+            for k, parts in zip(order, pool.imap(house_parts, [jobs[k] for k in order])):
+                done[k] = parts
                 bar.update()
     else:
-        for k, (_, t) in enumerate(tasks):
-            done[k] = house_trajectories(t)
+        for k, job in enumerate(jobs):
+            done[k] = house_parts(job)
             bar.update()
     bar.close()
     results: dict[str, list[Trajectory]] = {s: [] for s in SPLITS}
-    for (split, _), trajs in zip(tasks, done, strict=True):
-        results[split].extend(trajs)
+    for splits, parts in zip(splits_of, done, strict=True):
+        for split, trajs in zip(splits, parts, strict=True):
+            results[split].extend(trajs)
 
     # Vocabulary over every instruction, as R2R's is one fixed word list.
     vocab = Vocabulary.build([text for trajs in results.values() for t in trajs for text in t.instructions])
