@@ -217,6 +217,61 @@ def test_noisy_detector_confuses_only_look_alikes_and_is_deterministic_per_key()
     assert len({len(r) for r in runs}) > 1  # and vary with the step
 
 
+def _reference_detect(cfg, semantic, depth, headings, categories, key=()):
+    """The detector as first written: one pass over the pixels per instance (the independent reference)."""
+    import math
+
+    from tinav.agent.detect import _LOOK_ALIKES, Detection
+
+    rng = np.random.default_rng([cfg.seed, *[int(x) % (2**31) for x in key]]) if cfg.kind == "semantic" else None
+    out = []
+    for j in range(len(semantic)):
+        sem = semantic[j]
+        ids, counts = np.unique(sem[sem > 0], return_counts=True)
+        for inst, count in zip(ids.tolist(), counts.tolist()):
+            if count < cfg.min_pixels or inst not in categories:
+                continue
+            ys, xs = np.nonzero(sem == inst)
+            dist = float(np.median(depth[j][ys, xs]))
+            q = (1.0 - math.exp(-count / sem.size / cfg.area_scale)) * math.exp(-max(dist - 1.0, 0.0) / cfg.distance_scale)
+            cat = categories[inst]
+            if rng is not None:
+                if rng.random() < cfg.miss * (1.0 - q):
+                    continue
+                alikes = _LOOK_ALIKES[cat]
+                if len(alikes) and rng.random() < cfg.confuse:
+                    cat = int(alikes[rng.integers(len(alikes))])
+            box = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
+            out.append(Detection(int(cat), float(q), float(headings[j]), box, j, int(inst)))
+        if rng is not None:
+            h, w = sem.shape
+            for _ in range(rng.poisson(cfg.false_positives)):
+                x0, y0 = int(rng.integers(w)), int(rng.integers(h))
+                box = (x0, y0, min(w - 1, x0 + int(rng.integers(1, w // 2 + 1))), min(h - 1, y0 + int(rng.integers(1, h // 2 + 1))))
+                out.append(Detection(int(rng.integers(NUM_CATEGORIES)), float(rng.uniform(0.05, 0.3)), float(headings[j]), box, j))
+    return out
+
+
+@pytest.mark.parametrize("kind", ["semantic", "oracle"])
+def test_detector_equals_the_per_instance_reference(kind):
+    # Blocky random views (instances of even and odd pixel counts, some unknown to the house,
+    # some below min_pixels) with float32 depth, as the envs give them.
+    rng = np.random.default_rng(3)
+    cfg = DetectorConfig(kind=kind, false_positives=1.0)
+    cats = {i: int(rng.integers(NUM_CATEGORIES)) for i in range(1, 40) if i % 7}
+    for trial in range(12):
+        k = int(rng.integers(1, 6))
+        sem = np.repeat(np.repeat(rng.integers(0, 45, (k, 8, 8)), 4, axis=1), 4, axis=2).astype(np.int32)
+        sem[:, :, :3] = rng.integers(0, 45, (k, 32, 3))  # ragged edges: odd counts
+        depth = rng.uniform(0.2, 9.0, (k, 32, 32)).astype(np.float32)
+        heads = rng.uniform(-3, 3, k)
+        got = Detector(cfg).detect(sem, depth, heads, cats, key=(trial, 2))
+        assert got == _reference_detect(cfg, sem, depth, heads, cats, key=(trial, 2))
+        assert len(got) > k
+    empty = np.zeros((2, 16, 16), np.int32)
+    assert Detector(DetectorConfig(kind="oracle")).detect(empty, np.ones((2, 16, 16)), np.zeros(2), cats) == []
+
+
 def test_explain_dumps_the_erg_and_attention_of_every_decision(tiny_dataset, tmp_path):
     import json
 

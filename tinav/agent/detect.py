@@ -108,16 +108,18 @@ class Detector:
         """
         cfg = self.cfg
         rng = np.random.default_rng([cfg.seed, *[int(x) % (2**31) for x in key]]) if cfg.kind == "semantic" else None
+        stats = instance_stats(semantic, depth)
         out: list[Detection] = []
+        area_total = semantic[0].size if len(semantic) else 0
+        g = 0
         for j in range(len(semantic)):
-            sem = semantic[j]
-            ids, counts = np.unique(sem[sem > 0], return_counts=True)
-            area_total = sem.size
-            for inst, count in zip(ids.tolist(), counts.tolist()):
+            # This view's instances, in id order (the noise is drawn in that order).
+            while g < len(stats.view) and stats.view[g] == j:
+                inst, count = int(stats.instance[g]), int(stats.count[g])
+                k, g = g, g + 1
                 if count < cfg.min_pixels or inst not in categories:
                     continue
-                ys, xs = np.nonzero(sem == inst)
-                dist = float(np.median(depth[j][ys, xs]))
+                dist = float(stats.median_depth[k])
                 q = (1.0 - math.exp(-count / area_total / cfg.area_scale)) * math.exp(-max(dist - 1.0, 0.0) / cfg.distance_scale)
                 cat = categories[inst]
                 if rng is not None:
@@ -126,15 +128,62 @@ class Detector:
                     alikes = _LOOK_ALIKES[cat]
                     if len(alikes) and rng.random() < cfg.confuse:
                         cat = int(alikes[rng.integers(len(alikes))])
-                bbox = (int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
-                out.append(Detection(int(cat), float(q), float(headings[j]), bbox, j, int(inst)))
+                bbox = tuple(int(v) for v in stats.bbox[k])
+                out.append(Detection(int(cat), float(q), float(headings[j]), bbox, j, inst))
             if rng is not None:
-                h, w = sem.shape
+                h, w = semantic[j].shape
                 for _ in range(rng.poisson(cfg.false_positives)):
                     x0, y0 = int(rng.integers(w)), int(rng.integers(h))
                     box = (x0, y0, min(w - 1, x0 + int(rng.integers(1, w // 2 + 1))), min(h - 1, y0 + int(rng.integers(1, h // 2 + 1))))
                     out.append(Detection(int(rng.integers(NUM_CATEGORIES)), float(rng.uniform(0.05, 0.3)), float(headings[j]), box, j))
         return out
+
+
+@dataclass
+class InstanceStats:
+    """Per (view, instance) pixel statistics of ``k`` semantic views, sorted by view, then instance id."""
+
+    view: np.ndarray  # (m,) view index
+    instance: np.ndarray  # (m,) instance id (> 0)
+    count: np.ndarray  # (m,) pixels
+    median_depth: np.ndarray  # (m,) median depth of its pixels, as np.median gives it
+    bbox: np.ndarray  # (m, 4) x0, y0, x1, y1 (inclusive)
+
+
+def instance_stats(semantic: np.ndarray, depth: np.ndarray) -> InstanceStats:
+    """Every instance's pixel count, median depth and box in each view, in one sort over all views.
+
+    Args:
+        semantic: ``(k, H, W)`` instance ids (0 = structure).
+        depth: ``(k, H, W)`` depth.
+    """
+    k, h, w = semantic.shape
+    sem = semantic.reshape(k, h * w).astype(np.int64)
+    view, pix = np.nonzero(sem > 0)
+    inst = sem[view, pix]
+    d = depth.reshape(k, h * w)[view, pix]
+    # Group by (view, instance), and by depth inside a group, for the medians. The envs' float32
+    # depth (never negative) sorts as its bits, so one int64 key does it, 2-3 times faster.
+    if d.dtype == np.float32 and len(d) and k < 2**11 and inst.max() < 2**20 and d.min() >= 0:
+        order = np.argsort((view << 52) | (inst << 32) | d.view(np.int32).astype(np.int64))
+    else:
+        order = np.lexsort((d, inst, view))
+    view, pix, inst, d = view[order], pix[order], inst[order], d[order]
+    if len(view):
+        new = np.concatenate([[True], (view[1:] != view[:-1]) | (inst[1:] != inst[:-1])])
+    else:
+        new = np.zeros(0, bool)
+    start = np.flatnonzero(new)
+    count = np.diff(np.append(start, len(view)))
+    lo, hi = d[start + (count - 1) // 2], d[start + count // 2]
+    median = np.where(count % 2 == 1, lo, (lo + hi) / 2).astype(d.dtype, copy=False)  # np.median's mean of the middle two
+    ys, xs = pix // w, pix % w
+    if len(start):
+        lo_xy = np.minimum.reduceat(xs, start), np.minimum.reduceat(ys, start)
+        bbox = np.stack([*lo_xy, np.maximum.reduceat(xs, start), np.maximum.reduceat(ys, start)], axis=1)
+    else:
+        bbox = np.zeros((0, 4), np.int64)
+    return InstanceStats(view[start], inst[start], count, median, bbox)
 
 
 def scene_categories(scene) -> dict[int, int]:
