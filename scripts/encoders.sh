@@ -2,8 +2,12 @@
 # (scripts/waypoint_training.sh encoders or restore makes them) and one thread per run, two runs on the 2 cores.
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
-DATA=${DATA:-DATA_r2r}
-ENC=${ENC:-runs/encoders}
+# BENCH names the benchmark: r2r (v1, the default) or r2r_v2. Its dataset is DATA_$BENCH, its encoders live under
+# runs/encoders (v1) or runs/encoders_$BENCH, and the results it writes are named by it.
+BENCH=${BENCH:-r2r}
+DATA=${DATA:-DATA_$BENCH}
+if [ "$BENCH" = r2r ]; then SUFFIX=""; else SUFFIX="_$BENCH"; fi
+ENC=${ENC:-runs/encoders$SUFFIX}
 P=$ENC/predictor/waypoint_predictor.pt
 R=$ENC/rgb/rgb_encoder.pt
 T="--threads 1"
