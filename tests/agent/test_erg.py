@@ -120,6 +120,32 @@ def test_l_g_matches_a_direct_numpy_computation(seed):
         assert float(info_nce(torch.from_numpy(eye), torch.from_numpy(eye), 0.01)) < 1e-6
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_batched_l_g_is_the_mean_of_each_graphs_own_numpy_l_g(seed):
+    from tinav.agent.erg import batched_info_nce
+
+    rng = np.random.default_rng(seed)
+    t, u, h = int(rng.integers(1, 7)), 12, int(rng.integers(2, 40))
+    now, nxt = rng.normal(size=(t, u, h)), rng.normal(size=(t, u, h))
+    pairs = []
+    for _ in range(t):
+        iu, iv = np.triu_indices(u, k=1)
+        keep = np.sort(rng.choice(len(iu), int(rng.integers(2, 30)), replace=False))
+        pairs.append(np.stack([iu[keep], iv[keep]], axis=1))
+    tau = float(rng.uniform(0.05, 1.0))
+    edges = [(now[k][p[:, 0]] * now[k][p[:, 1]], nxt[k][p[:, 0]] * nxt[k][p[:, 1]]) for k, p in enumerate(pairs)]
+    want = np.mean([_numpy_info_nce(a, b, tau) for a, b in edges])
+    got = batched_info_nce(torch.from_numpy(now), torch.from_numpy(nxt), pairs, tau)
+    assert float(got) == pytest.approx(want, rel=1e-9, abs=1e-9)
+    # The gradient reaches both steps' states, and no padded pair's.
+    a, b = torch.from_numpy(now).requires_grad_(), torch.from_numpy(nxt).requires_grad_()
+    batched_info_nce(a, b, pairs, tau).backward()
+    used = np.zeros((t, u), bool)
+    for k, p in enumerate(pairs):
+        used[k, p.ravel()] = True
+    assert (a.grad.abs().sum(-1).numpy() > 0)[used].all() and (a.grad.abs().sum(-1).numpy()[~used] == 0).all()
+
+
 def test_edge_features_and_pairs_detected_at_both_steps():
     now, nxt = np.zeros((NUM_CATEGORIES, NODE_DIM)), np.zeros((NUM_CATEGORIES, NODE_DIM))
     now[[2, 5, 9], 2] = 0.5

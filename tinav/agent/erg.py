@@ -140,6 +140,37 @@ def info_nce(anchor: torch.Tensor, positive: torch.Tensor, tau: float = 0.1) -> 
     return nn.functional.cross_entropy(logits, torch.arange(len(a), device=a.device))
 
 
+def batched_info_nce(hidden_now: torch.Tensor, hidden_next: torch.Tensor, pairs: list[np.ndarray], tau: float) -> torch.Tensor:
+    """The mean over graphs of :func:`info_nce` of each graph's pairs, in one batched pass.
+
+    Args:
+        hidden_now: ``(T, U, h)`` the graphs' hidden states at ``t`` (the anchors' side).
+        hidden_next: ``(T, U, h)`` at ``t+1``.
+        pairs: ``T`` arrays ``(P_t, 2)``, each with ``P_t >= 2``.
+        tau: the temperature.
+
+    The pairs are padded to the longest ``P``; a padded pair is no negative of any anchor (its
+    logit is ``-inf``) and no anchor of the loss, so each graph's term is its own
+    :func:`info_nce`, up to float rounding.
+    """
+    t, p_max = len(pairs), max(len(p) for p in pairs)
+    idx = np.zeros((t, p_max, 2), np.int64)
+    valid = np.zeros((t, p_max), bool)
+    for k, p in enumerate(pairs):
+        idx[k, : len(p)], valid[k, : len(p)] = p, True
+    idx_t, valid_t = torch.from_numpy(idx).to(hidden_now.device), torch.from_numpy(valid).to(hidden_now.device)
+    g = torch.arange(t, device=hidden_now.device)[:, None]
+
+    def edges(h: torch.Tensor) -> torch.Tensor:
+        return nn.functional.normalize(h[g, idx_t[..., 0]] * h[g, idx_t[..., 1]], dim=-1, eps=1e-8)
+
+    logits = (edges(hidden_now) @ edges(hidden_next).transpose(1, 2) / tau).masked_fill(~valid_t[:, None, :], float("-inf"))
+    target = torch.arange(p_max, device=logits.device).repeat(t)
+    ce = nn.functional.cross_entropy(logits.reshape(t * p_max, p_max), target, reduction="none").reshape(t, p_max)
+    per_graph = torch.where(valid_t, ce, torch.zeros_like(ce)).sum(1) / valid_t.sum(1)
+    return per_graph.mean()
+
+
 class GraphLoss:
     """λ·L_G of a rollout: between each row's ERG now and at its previous step, over the rows still in the same episode.
 
@@ -162,16 +193,17 @@ class GraphLoss:
             same_episode: ``(N,)`` rows whose previous step is of the same episode.
             rng: draws the pairs (:func:`detected_pairs`).
         """
-        terms = []
+        rows, pairs = [], []
         if self.last_nodes is not None and self.lambda_g > 0:
             for i in np.flatnonzero(same_episode):
-                pairs = torch.from_numpy(detected_pairs(self.last_nodes[i], nodes[i], rng=rng))
-                if len(pairs) >= 2:
-                    terms.append(info_nce(edge_features(self.last_hidden[i], pairs), edge_features(hidden[i], pairs), self.tau))
-        self.last_nodes, self.last_hidden = nodes, hidden
-        if not terms:
+                p = detected_pairs(self.last_nodes[i], nodes[i], rng=rng)
+                if len(p) >= 2:
+                    rows.append(i)
+                    pairs.append(p)
+        last, self.last_nodes, self.last_hidden = self.last_hidden, nodes, hidden
+        if not rows:
             return 0.0
-        l_g = torch.stack(terms).mean()
+        l_g = batched_info_nce(last[rows], hidden[rows], pairs, self.tau)
         self.values.append(float(l_g.item()))
         return self.lambda_g * l_g
 
