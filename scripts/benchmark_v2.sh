@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Benchmark v2 (issue 14): the r2r preset generated whole, its statistics, the expert on every split, the blind
 # baselines on val_unseen and the bound by house size; the README's v2 tables come from these files.
-# Usage: bash scripts/benchmark_v2.sh [step...]   (steps: data stats replay blind size tables; default: all, in order)
+# Usage: bash scripts/benchmark_v2.sh [step...]   (steps: data stats replay blind waypoint size tables;
+# default: all, in order)
 # Two steps at a time fit the 2 cores: `stats` and `replay` were run side by side, then `blind` and `size`.
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
@@ -36,6 +37,15 @@ step_blind() {  # random and forward, low level, on val_unseen (action statistic
   done
 }
 
+step_waypoint() {  # expert, random and forward at the waypoint level, over benchmark v2's frozen predictor
+  # (BENCH=r2r_v2 bash scripts/waypoint_training.sh encoders makes it; restore copies the committed one)
+  local P=${PREDICTOR:-runs/encoders_r2r_v2/predictor/waypoint_predictor.pt}
+  for a in expert random forward; do
+    $PY -m tinav.eval --data "$DATA" --split val_unseen --agent $a --level waypoint --predictor "$P" --name $a \
+      --out "$OUT/val_unseen/$a.json" --threads 1
+  done
+}
+
 step_size() { $PY scripts/blind_bound_by_size.py --houses 4 --starts 8; }
 
 step_tables() {  # the README tables of the expert's replays and of the blind baselines
@@ -44,5 +54,5 @@ step_tables() {  # the README tables of the expert's replays and of the blind ba
 }
 
 steps=("$@")
-[ ${#steps[@]} -eq 0 ] && steps=(data stats replay blind size tables)
+[ ${#steps[@]} -eq 0 ] && steps=(data stats replay blind waypoint size tables)
 for s in "${steps[@]}"; do "step_$s"; done
