@@ -164,8 +164,9 @@ def instance_stats(semantic: np.ndarray, depth: np.ndarray) -> InstanceStats:
     d = depth.reshape(k, h * w)[view, pix]
     # Group by (view, instance), and by depth inside a group, for the medians. The envs' float32
     # depth (never negative) sorts as its bits, so one int64 key does it, 2-3 times faster.
-    if d.dtype == np.float32 and len(d) and k < 2**11 and inst.max() < 2**20 and d.min() >= 0:
-        order = np.argsort((view << 52) | (inst << 32) | d.view(np.int32).astype(np.int64))
+    bits = d.view(np.int32) if d.dtype == np.float32 else None
+    if bits is not None and len(d) and k < 2**11 and inst.max() < 2**20 and bits.min() >= 0:  # no sign bit (not even -0.0)
+        order = np.argsort((view << 52) | (inst << 32) | bits.astype(np.int64))
     else:
         order = np.lexsort((d, inst, view))
     view, pix, inst, d = view[order], pix[order], inst[order], d[order]
