@@ -435,16 +435,18 @@ class DistanceField:
         n = len(self._dist)
         nodes = [start]
         length = 0.0
-        cells = self._tables.cells
+        # Memoryviews give Python ints at a third of a numpy scalar's cost, on a walk of hundreds of cells.
+        pred, cells = memoryview(self._pred), memoryview(self._tables.cells)
         res = self.grid.resolution
         cur = start
-        while int(self._pred[cur]) != n and length <= max_length:
-            nxt = int(self._pred[cur])
-            length += res * math.hypot(int(cells[nxt, 0]) - int(cells[cur, 0]), int(cells[nxt, 1]) - int(cells[cur, 1]))
+        nxt = pred[cur]
+        while nxt != n and length <= max_length:
+            length += res * math.hypot(cells[nxt, 0] - cells[cur, 0], cells[nxt, 1] - cells[cur, 1])
             nodes.append(nxt)
             cur = nxt
+            nxt = pred[cur]
         pts = self._tables.centers(np.asarray(nodes))
-        if int(self._pred[cur]) == n and self._goal_in_cell:
+        if nxt == n and self._goal_in_cell:
             pts = np.concatenate([pts, self.goal[None, [0, 2]]])
         return pts
 
