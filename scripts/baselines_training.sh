@@ -5,6 +5,8 @@
 # Usage: bash scripts/baselines_training.sh [step...]   (steps: train eval eval_follower logs analysis extend; SPLIT=val_seen for eval)
 # A run cut off (a session's end) continues with the same command plus RESUME=1.
 source "$(dirname "$0")/encoders.sh"
+# Its run folders and result files are benchmark v1's: refuse another benchmark rather than overwrite them.
+[ "$BENCH" = r2r ] || { echo "$0: BENCH=$BENCH: this script writes benchmark v1 (r2r) runs and results only" >&2; exit 2; }
 
 run() {  # run MODEL OUT
   local resume=${RESUME:+--resume}

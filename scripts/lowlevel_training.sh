@@ -5,6 +5,8 @@
 # Usage: bash scripts/lowlevel_training.sh [step...]   (steps: bench train erg eval eval_erg logs logs_erg probe last collapse probe_prev margins rounds analysis)
 # A run cut off (a session's end) continues with the same command plus RESUME=1: the store keeps its finished shards.
 source "$(dirname "$0")/encoders.sh"
+# Its run folders and result files are benchmark v1's: refuse another benchmark rather than overwrite them.
+[ "$BENCH" = r2r ] || { echo "$0: BENCH=$BENCH: this script writes benchmark v1 (r2r) runs and results only" >&2; exit 2; }
 
 run() {  # run MODEL OUT
   local resume=${RESUME:+--resume}

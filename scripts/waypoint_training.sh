@@ -56,4 +56,6 @@ step_bench() {
   done
 }
 
-for s in "${@:-encoders train eval}"; do "step_${s//-/_}"; done
+steps=("$@")
+[ ${#steps[@]} -eq 0 ] && steps=(encoders train eval)
+for s in "${steps[@]}"; do "step_${s//-/_}"; done

@@ -294,6 +294,16 @@ def test_detector_equals_the_per_instance_reference(kind):
         got = Detector(cfg).detect(sem, depth, heads, cats, key=(trial, 2))
         assert got == _reference_detect(cfg, sem, depth, heads, cats, key=(trial, 2))
         assert len(got) > k
+    # Off the envs' path too: integer depth (a float median) and a NaN pixel (a NaN median), as np.median.
+    int_depth = rng.integers(1, 9, (k, 32, 32))
+    assert Detector(cfg).detect(sem, int_depth, heads, cats, key=(0, 1)) == _reference_detect(cfg, sem, int_depth, heads, cats, key=(0, 1))
+    nan_depth = depth.copy()
+    nan_depth[0, 0, 5] = np.nan
+    got = Detector(DetectorConfig(kind="oracle")).detect(sem, nan_depth, heads, cats)
+    want = _reference_detect(DetectorConfig(kind="oracle"), sem, nan_depth, heads, cats)
+    assert [d.bbox for d in got] == [d.bbox for d in want]
+    assert np.array_equal([d.confidence for d in got], [d.confidence for d in want], equal_nan=True)
+    assert np.isnan([d.confidence for d in got]).any()
     empty = np.zeros((2, 16, 16), np.int32)
     assert Detector(DetectorConfig(kind="oracle")).detect(empty, np.ones((2, 16, 16)), np.zeros(2), cats) == []
 

@@ -162,6 +162,8 @@ def instance_stats(semantic: np.ndarray, depth: np.ndarray) -> InstanceStats:
     view, pix = np.nonzero(sem > 0)
     inst = sem[view, pix]
     d = depth.reshape(k, h * w)[view, pix]
+    if not np.issubdtype(d.dtype, np.floating):
+        d = d.astype(np.float64)  # np.median's mean of two integers is a float
     # Group by (view, instance), and by depth inside a group, for the medians. The envs' float32
     # depth (never negative) sorts as its bits, so one int64 key does it, 2-3 times faster.
     bits = d.view(np.int32) if d.dtype == np.float32 else None
@@ -178,6 +180,8 @@ def instance_stats(semantic: np.ndarray, depth: np.ndarray) -> InstanceStats:
     count = np.diff(np.append(start, len(view)))
     lo, hi = d[start + (count - 1) // 2], d[start + count // 2]
     median = np.where(count % 2 == 1, lo, (lo + hi) / 2).astype(d.dtype, copy=False)  # np.median's mean of the middle two
+    if len(start) and np.isnan(d).any():
+        median[np.add.reduceat(np.isnan(d), start) > 0] = np.nan  # as np.median: NaN wherever one pixel is
     ys, xs = pix // w, pix % w
     if len(start):
         lo_xy = np.minimum.reduceat(xs, start), np.minimum.reduceat(ys, start)

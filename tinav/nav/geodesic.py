@@ -534,7 +534,8 @@ def reachable(scene: Scene, a: npt.ArrayLike, b: npt.ArrayLike, radius: float = 
         raise ValueError(f"reachable: a and b must have the same shape, got {pa.shape} and {pb.shape}")
     tables, graph = _grid_graph(scene.navigability(radius))
     if tables.graph_component is None:
-        tables.graph_component = csgraph.connected_components(graph, directed=False)[1][:-1]  # the last node is the virtual goal
+        with _search_lock:  # the virtual row is rewritten by each field
+            tables.graph_component = csgraph.connected_components(graph, directed=False)[1][:-1]  # the last node is the virtual goal
     na = _snap(tables, pa[:, [0, 2]], SNAP_DISTANCE)[0]
     nb = _snap(tables, pb[:, [0, 2]], SNAP_DISTANCE)[0]
     comp = tables.graph_component
