@@ -323,6 +323,27 @@ def test_cache_returns_the_same_field_and_stays_bounded(houses, monkeypatch):
     assert distance_field(scene, goal) is not f1
 
 
+def test_grid_graphs_are_built_once_per_grid_up_to_a_memory_budget(houses, monkeypatch):
+    """A training run's envs cycle through many houses: each grid's graph must be built once, not
+    once per episode start (a count-bounded cache of 8 rebuilt one at nearly every episode in the
+    v2 buildings); only the byte budget evicts."""
+    builds = []
+    real = nav._build_tables
+    monkeypatch.setattr(nav, "_build_tables", lambda grid: builds.append(id(grid)) or real(grid))
+    monkeypatch.setattr(nav, "_graphs", nav.OrderedDict())
+    grids = [h.navigability(r) for h in houses for r in (0.1, 0.15)]  # 10 grids, more than the old 8
+    rng = np.random.default_rng(12)
+    for _ in range(3):
+        for scene, grid in zip([h for h in houses for _ in (0, 1)], grids):
+            DistanceField(grid, scene.sample_navigable(rng))
+    assert len(builds) == len(grids)
+    # Over the budget, the least recently used graphs go, and at least the newest stays.
+    monkeypatch.setattr(nav, "_GRAPH_CACHE_BYTES", 1)
+    new = houses[0].navigability(0.2)
+    DistanceField(new, houses[0].sample_navigable(rng))
+    assert list(nav._graphs) == [id(new)]
+
+
 def test_field_build_time(houses):
     nav.clear_cache()
     rng = np.random.default_rng(10)

@@ -184,10 +184,14 @@ def _build_tables(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
     return tables, graph
 
 
-# The tables and graphs of the last few grids. Fields keep their tables (about 0.6 MB a grid)
-# but not the graph (about 6 MB), which is only needed to build a field.
-_GRAPH_CACHE_SIZE = 8
-_graphs: OrderedDict[int, tuple[weakref.ref, _GridTables, sparse.csr_matrix]] = OrderedDict()
+# The tables and graphs of the grids used last, up to a memory budget. Fields keep their tables
+# (0.6-3 MB a grid) but not the graph (6 MB for a benchmark-v1 house, 25-45 MB for a v2 building),
+# which is only needed to build a field. A training run's envs visit every train house in turn,
+# and a graph costs more to build than its field's search (0.2 s against 0.05 s in a building), so
+# the budget holds all 61 train buildings of the r2r preset: with room for only a few graphs,
+# nearly every episode start rebuilt one.
+_GRAPH_CACHE_BYTES = 3 << 30
+_graphs: OrderedDict[int, tuple[weakref.ref, _GridTables, sparse.csr_matrix, int]] = OrderedDict()
 _graphs_lock = threading.Lock()
 _search_lock = threading.Lock()  # a field writes its goal into the shared graph's virtual row, then searches
 
@@ -200,12 +204,17 @@ def _grid_graph(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
             _graphs.move_to_end(key)
             return hit[1], hit[2]
     tables, graph = _build_tables(grid)
+    size = _nbytes(graph.data, graph.indices, graph.indptr, *(v for v in vars(tables).values() if isinstance(v, np.ndarray)))
     with _graphs_lock:
-        _graphs[key] = (weakref.ref(grid), tables, graph)
+        _graphs[key] = (weakref.ref(grid), tables, graph, size)
         _graphs.move_to_end(key)
-        while len(_graphs) > _GRAPH_CACHE_SIZE:
+        while len(_graphs) > 1 and sum(e[3] for e in _graphs.values()) > _GRAPH_CACHE_BYTES:
             _graphs.popitem(last=False)
     return tables, graph
+
+
+def _nbytes(*arrays: np.ndarray) -> int:
+    return sum(int(a.nbytes) for a in arrays)
 
 
 class DistanceField:
