@@ -277,6 +277,7 @@ def bench_train(cfg: Train) -> dict:
     For the low-level models it adds the feature store's collection and training frames/s.
     """
     import dataclasses
+    import itertools
 
     import torch  # lazy: the render and env benches do not need it
 
@@ -307,8 +308,12 @@ def bench_train(cfg: Train) -> dict:
         n = default.num_envs
         env = spec.make_env(tc.data, "train", n, tc.view_size, tc.threads)
 
-        def train_chunk(tc=tc, agent=agent, opt=opt, env=env, feats=feats, n=n):
-            short = dataclasses.replace(tc)
+        chunk_seeds = itertools.count(cfg.seed)
+
+        def train_chunk(tc=tc, agent=agent, opt=opt, env=env, feats=feats, n=n, seeds=chunk_seeds):
+            # Every chunk starts new episodes, as training does: the same ones again would find
+            # their goals' distance fields in the cache and leave the episode starts' cost out.
+            short = dataclasses.replace(tc, seed=next(seeds))
             short.sizes = Preset(1, cfg.chunk_steps, n, 0)
             short.preset = "quick"  # no progress bar
             run_epoch(short, agent, opt, env, feats, 0)
