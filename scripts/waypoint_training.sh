@@ -42,17 +42,36 @@ step_eval() {
 }
 
 step_bench() {
-  # The loop's speed on this commit and on the commit before the training issue, back to back (BENCH_DATA: the small
-  # dataset). The old commit is checked out into a worktree with the kernels and envs linked in.
-  local D old=${OLD:-d4637d6} wt=/tmp/tinav_bench_old
-  D=$(realpath "${BENCH_DATA:-DATA}")
-  test -d $wt || { git worktree add -f $wt "$old" && ln -s ../envs $wt/tinav/envs && ln -s ../kernels $wt/tinav/kernels; }
-  for m in bg-cma graph-cma; do
-    # from inside the worktree, so that its tinav is the one imported
-    (cd $wt && PYTHONPATH=$wt "$OLDPWD/$PY" -m tinav.bench train --data "$D" --models $m --no-epoch --chunks 9 --json \
-      --out "$OLDPWD/results/bench/back_to_back/train_${m}_before.json")
-    $PY -m tinav.bench train --data "$D" --models $m --no-epoch --chunks 9 --json --profile \
-      --out "results/bench/back_to_back/train_${m}_after.json"
+  # The loop's speed on this commit and on the commit before the training issue, back to back, ROUNDS times (default
+  # 2; this host's speed moves run to run, so read each round's pair). Both read the same houses and episodes: the
+  # `small` dataset the old commit generates (OLD_DATA, made when missing), relabelled with this commit's format
+  # version for this one (the format added val_select and a version number in between; the train split, which the
+  # bench reads, is read the same). The old commit is checked out into a worktree with its kernels and envs linked in.
+  local O N m r old=${OLD:-d4637d6} wt=/tmp/tinav_bench_old out=results/bench/back_to_back/same_houses
+  test -d $wt || git worktree add -f $wt "$old"
+  test -e $wt/tinav/envs || ln -s ../envs $wt/tinav/envs
+  test -e $wt/tinav/kernels || ln -s ../kernels $wt/tinav/kernels
+  O=${OLD_DATA:-/tmp/small_$old}
+  test -d "$O" || (cd $wt && PYTHONPATH=$wt "$OLDPWD/$PY" -m tinav.data generate --out "$O" --preset small)
+  O=$(realpath "$O") N=$O.relabelled
+  rm -rf "$N" && cp -r "$O" "$N"
+  $PY -c "import gzip, json, pathlib, sys; from tinav.data.episodes import FORMAT_VERSION as V
+d = pathlib.Path(sys.argv[1]); m = json.loads((d / 'tinav_dataset.json').read_text()); m['version'] = V
+(d / 'tinav_dataset.json').write_text(json.dumps(m))
+for f in d.glob('*/*.json.gz'):
+    if f.parent.name != 'scenes' and not f.name.endswith('_gt.json.gz'):
+        s = json.load(gzip.open(f)); s['format_version'] = V; json.dump(s, gzip.open(f, 'wt'))" "$N"
+  mkdir -p $out
+  for r in $(seq "${ROUNDS:-2}"); do
+    for m in bg-cma graph-cma; do
+      # from inside the worktree, so that its tinav is the one imported
+      (cd $wt && PYTHONPATH=$wt "$OLDPWD/$PY" -m tinav.bench train --data "$O" --models $m --no-epoch --chunks 9 --json \
+        --out "$OLDPWD/$out/train_${m}_before_$r.json")
+      $PY -m tinav.bench train --data "$N" --models $m --no-epoch --chunks 9 --json --out "$out/train_${m}_after_$r.json"
+    done
+  done
+  for m in bg-cma graph-cma; do  # where this commit's decision goes
+    $PY -m tinav.bench train --data "$N" --models $m --no-epoch --chunks 9 --json --profile --out "$out/train_${m}_profile.json"
   done
 }
 

@@ -1,0 +1,93 @@
+#!/usr/bin/env bash
+# The paper's comparison on benchmark v2 (the comparison issue): every run of Tables 1 and 3 and of the ablations, at
+# the `default` presets, `best.pt` picked on val_select, each evaluated on all of val_seen and val_unseen. Two runs at a
+# time on the 2 cores (--threads 1), each at most about 2 hours, so that a pair finishes inside one working session.
+# Usage: bash scripts/comparison_v2.sh list                 the runs, and which have their evals committed
+#        bash scripts/comparison_v2.sh pair RUN [RUN]       train side by side, then evaluate both and copy their logs
+#        bash scripts/comparison_v2.sh train RUN... | eval RUN... | logs RUN...
+# A pair cut off (a session's end) continues with RESUME=1 and the same command. It needs the v2 encoders
+# (BENCH=r2r_v2 bash scripts/waypoint_training.sh restore).
+BENCH=r2r_v2
+source "$(dirname "$0")/encoders.sh"
+
+# RUN -> "model|seed|name|train flags|eval flags"; the run folder is runs/RUN_r2r_v2, the eval JSON
+# results/r2r_v2/SPLIT/<name, with " (" as ", " and no ")">_s<seed>.json, the log results/training/RUN_r2r_v2_*.
+declare -A SPEC=(
+  [bgcma_frozen]="bg-cma|0|bg-cma (frozen encoders)||"
+  [bgcma_frozen_s1]="bg-cma|1|bg-cma (frozen encoders)||"
+  [bgcma_frozen_s2]="bg-cma|2|bg-cma (frozen encoders)||"
+  [graphcma_frozen]="graph-cma|0|graph-cma (frozen encoders)||"
+  [graphcma_frozen_s1]="graph-cma|1|graph-cma (frozen encoders)||"
+  [graphcma_frozen_s2]="graph-cma|2|graph-cma (frozen encoders)||"
+  [bgcma_noinstr]="bg-cma|0|bg-cma (frozen encoders, no instruction)|--ablate-instruction|"
+  [bgcma_finetune]="bg-cma|0|bg-cma (fine-tuned RGB)|--finetune-rgb|"
+  [graphcma_noinstr]="graph-cma|0|graph-cma (frozen encoders, no instruction)|--ablate-instruction|"
+  [graphcma_nolg]="graph-cma|0|graph-cma (frozen encoders, no L_G)|--lambda-g 0|"
+  [graphcma_onehot]="graph-cma|0|graph-cma (frozen encoders, one-hot O)|--no-label-embedding|"
+  [graphcma_oracle]="graph-cma|0|graph-cma (frozen encoders, oracle detector)|--detector oracle|"
+  [graphcma_finetune]="graph-cma|0|graph-cma (fine-tuned RGB)|--finetune-rgb|"
+  [cma_store]="cma|0|cma (store)||"
+  [law_store]="law|0|law (store)||"
+  [cmaerg_store]="cma+erg|0|cma+erg (store)||"
+  [lawerg_store]="law+erg|0|law+erg (store)||"
+  [sasra_store]="sasra|0|sasra||--num-envs 16"
+  [wpn]="waypoint-models|0|waypoint-models||--num-envs 16"
+)
+ORDER="bgcma_frozen graphcma_frozen bgcma_noinstr bgcma_finetune bgcma_frozen_s1 graphcma_frozen_s1 bgcma_frozen_s2
+graphcma_frozen_s2 graphcma_noinstr graphcma_nolg graphcma_onehot graphcma_oracle graphcma_finetune cma_store law_store
+cmaerg_store lawerg_store sasra_store wpn"
+
+field() {  # field RUN K: the K-th (1-based) field of RUN's spec
+  [ -n "${SPEC[$1]+x}" ] || { echo "$0: unknown run '$1' (bash $0 list)" >&2; exit 2; }
+  echo "${SPEC[$1]}" | cut -d'|' -f"$2"
+}
+result() {  # result RUN SPLIT: its eval JSON
+  local name
+  name=$(field "$1" 3)
+  name=${name// (/, }
+  echo "results/$BENCH/$2/${name%)}_s$(field "$1" 2).json"
+}
+
+train() {  # train RUN: one run, its progress in runs/RUN_r2r_v2.out
+  local resume=${RESUME:+--resume}
+  # shellcheck disable=SC2046  # the flags split into words
+  $PY -m tinav.train --model "$(field "$1" 1)" --seed "$(field "$1" 2)" --data "$DATA" --out "runs/${1}_r2r_v2" \
+    --preset default --predictor $P --rgb-encoder $R $T $resume $(field "$1" 4) > "runs/${1}_r2r_v2.out" 2>&1
+}
+
+evaluate() {  # evaluate RUN: best.pt on all of val_seen and val_unseen, one split after the other
+  local split
+  for split in val_seen val_unseen; do
+    # shellcheck disable=SC2046
+    $PY -m tinav.eval --data "$DATA" --split $split --checkpoint "runs/${1}_r2r_v2/best.pt" --name "$(field "$1" 3)" \
+      --out "$(result "$1" $split)" $T $(field "$1" 5)
+  done
+}
+
+logs() {  # logs RUN: its training log and curve into results/training/ (runs/ does not outlive a session)
+  mkdir -p results/training
+  cp "runs/${1}_r2r_v2/log.jsonl" "results/training/${1}_r2r_v2_log.jsonl"
+  cp "runs/${1}_r2r_v2/curve.png" "results/training/${1}_r2r_v2_curve.png"
+}
+
+cmd=${1:-list}
+shift || true
+for r in "$@"; do field "$r" 1 > /dev/null; done  # every name checked before any work starts
+case $cmd in
+  list)
+    for r in $ORDER; do
+      printf '%-20s %-16s seed %s  %-44s %s\n' "$r" "$(field $r 1)" "$(field $r 2)" "$(field $r 3)" \
+        "$(test -e "$(result $r val_unseen)" && echo evaluated || echo -)"
+    done ;;
+  pair)
+    [ $# -ge 1 ] && [ $# -le 2 ] || { echo "$0: pair takes one or two runs" >&2; exit 2; }
+    for r in "$@"; do train "$r" & done
+    wait
+    for r in "$@"; do evaluate "$r" & done
+    wait
+    for r in "$@"; do logs "$r"; done ;;
+  train) for r in "$@"; do train "$r" & done; wait ;;
+  eval) for r in "$@"; do evaluate "$r" & done; wait ;;
+  logs) for r in "$@"; do logs "$r"; done ;;
+  *) echo "$0: unknown command '$cmd' (list, pair, train, eval, logs)" >&2; exit 2 ;;
+esac
