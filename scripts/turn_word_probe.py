@@ -49,7 +49,8 @@ def curve(feats, labels, lr: float, updates: int, every: int, seed: int = 0) -> 
         order = np.stack([rng.permutation(4) for _ in range(b)])
         heading = torch.from_numpy(ANGLES[order] + rng.normal(0, 0.2, (b, 4))).float()
         v = policy.candidates(torch.randn(b, 4, 256), torch.randn(b, 4, 128), heading)
-        out, _, _ = policy(policy.text(text, mask), mask, v, torch.ones(b, 4, dtype=torch.bool), torch.zeros(b), torch.zeros(b, 256), torch.zeros(b))
+        every = torch.ones(b, 4, dtype=torch.bool)
+        out, _, _ = policy(policy.text(text, mask), mask, v, every, torch.zeros(b), torch.zeros(b, 256), torch.zeros(b))
         return out, torch.from_numpy(np.argmax(order == labels[idx][:, None], axis=1))
 
     test = np.arange(TRAIN, TRAIN + TEST)
