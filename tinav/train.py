@@ -20,8 +20,9 @@ RGB a small CNN pretrained on simulator labels (``tinav.agent.pretrain_rgb``, un
 ``--rgb-encoder`` names one), since no ImageNet ResNet can be had offline. ``--finetune-rgb`` trains
 the RGB CNN with the policy instead (the ablation; from scratch, or from ``--rgb-encoder``).
 
-The optimizer is the model's: AdamW with lr 1e-4 for the waypoint models (BG-CMA's recipe), Adam
-with lr 2.5e-4 for the low-level ones (VLN-CE's).
+The optimizer is the model's: AdamW for the waypoint models (BG-CMA's recipe) at lr 1e-3 (BG-CMA's 1e-4 with
+the 20 times fewer updates that fit here did not learn to read the instruction; see ``tinav.agent.registry``),
+Adam with lr 2.5e-4 for the low-level ones (VLN-CE's).
 
 Determinism and resume: every epoch re-seeds its environments and its sampling from
 ``(seed, epoch, rank)``, and a checkpoint is written atomically after each epoch with the model,
@@ -86,8 +87,8 @@ class TrainConfig:
     max_candidates: Annotated[int, cli.at_least(1)] = 5
     """Candidate waypoints kept by NMS (the Graph-CMA paper: 6)."""
     lr: Annotated[float | None, cli.above(0.0)] = None
-    """Learning rate; default: the model's (1e-4 with AdamW for the waypoint models, BG-CMA's; 2.5e-4 with Adam for
-    the low-level ones, VLN-CE's)."""
+    """Learning rate; default: the model's (1e-3 with AdamW for the waypoint models, BG-CMA's optimizer; 2.5e-4 with
+    Adam for the low-level ones, VLN-CE's)."""
     chunk: Annotated[int | None, cli.at_least(1)] = None
     """Steps per update (truncated backpropagation through time); default: the model's (10 waypoint, 25 low-level)."""
     predictor: Path | None = None

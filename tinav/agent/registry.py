@@ -37,7 +37,7 @@ class Preset:
 _WAYPOINT_PRESETS = {
     "quick": Preset(epochs=2, steps_per_epoch=6, num_envs=2, eval_episodes=4),
     "demo": Preset(epochs=3, steps_per_epoch=150, num_envs=8, eval_episodes=24),
-    # BG-CMA's batch of 16, AdamW at 1e-4 (the spec's lr and optimizer); the selection SR is read on 500 episodes.
+    # BG-CMA's batch of 16 and AdamW (at 1e-3: see _WAYPOINT); the selection SR is read on 500 episodes.
     "default": Preset(epochs=20, steps_per_epoch=800, num_envs=16, eval_episodes=500),
 }
 
@@ -208,7 +208,12 @@ class ModelSpec:
         return self.factory(cfg, predictor, self)
 
 
-# VLN-CE's cma.yaml: Adam at 2.5e-4; BG-CMA's run_CMA.yaml: AdamW at 1e-4.
+# VLN-CE's cma.yaml: Adam at 2.5e-4; BG-CMA's run_CMA.yaml: AdamW at 1e-4 over about 34,000 updates. The waypoint
+# models' `default` run fits 1,600 updates (20 epochs x 800 steps / 10 steps an update), and at 1e-4 BG-CMA did not
+# learn to read the instruction on benchmark v2: trained without it, it fitted its teacher as well (loss 1.551
+# against 1.539 at epoch 4) and the selection SR stayed at 0.01-0.07. At 1e-3, the same run with the instruction
+# reached 0.23 by epoch 7, and without it 0.01-0.04 (results/diagnostics/r2r_v2_lr/, README "Training the waypoint
+# agents"). So the waypoint models train at 1e-3.
 _LOW = {
     "level": "low",
     "factory": LowLevelAgent,
@@ -218,7 +223,7 @@ _LOW = {
     "optimizer": "adam",
     "store_presets": _STORE_PRESETS,
 }
-_WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10, "lr": 1e-4, "optimizer": "adamw"}
+_WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10, "lr": 1e-3, "optimizer": "adamw"}
 MODELS: dict[str, ModelSpec] = {
     s.name: s
     for s in (
