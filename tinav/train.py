@@ -35,6 +35,7 @@ Scale-out: under ``torchrun --nproc_per_node N`` each rank owns its own vector e
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -89,6 +90,9 @@ class TrainConfig:
     lr: Annotated[float | None, cli.above(0.0)] = None
     """Learning rate; default: the model's (1e-3 with AdamW for the waypoint models, BG-CMA's optimizer; 2.5e-4 with
     Adam for the low-level ones, VLN-CE's)."""
+    lr_schedule: Literal["constant", "cosine"] = "constant"
+    """Learning rate over the run: constant, or a cosine from ``--lr`` down to a tenth of it at the last update (set
+    before each update from the epoch and the step, so ``--resume`` continues it exactly)."""
     chunk: Annotated[int | None, cli.at_least(1)] = None
     """Steps per update (truncated backpropagation through time); default: the model's (10 waypoint, 25 low-level)."""
     predictor: Path | None = None
@@ -158,7 +162,7 @@ class TrainConfig:
 # What a resumed run must share with its checkpoint to continue it exactly.
 RESUME_KEYS = (
     "model", "preset", "seed", "view_size", "max_candidates", "lr", "chunk", "ablate_instruction", "ablate_rgb", "ablate_depth",
-    "detector", "lambda_g", "tau", "label_embedding", "finetune_rgb", "loop", "store_dtype",
+    "detector", "lambda_g", "tau", "label_embedding", "finetune_rgb", "loop", "store_dtype", "lr_schedule",
 )  # fmt: skip
 
 
@@ -216,6 +220,18 @@ def load_rgb_encoder(agent, path: Path, device: str) -> None:
         raise SystemExit(f"{path}: not an RGB encoder checkpoint ({type(e).__name__})") from None
 
 
+def scheduled_lr(cfg: TrainConfig, epoch: int, t: int, total: int) -> float:
+    """The learning rate of the update after step ``t`` (of ``total``) of ``epoch`` (0-based), by ``cfg.lr_schedule``.
+
+    The cosine falls from ``cfg.lr`` at the run's start to ``cfg.lr / 10`` at its last update.
+    """
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    done = min((epoch + (t + 1) / max(total, 1)) / cfg.sizes.epochs, 1.0)
+    end = cfg.lr / 10
+    return end + 0.5 * (cfg.lr - end) * (1.0 + math.cos(math.pi * done))
+
+
 def make_optimizer(cfg: TrainConfig, params) -> torch.optim.Optimizer:
     """The model's optimizer: AdamW (BG-CMA) or Adam (VLN-CE), at ``cfg.lr``."""
     kind = torch.optim.AdamW if model_spec(cfg.model).optimizer == "adamw" else torch.optim.Adam
@@ -267,6 +283,8 @@ class Updater:
         with timing.section("optimizer"):
             self.dist.average_gradients(self.agent.params)
             torch.nn.utils.clip_grad_norm_(self.agent.params, 5.0)
+            for group in self.opt.param_groups:
+                group["lr"] = scheduled_lr(self.cfg, self.epoch, t, self.total)
             self.opt.step()
         self.losses.append(float(self.loss.item()))
         self.loss, self.steps = 0.0, 0

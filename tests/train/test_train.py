@@ -255,6 +255,78 @@ def test_resume_refuses_a_run_with_other_settings(tiny_dataset, quick_run, tmp_p
     assert "config.lr" in r.stderr.strip().splitlines()[-1]
 
 
+def test_the_cosine_schedule_falls_from_lr_to_a_tenth_and_the_constant_one_stays(tmp_path):
+    import math
+
+    from tinav.train import TrainConfig, scheduled_lr
+
+    cfg = TrainConfig(data=tmp_path, out=tmp_path, preset="quick", lr=1e-3, lr_schedule="cosine", epochs=4)
+    total = 10
+    lrs = [scheduled_lr(cfg, e, t, total) for e in range(4) for t in range(total)]
+    assert all(a > b for a, b in zip(lrs, lrs[1:]))  # strictly falling
+    assert lrs[-1] == pytest.approx(1e-4, rel=1e-12) and lrs[0] == pytest.approx(1e-4 + 0.45e-3 * (1 + math.cos(math.pi / 40)))
+    assert scheduled_lr(cfg, 1, total - 1, total) == pytest.approx(5.5e-4)  # half way: the mean of the ends
+    flat = TrainConfig(data=tmp_path, out=tmp_path, preset="quick", lr=3e-4)
+    assert flat.lr_schedule == "constant" and {scheduled_lr(flat, e, t, total) for e in range(2) for t in range(total)} == {3e-4}
+
+
+def test_each_update_steps_at_the_scheduled_lr(tmp_path):
+    from tinav.train import Dist, TrainConfig, Updater, scheduled_lr
+
+    cfg = TrainConfig(data=tmp_path, out=tmp_path, preset="quick", lr=1e-2, lr_schedule="cosine", chunk=2, epochs=3)
+    w = torch.nn.Parameter(torch.ones(1))
+
+    class _Agent:
+        params = [w]
+
+    opt = torch.optim.SGD([w], lr=cfg.lr)
+    upd = Updater(cfg, _Agent(), opt, Dist("cpu"), epoch=1, total=6)
+    for t in range(6):
+        before = w.detach().clone()
+        made = upd.add(w.sum(), t)  # d(loss)/dw = 1, so SGD moves w by exactly the step's lr
+        if made:
+            assert opt.param_groups[0]["lr"] == scheduled_lr(cfg, 1, t, 6)
+            torch.testing.assert_close(before - w.detach(), torch.tensor([scheduled_lr(cfg, 1, t, 6)]))
+    assert opt.param_groups[0]["lr"] < cfg.lr
+
+
+def test_resume_continues_the_cosine_schedule_exactly(tiny_dataset, predictor, rgb, tmp_path, monkeypatch):
+    import tinav.train as T
+
+    def run(out, **kw):
+        kw = {
+            "model": "bg-cma",
+            "preset": "quick",
+            "chunk": 4,
+            "predictor": predictor,
+            "rgb_encoder": rgb,
+            "epochs": 2,
+            "lr_schedule": "cosine",
+            **kw,
+        }
+        return T.TrainConfig(data=tiny_dataset, out=out, **kw)
+
+    T.train(run(tmp_path / "full"))
+
+    # The same run "killed" right after its epoch-1 checkpoint (the curve is drawn after it), then resumed.
+    def killed(*a, **k):
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(T, "learning_curve", killed)
+        with pytest.raises(KeyboardInterrupt):
+            T.train(run(tmp_path / "half"))
+    assert torch.load(tmp_path / "half" / "last.pt", weights_only=True)["epoch"] == 1
+    T.train(run(tmp_path / "half", resume=True))
+    a = torch.load(tmp_path / "full" / "last.pt", weights_only=True)["agent"]["policy"]
+    b = torch.load(tmp_path / "half" / "last.pt", weights_only=True)["agent"]["policy"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    # A constant-schedule run is not let resume it (its updates would not continue the run's).
+    with pytest.raises(SystemExit, match="config.lr_schedule"):
+        T.train(run(tmp_path / "half", resume=True, epochs=3, lr_schedule="constant"))
+
+
 def test_a_non_finite_loss_stops_training_with_a_message(tmp_path):
     from tinav.train import Dist, TrainConfig, Updater
 
