@@ -32,10 +32,13 @@ declare -A SPEC=(
   [lawerg_store]="law+erg|0|law+erg (store)||"
   [sasra_store]="sasra|0|sasra||--num-envs 16"
   [wpn]="waypoint-models|0|waypoint-models||--num-envs 16"
+  # The recipe's candidate schedule, chosen on val_select against the constant lr before the seeds are run.
+  [bgcma_cosine]="bg-cma|0|bg-cma (frozen encoders, cosine lr)|--lr-schedule cosine|"
+  [graphcma_cosine]="graph-cma|0|graph-cma (frozen encoders, cosine lr)|--lr-schedule cosine|"
 )
 ORDER="bgcma_frozen graphcma_frozen bgcma_noinstr bgcma_finetune bgcma_frozen_s1 graphcma_frozen_s1 bgcma_frozen_s2
 graphcma_frozen_s2 graphcma_noinstr graphcma_nolg graphcma_onehot graphcma_oracle graphcma_finetune cma_store law_store
-cmaerg_store lawerg_store sasra_store wpn"
+cmaerg_store lawerg_store sasra_store wpn bgcma_cosine graphcma_cosine"
 
 field() {  # field RUN K: the K-th (1-based) field of RUN's spec
   [ -n "${SPEC[$1]+x}" ] || { echo "$0: unknown run '$1' (bash $0 list)" >&2; exit 2; }
