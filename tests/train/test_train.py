@@ -249,7 +249,8 @@ def test_resume_refuses_a_run_with_other_settings(tiny_dataset, quick_run, tmp_p
     (run / "last.pt").write_bytes((quick_run[0] / "last.pt").read_bytes())
     (run / "predictor").mkdir()
     (run / "predictor" / "waypoint_predictor.pt").write_bytes((quick_run[0] / "predictor" / "waypoint_predictor.pt").read_bytes())
-    args = ["--data", str(tiny_dataset), "--out", str(run), "--preset", "quick", "--resume", "--lr", "0.001", "--epochs", "3"]
+    # --lr differs from the run's (the waypoint default, 1e-3)
+    args = ["--data", str(tiny_dataset), "--out", str(run), "--preset", "quick", "--resume", "--lr", "0.005", "--epochs", "3"]
     r = subprocess.run([sys.executable, "-m", "tinav.train", *args], capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "config.lr" in r.stderr.strip().splitlines()[-1]
