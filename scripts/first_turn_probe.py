@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from collections import Counter
 from pathlib import Path
@@ -23,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from tinav.data.episodes import load_split, quaternion_to_heading, tokenize
+from tinav.io import atomic_write
 
 CLASSES = ("straight", "left", "right", "back")
 WORDS = ("around", "left", "right", "none")
@@ -87,10 +87,7 @@ def main() -> None:
             f"without it {r['accuracy_without_it']:.3f}; I = {r['mutual_information_bits']:.2f} of "
             f"{r['entropy_of_the_first_leg_bits']:.2f} bits"
         )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, args.out)
+    atomic_write(args.out, json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":

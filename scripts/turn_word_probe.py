@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -32,6 +31,7 @@ from tinav.agent.agents import batch_text  # noqa: E402
 from tinav.agent.policy import WaypointCMA  # noqa: E402
 from tinav.agent.text import MiniLM  # noqa: E402
 from tinav.data.episodes import load_split  # noqa: E402
+from tinav.io import atomic_write  # noqa: E402
 
 ANGLES = np.array([0.0, math.pi / 2, -math.pi / 2, math.pi])  # straight, left, right, back (CLASSES' order)
 TRAIN, TEST = 2500, 500
@@ -93,10 +93,7 @@ def main() -> None:
     out = {"episodes": {"train": TRAIN, "held_out": TEST}, "batch": 160, "curves": {}}
     for lr, n in zip(args.lrs, args.updates):
         out["curves"][f"{lr:g}"] = curve(feats, labels, lr, n, args.every)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    os.replace(tmp, args.out)
+    atomic_write(args.out, json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":
