@@ -4,6 +4,7 @@
 # time on the 2 cores (--threads 1), each at most about 2 hours, so that a pair finishes inside one working session.
 # Usage: bash scripts/comparison_v2.sh list                 the runs, and which have their evals committed
 #        bash scripts/comparison_v2.sh pair RUN [RUN]       train side by side, then evaluate both and copy their logs
+#        bash scripts/comparison_v2.sh queue RUN...           one after the other: train, evaluate, copy the logs
 #        bash scripts/comparison_v2.sh train RUN... | eval RUN... | logs RUN...
 # A pair cut off (a session's end) continues with RESUME=1 and the same command. It needs the v2 encoders
 # (BENCH=r2r_v2 bash scripts/waypoint_training.sh restore).
@@ -13,32 +14,35 @@ source "$(dirname "$0")/encoders.sh"
 # RUN -> "model|seed|name|train flags|eval flags"; the run folder is runs/RUN_r2r_v2, the eval JSON
 # results/r2r_v2/SPLIT/<name, with " (" as ", " and no ")">_s<seed>.json, the log results/training/RUN_r2r_v2_*.
 declare -A SPEC=(
-  [bgcma_frozen]="bg-cma|0|bg-cma (frozen encoders)||"
-  [bgcma_frozen_s1]="bg-cma|1|bg-cma (frozen encoders)||"
-  [bgcma_frozen_s2]="bg-cma|2|bg-cma (frozen encoders)||"
-  [graphcma_frozen]="graph-cma|0|graph-cma (frozen encoders)||"
-  [graphcma_frozen_s1]="graph-cma|1|graph-cma (frozen encoders)||"
-  [graphcma_frozen_s2]="graph-cma|2|graph-cma (frozen encoders)||"
-  [bgcma_noinstr]="bg-cma|0|bg-cma (frozen encoders, no instruction)|--ablate-instruction|"
+  # The default recipe (frozen encoders, AdamW at 1e-3 with the cosine to 1e-4, chosen on val_select): Table 1's rows.
+  [bgcma]="bg-cma|0|bg-cma||"
+  [bgcma_s1]="bg-cma|1|bg-cma||"
+  [bgcma_s2]="bg-cma|2|bg-cma||"
+  [graphcma]="graph-cma|0|graph-cma||"
+  [graphcma_s1]="graph-cma|1|graph-cma||"
+  [graphcma_s2]="graph-cma|2|graph-cma||"
+  # The ablations.
+  [bgcma_noinstr]="bg-cma|0|bg-cma (no instruction)|--ablate-instruction|"
   [bgcma_finetune]="bg-cma|0|bg-cma (fine-tuned RGB)|--finetune-rgb|"
-  [graphcma_noinstr]="graph-cma|0|graph-cma (frozen encoders, no instruction)|--ablate-instruction|"
-  [graphcma_nolg]="graph-cma|0|graph-cma (frozen encoders, no L_G)|--lambda-g 0|"
-  [graphcma_onehot]="graph-cma|0|graph-cma (frozen encoders, one-hot O)|--no-label-embedding|"
-  [graphcma_oracle]="graph-cma|0|graph-cma (frozen encoders, oracle detector)|--detector oracle|"
+  [graphcma_noinstr]="graph-cma|0|graph-cma (no instruction)|--ablate-instruction|"
+  [graphcma_nolg]="graph-cma|0|graph-cma (no L_G)|--lambda-g 0|"
+  [graphcma_onehot]="graph-cma|0|graph-cma (one-hot O)|--no-label-embedding|"
+  [graphcma_oracle]="graph-cma|0|graph-cma (oracle detector)|--detector oracle|"
   [graphcma_finetune]="graph-cma|0|graph-cma (fine-tuned RGB)|--finetune-rgb|"
+  # Table 3's low-level pairs and the other Table 1 baselines.
   [cma_store]="cma|0|cma (store)||"
   [law_store]="law|0|law (store)||"
   [cmaerg_store]="cma+erg|0|cma+erg (store)||"
   [lawerg_store]="law+erg|0|law+erg (store)||"
   [sasra_store]="sasra|0|sasra||--num-envs 16"
   [wpn]="waypoint-models|0|waypoint-models||--num-envs 16"
-  # The recipe's candidate schedule, chosen on val_select against the constant lr before the seeds are run.
-  [bgcma_cosine]="bg-cma|0|bg-cma (frozen encoders, cosine lr)|--lr-schedule cosine|"
-  [graphcma_cosine]="graph-cma|0|graph-cma (frozen encoders, cosine lr)|--lr-schedule cosine|"
+  # The constant lr of 1e-3, against which the cosine was chosen (BG-CMA, with and without the instruction).
+  [bgcma_constant]="bg-cma|0|bg-cma (constant lr)|--lr-schedule constant|"
+  [bgcma_noinstr_constant]="bg-cma|0|bg-cma (no instruction, constant lr)|--ablate-instruction --lr-schedule constant|"
 )
-ORDER="bgcma_frozen graphcma_frozen bgcma_noinstr bgcma_finetune bgcma_frozen_s1 graphcma_frozen_s1 bgcma_frozen_s2
-graphcma_frozen_s2 graphcma_noinstr graphcma_nolg graphcma_onehot graphcma_oracle graphcma_finetune cma_store law_store
-cmaerg_store lawerg_store sasra_store wpn bgcma_cosine graphcma_cosine"
+ORDER="bgcma graphcma bgcma_noinstr bgcma_s1 graphcma_s1 bgcma_s2 graphcma_s2 graphcma_noinstr graphcma_nolg graphcma_onehot
+graphcma_oracle graphcma_finetune bgcma_finetune cma_store law_store cmaerg_store lawerg_store sasra_store wpn bgcma_constant
+bgcma_noinstr_constant"
 
 field() {  # field RUN K: the K-th (1-based) field of RUN's spec
   [ -n "${SPEC[$1]+x}" ] || { echo "$0: unknown run '$1' (bash $0 list)" >&2; exit 2; }
@@ -89,8 +93,9 @@ case $cmd in
     for r in "$@"; do evaluate "$r" & done
     wait
     for r in "$@"; do logs "$r"; done ;;
+  queue) for r in "$@"; do train "$r" && evaluate "$r" && logs "$r" || exit 1; done ;;
   train) for r in "$@"; do train "$r" & done; wait ;;
   eval) for r in "$@"; do evaluate "$r" & done; wait ;;
   logs) for r in "$@"; do logs "$r"; done ;;
-  *) echo "$0: unknown command '$cmd' (list, pair, train, eval, logs)" >&2; exit 2 ;;
+  *) echo "$0: unknown command '$cmd' (list, pair, queue, train, eval, logs)" >&2; exit 2 ;;
 esac

@@ -90,9 +90,10 @@ class TrainConfig:
     lr: Annotated[float | None, cli.above(0.0)] = None
     """Learning rate; default: the model's (1e-3 with AdamW for the waypoint models, BG-CMA's optimizer; 2.5e-4 with
     Adam for the low-level ones, VLN-CE's)."""
-    lr_schedule: Literal["constant", "cosine"] = "constant"
+    lr_schedule: Literal["constant", "cosine"] | None = None
     """Learning rate over the run: constant, or a cosine from ``--lr`` down to a tenth of it at the last update (set
-    before each update from the epoch and the step, so ``--resume`` continues it exactly)."""
+    before each update from the epoch and the step, so ``--resume`` continues it exactly); default: the model's
+    (cosine for the waypoint models, constant for the low-level ones)."""
     chunk: Annotated[int | None, cli.at_least(1)] = None
     """Steps per update (truncated backpropagation through time); default: the model's (10 waypoint, 25 low-level)."""
     predictor: Path | None = None
@@ -151,6 +152,8 @@ class TrainConfig:
             self.chunk = spec.chunk
         if self.lr is None:
             self.lr = spec.lr
+        if self.lr_schedule is None:
+            self.lr_schedule = spec.lr_schedule
         if self.epochs is not None:
             self.sizes = replace(self.sizes, epochs=self.epochs)
 
@@ -502,9 +505,13 @@ def _resume(cfg: TrainConfig, agent, opt, last: Path, log_path: Path, dist: Dist
     ck = read_checkpoint(last, cfg.device)
     try:
         mine = _config_dict(cfg)
+        theirs = {"lr_schedule": "constant", **ck["config"]}  # a run from before the option had a constant lr
         for key in RESUME_KEYS:
-            if key in ck["config"] and ck["config"][key] != mine[key]:
-                raise ValueError(f"field 'config.{key}' is {ck['config'][key]!r}, this run has {mine[key]!r}")
+            if key in theirs and theirs[key] != mine[key]:
+                raise ValueError(f"field 'config.{key}' is {theirs[key]!r}, this run has {mine[key]!r}")
+        span, mine_span = (theirs.get("sizes") or {}).get("epochs"), mine["sizes"]["epochs"]
+        if mine["lr_schedule"] == "cosine" and span is not None and span != mine_span:  # the cosine spans the run's epochs
+            raise ValueError(f"field 'config.sizes.epochs' is {span!r}, this run has {mine_span!r} (a cosine lr spans the run's epochs)")
         agent.load_state_dict(ck["agent"])
         opt.load_state_dict(ck["optimizer"])
         start, best = ck["epoch"], ck["best_spl"]

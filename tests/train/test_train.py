@@ -37,7 +37,8 @@ def test_train_cli_smoke_writes_log_curve_and_checkpoints(tiny_dataset, predicto
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tiny_dataset, predictor, rgb, tmp_path, model):
     from tinav.train import TrainConfig, train
 
-    def run(out, **kw):
+    def run(out, **kw):  # a constant lr: the cut is made by --epochs (the cosine's resume is tested below)
+        kw = {"lr_schedule": "constant", **kw}
         return TrainConfig(data=tiny_dataset, out=out, model=model, preset="quick", chunk=4, predictor=predictor, rgb_encoder=rgb, **kw)
 
     full = run(tmp_path / "full", epochs=2)
@@ -267,8 +268,11 @@ def test_the_cosine_schedule_falls_from_lr_to_a_tenth_and_the_constant_one_stays
     assert all(a > b for a, b in zip(lrs, lrs[1:]))  # strictly falling
     assert lrs[-1] == pytest.approx(1e-4, rel=1e-12) and lrs[0] == pytest.approx(1e-4 + 0.45e-3 * (1 + math.cos(math.pi / 40)))
     assert scheduled_lr(cfg, 1, total - 1, total) == pytest.approx(5.5e-4)  # half way: the mean of the ends
-    flat = TrainConfig(data=tmp_path, out=tmp_path, preset="quick", lr=3e-4)
-    assert flat.lr_schedule == "constant" and {scheduled_lr(flat, e, t, total) for e in range(2) for t in range(total)} == {3e-4}
+    flat = TrainConfig(data=tmp_path, out=tmp_path, preset="quick", lr=3e-4, lr_schedule="constant")
+    assert {scheduled_lr(flat, e, t, total) for e in range(2) for t in range(total)} == {3e-4}
+    # The defaults: the model's (cosine for the waypoint models, chosen on val_select; VLN-CE's constant lr for the others).
+    defaults = {m: TrainConfig(data=tmp_path, out=tmp_path, model=m).lr_schedule for m in ("bg-cma", "graph-cma", "cma", "sasra")}
+    assert defaults == {"bg-cma": "cosine", "graph-cma": "cosine", "cma": "constant", "sasra": "constant"}
 
 
 def test_each_update_steps_at_the_scheduled_lr(tmp_path):
@@ -326,6 +330,15 @@ def test_resume_continues_the_cosine_schedule_exactly(tiny_dataset, predictor, r
     # A constant-schedule run is not let resume it (its updates would not continue the run's).
     with pytest.raises(SystemExit, match="config.lr_schedule"):
         T.train(run(tmp_path / "half", resume=True, epochs=3, lr_schedule="constant"))
+    # Nor is a run of more epochs: the cosine would jump.
+    with pytest.raises(SystemExit, match=r"config.sizes.epochs' is 2, this run has 3 \(a cosine lr spans"):
+        T.train(run(tmp_path / "half", resume=True, epochs=3))
+    # Nor is a run from before the option, whose checkpoint has no lr_schedule: its lr was constant.
+    ck = torch.load(tmp_path / "half" / "last.pt", weights_only=True)
+    del ck["config"]["lr_schedule"]
+    torch.save(ck, tmp_path / "half" / "last.pt")
+    with pytest.raises(SystemExit, match="config.lr_schedule' is 'constant'"):
+        T.train(run(tmp_path / "half", resume=True))
 
 
 def test_a_non_finite_loss_stops_training_with_a_message(tmp_path):

@@ -157,6 +157,7 @@ class ModelSpec:
         erg_of: for a +ERG model, the model it adds the ERG to (the pairs of the paper's Table 3).
         semantic_map: the agent builds SASRA's top-down semantic map (its env renders semantics).
         lr: the default learning rate.
+        lr_schedule: the default learning-rate schedule (``tinav.train``'s ``--lr-schedule``).
         optimizer: ``"adamw"`` (BG-CMA's recipe) or ``"adam"`` (VLN-CE's).
         store_presets: run sizes over a feature store, by preset name (low-level models; None: the
             model trains online only).
@@ -171,6 +172,7 @@ class ModelSpec:
     chunk: int
     lr: float
     optimizer: Literal["adam", "adamw"]
+    lr_schedule: Literal["constant", "cosine"] = "constant"
     along_path: bool = False
     erg_of: str | None = None
     store_presets: dict[str, StorePreset] | None = None
@@ -223,7 +225,10 @@ _LOW = {
     "optimizer": "adam",
     "store_presets": _STORE_PRESETS,
 }
-_WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10, "lr": 1e-3, "optimizer": "adamw"}
+# The cosine from 1e-3 to 1e-4 was chosen on val_select against the constant 1e-3, on BG-CMA alone: best SR 0.278
+# against 0.260, and moves of at most 3.8 points between the last third's epochs, against 16 (README, "Training the
+# waypoint agents").
+_WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10, "lr": 1e-3, "optimizer": "adamw", "lr_schedule": "cosine"}
 MODELS: dict[str, ModelSpec] = {
     s.name: s
     for s in (
