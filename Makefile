@@ -1,6 +1,7 @@
 # tinav: two commands from a fresh clone.
 #   make demo   - create .venv, install, generate the small dataset, replay its expert, render views,
-#                 train a quick BG-CMA and render its demo video (demo.mp4)
+#                 train a quick BG-CMA (the pipeline), evaluate it and the shipped Graph-CMA on val_unseen,
+#                 and film the shipped Graph-CMA on the first val_unseen episode it completes (demo.mp4)
 #   make test   - create .venv if missing, install, run the default test suite
 PYTHON ?= python3
 VENV   := .venv
@@ -25,7 +26,11 @@ demo: $(STAMP)
 	$(PY) -m tinav.data replay $(DATA) --split val_unseen
 	$(PY) -m tinav.views --out $(OUT)
 	test -f runs/demo/last.pt || $(PY) -m tinav.train --model bg-cma --data $(DATA) --out runs/demo --preset demo
-	$(PY) -m tinav.demo --data $(DATA) --split val_unseen --agent checkpoint --checkpoint runs/demo/last.pt --out demo.mp4
+	# Both agents' metrics on the small dataset's val_unseen: the brief one, and the Graph-CMA shipped with tinav
+	# (trained on benchmark v2; python -m tinav.agent.zoo list).
+	$(PY) -m tinav.eval --data $(DATA) --split val_unseen --checkpoint runs/demo/last.pt --name "brief bg-cma (make demo)" --out $(OUT)/eval_brief_bg-cma.json
+	$(PY) -m tinav.eval --data $(DATA) --split val_unseen --agent graph-cma-r2r --out $(OUT)/eval_graph-cma-r2r.json
+	$(PY) -m tinav.demo --data $(DATA) --split val_unseen --agent graph-cma-r2r --first-success --out demo.mp4
 	@echo "demo video: $(CURDIR)/demo.mp4"
 
 test: $(STAMP)

@@ -1,10 +1,15 @@
 """Headless demo videos of an agent following an instruction: ``python -m tinav.demo``.
 
 One episode of a split is played by an agent (the shortest-path ``expert``, VLN-CE's ``random``
-baseline, or a trained ``checkpoint``) and every frame of its motion is rendered to an H.264 MP4
-(or a GIF with ``--gif``), with no display::
+baseline, a trained ``checkpoint``, or an agent shipped with tinav, :mod:`tinav.agent.zoo`) and every
+frame of its motion is rendered to an H.264 MP4 (or a GIF with ``--gif``), with no display::
 
     python -m tinav.demo --data DATA --split val_unseen --agent checkpoint --checkpoint runs/demo/last.pt --out demo.mp4
+    python -m tinav.demo --data DATA --split val_unseen --agent graph-cma-r2r --first-success --out demo.mp4
+
+``--first-success`` films the first episode of the split, in file order from ``--episode`` on, that the
+agent completes: the episodes are played one by one without rendering (the same env and seed as the
+filmed run, so the filmed episode is the one that succeeded) until one does.
 
 A frame holds four panels (see :func:`tinav.viz.panels.layout`): the egocentric RGB view and the colour-mapped
 depth, rendered at the panel size for the frame's pose (the agent itself observes at its own,
@@ -43,6 +48,7 @@ import tinav.envs
 from tinav import cli
 from tinav.actions import TURN_ANGLE, wrap_angle
 from tinav.agent.text import MiniLM, token_words, word_weights
+from tinav.agent.zoo import SHIPPED, ShippedName, shipped_checkpoint
 from tinav.data import DatasetFormatError, read_split, split_path
 from tinav.io import strict_json
 from tinav.metrics import METRIC_KEYS
@@ -67,10 +73,14 @@ class DemoConfig:
     """Which split."""
     episode: int | None = None
     """Episode id (default: the split's first episode)."""
-    agent: Literal["expert", "random", "checkpoint"] = "expert"
-    """Who acts: the shortest-path follower, VLN-CE's random baseline, or a trained checkpoint."""
+    agent: Literal["expert", "random", "checkpoint", ShippedName] = "expert"
+    """Who acts: the shortest-path follower, VLN-CE's random baseline, a trained checkpoint, or an agent shipped
+    with tinav (``python -m tinav.agent.zoo list``)."""
     checkpoint: Path | None = None
     """Trained checkpoint (``last.pt`` or ``best.pt``), for ``--agent checkpoint``."""
+    first_success: bool = False
+    """Film the first episode, in the split's order from ``--episode`` on, that the agent completes (each is played
+    without rendering until one succeeds)."""
     out: Path = Path("demo.mp4")
     """The video to write: H.264 MP4, or GIF with ``--gif`` (the suffix is not looked at)."""
     fps: Annotated[int, cli.at_least(1, 120)] = 10
@@ -306,17 +316,23 @@ class EpisodeRenderer:
 # ---------------------------------------------------------------------------------------------
 # Agents
 # ---------------------------------------------------------------------------------------------
-def make_actor(cfg: DemoConfig, episode) -> tuple[Any, str, int, bool, Any, bool]:
+def checkpoint_of(cfg: DemoConfig) -> Path | None:
+    """The checkpoint file that acts: ``--checkpoint``, a shipped agent's file, or None for the baselines."""
+    return shipped_checkpoint(cfg.agent) if cfg.agent in SHIPPED else cfg.checkpoint
+
+
+def make_actor(cfg: DemoConfig, episodes) -> tuple[Any, str, int, bool, Any, bool]:
     """The actor, env id, observation size, whether it decides waypoints, MiniLM's tokenizer, and semantic sensing."""
     from tinav.agent import actors  # lazy: torch, which the expert and random agents do not need
 
-    if cfg.agent == "checkpoint":
+    checkpoint = checkpoint_of(cfg)
+    if checkpoint is not None:
         from tinav.agent.agents import text_features  # lazy: the agents (torch)
         from tinav.agent.checkpoint import load_agent  # lazy: the agents (torch)
 
-        agent, acfg = load_agent(cfg.checkpoint)
+        agent, acfg = load_agent(checkpoint)
         minilm = MiniLM()
-        actor = actors.PolicyActor(agent, text_features(minilm, [episode], False))
+        actor = actors.PolicyActor(agent, text_features(minilm, episodes, False))
         spec = agent.spec
         return actor, spec.env_id, acfg.view_size, spec.level == "waypoint", minilm.tokenizer, spec.semantic
     freq, forward_steps = np.ones(4), 0
@@ -330,8 +346,12 @@ def make_actor(cfg: DemoConfig, episode) -> tuple[Any, str, int, bool, Any, bool
     return actors.LowLevelBaseline(cfg.agent, freq, forward_steps, cfg.seed), "tinav/VLNCE-v0", 32, False, None, False
 
 
-def _validate(cfg: DemoConfig) -> tuple[tuple[int, int], Path, Any]:
-    """Check every argument before anything heavy runs; the size, the split file and the episode."""
+def _validate(cfg: DemoConfig) -> tuple[tuple[int, int], Path, list]:
+    """Check every argument before anything heavy runs.
+
+    Returns:
+        The size, the split file and the episodes to play: the one filmed, or with ``--first-success`` those from it on.
+    """
     size = parse_size(cfg.size)
     cli.check_flags(cfg)
     cli.check_output_file(cfg.out, "--out", parents=False)  # the video writer creates no folders
@@ -340,6 +360,12 @@ def _validate(cfg: DemoConfig) -> tuple[tuple[int, int], Path, Any]:
             raise SystemExit("--agent checkpoint needs --checkpoint PATH")
         if not Path(cfg.checkpoint).is_file():
             raise SystemExit(f"{cfg.checkpoint}: no such checkpoint file")
+    elif cfg.checkpoint is not None:
+        raise SystemExit(f"--checkpoint: only for --agent checkpoint (--agent {cfg.agent} brings its own)")
+    if cfg.agent in SHIPPED:
+        shipped_checkpoint(cfg.agent)
+    if cfg.first_success and cfg.agent == "random":
+        raise SystemExit("--first-success: not with --agent random (its draws differ between the search and the filmed play)")
     split_file = split_path(cfg.data, cfg.split)
     try:
         episodes, _ = read_split(cfg.data, cfg.split)
@@ -347,13 +373,32 @@ def _validate(cfg: DemoConfig) -> tuple[tuple[int, int], Path, Any]:
         raise SystemExit(f"{e} (--data {cfg.data} --split {cfg.split})") from None
     if not episodes:
         raise SystemExit(f"{split_file}: the split has no episodes")
-    if cfg.episode is None:
-        return size, split_file, episodes[0]
-    match = [e for e in episodes if e.episode_id == cfg.episode]
-    if not match:
-        ids = sorted(e.episode_id for e in episodes)
-        raise SystemExit(f"episode {cfg.episode} is not in split {cfg.split} ({split_file}: ids {ids[0]}..{ids[-1]}, {len(ids)} episodes)")
-    return size, split_file, match[0]
+    first = 0
+    if cfg.episode is not None:
+        match = [i for i, e in enumerate(episodes) if e.episode_id == cfg.episode]
+        if not match:
+            ids = sorted(e.episode_id for e in episodes)
+            span = f"ids {ids[0]}..{ids[-1]}, {len(ids)} episodes"
+            raise SystemExit(f"episode {cfg.episode} is not in split {cfg.split} ({split_file}: {span})")
+        first = match[0]
+    return size, split_file, episodes[first:] if cfg.first_success else [episodes[first]]
+
+
+def first_success(env, actor, episodes, seed: int, waypoint: bool, progress: bool) -> tuple[Any, int, dict]:
+    """The first of ``episodes`` that ``actor`` completes, played unrendered, how many were played, and its metrics.
+
+    Raises:
+        SystemExit: none of them succeeds.
+    """
+    bar = tqdm(episodes, desc="--first-success", unit="episode", disable=not progress, leave=False)
+    for tried, episode in enumerate(bar, 1):
+        metrics = {}
+        for m in episode_moments(env, actor, episode.episode_id, seed, waypoint):
+            metrics = m.metrics or metrics
+        if metrics.get("success", 0.0) > 0:
+            bar.close()
+            return episode, tried, metrics
+    raise SystemExit(f"--first-success: the agent completes none of the {len(episodes)} episodes played")
 
 
 def render_demo(cfg: DemoConfig, progress: bool | None = None) -> dict:
@@ -366,14 +411,21 @@ def render_demo(cfg: DemoConfig, progress: bool | None = None) -> dict:
     import torch  # lazy: heavy, and only the seeding and thread count need it here
 
     t0 = time.perf_counter()
-    size, _, episode = _validate(cfg)
+    size, _, episodes = _validate(cfg)
     threads = init_taichi(cfg.threads)
     torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
-    actor, env_id, view, waypoint, tokenizer, semantic = make_actor(cfg, episode)
+    actor, env_id, view, waypoint, tokenizer, semantic = make_actor(cfg, episodes)
     kwargs = {"semantic": True} if semantic else {}
     env = tinav.envs.make_vec(env_id, 1, data=cfg.data, split=cfg.split, width=view, height=view, **kwargs)
     progress = sys.stderr.isatty() if progress is None else progress
+    episode, tried, found = episodes[0], 1, None
+    if cfg.first_success:
+        try:
+            episode, tried, found = first_success(env, actor, episodes, cfg.seed, waypoint, progress)
+        except BaseException:
+            env.close()
+            raise
     bar = tqdm(total=cfg.max_frames, desc=f"demo {cfg.agent} ep {episode.episode_id}", unit="frame", disable=not progress, leave=False)
     metrics: dict[str, float] = {}
     renderer = None
@@ -393,6 +445,8 @@ def render_demo(cfg: DemoConfig, progress: bool | None = None) -> dict:
                     metrics = m.metrics
                 if cfg.max_frames is not None and video.frames >= cfg.max_frames:
                     break
+            if found is not None and metrics and metrics != found:  # the filmed play must be the one that succeeded; no video else
+                raise RuntimeError(f"episode {episode.episode_id}: the filmed play ({metrics}) differs from the search's ({found})")
     except (ValueError, OSError) as e:
         raise SystemExit(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     finally:
@@ -405,6 +459,7 @@ def render_demo(cfg: DemoConfig, progress: bool | None = None) -> dict:
         "size": f"{size[0]}x{size[1]}",
         "encoder": video.encoder,
         "episode": int(episode.episode_id),
+        **({"episodes_played_to_find_it": tried} if cfg.first_success else {}),
         "agent": cfg.agent,
         "metrics": metrics,
         "wall_s": round(time.perf_counter() - t0, 2),

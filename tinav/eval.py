@@ -1,7 +1,8 @@
 """Evaluation with the VLN-CE metrics: ``python -m tinav.eval --agent checkpoint --checkpoint CKPT ...``.
 
 Agents: ``checkpoint`` (a trained agent of any model in ``tinav.agent.registry``, rebuilt from
-its checkpoint's config), ``replay`` (the split's ground-truth actions), and the baselines
+its checkpoint's config), the agents shipped with tinav (``graph-cma-r2r``, ``bg-cma-r2r``:
+:mod:`tinav.agent.zoo`), ``replay`` (the split's ground-truth actions), and the baselines
 ``random``, ``forward`` and ``expert`` (see :mod:`tinav.agent.actors`), in BG-CMA's waypoint
 action space (``--level waypoint``, candidates from a waypoint predictor: the checkpoint's or
 ``--predictor``) or in VLN-CE's low-level one (``--level low``).
@@ -36,6 +37,7 @@ from tinav.agent.agents import text_features
 from tinav.agent.checkpoint import load_agent, load_predictor
 from tinav.agent.registry import LOW_LEVEL_ENV, WAYPOINT_ENV
 from tinav.agent.text import MiniLM
+from tinav.agent.zoo import SHIPPED, ShippedName, shipped_checkpoint
 from tinav.data import DatasetFormatError, read_split
 from tinav.envs import make_vec
 from tinav.errors import InputError
@@ -52,8 +54,9 @@ class EvalConfig:
     """Dataset folder."""
     out: Path
     """Result JSON to write (atomically)."""
-    agent: Literal["checkpoint", "random", "forward", "expert", "replay"] = "checkpoint"
-    """Which agent (``replay``: the split's ground-truth actions, low level)."""
+    agent: Literal["checkpoint", "random", "forward", "expert", "replay", ShippedName] = "checkpoint"
+    """Which agent (``replay``: the split's ground-truth actions, low level; a shipped agent's name: its packaged
+    weights, ``python -m tinav.agent.zoo list``)."""
     checkpoint: Path | None = None
     """Trained checkpoint (``last.pt`` or ``best.pt``), for ``--agent checkpoint``."""
     level: Literal["waypoint", "low"] = "waypoint"
@@ -98,13 +101,14 @@ def train_action_statistics(data: Path) -> tuple[np.ndarray, int]:
 
 def make_actor(cfg: EvalConfig, episodes, progress: bool) -> tuple[object, str, dict]:
     """The actor to evaluate, the env id and the env's options."""
-    if cfg.agent == "checkpoint":
-        if cfg.checkpoint is None:
+    if cfg.agent == "checkpoint" or cfg.agent in SHIPPED:
+        if cfg.checkpoint is None and cfg.agent == "checkpoint":
             raise SystemExit("--agent checkpoint needs --checkpoint PATH")
-        agent, acfg = load_agent(cfg.checkpoint)
+        path = shipped_checkpoint(cfg.agent) if cfg.agent in SHIPPED else cfg.checkpoint
+        agent, acfg = load_agent(path)
         if cfg.waypoint_follower and agent.spec.env_id != WAYPOINT_ENV:
             spec = agent.spec
-            raise SystemExit(f"--waypoint-follower: {cfg.checkpoint} is a {spec.name} model, acting in {spec.env_id}, not {WAYPOINT_ENV}")
+            raise SystemExit(f"--waypoint-follower: {path} is a {spec.name} model, acting in {spec.env_id}, not {WAYPOINT_ENV}")
         feats = text_features(MiniLM(), episodes, progress)
         sizes = {"width": acfg.view_size, "height": acfg.view_size}
         return actors.PolicyActor(agent, feats), agent.spec.env_id, {**sizes, "semantic": agent.spec.semantic}
@@ -153,6 +157,10 @@ def check(cfg: EvalConfig) -> None:
         )
     cli.check_input_file(cfg.checkpoint, "--checkpoint")
     cli.check_input_file(cfg.predictor, "--predictor")
+    if cfg.agent in SHIPPED:
+        if cfg.checkpoint is not None:
+            raise SystemExit(f"--checkpoint: not with --agent {cfg.agent}, which brings its own weights")
+        shipped_checkpoint(cfg.agent)
     if cfg.waypoint_follower and cfg.agent in ("random", "forward", "expert") and cfg.level == "low":
         raise SystemExit("--waypoint-follower: --level low acts in VLN-CE's four actions already (waypoint-level agents only)")
     if cfg.waypoint_follower and cfg.agent == "replay":
@@ -203,6 +211,8 @@ def _document(cfg: EvalConfig, actor, rows: list[dict]) -> dict:
         name = cfg.name
     elif cfg.agent == "checkpoint":
         name = cfg.checkpoint.parent.name
+    elif cfg.agent in SHIPPED:
+        name = f"{cfg.agent} (shipped)"
     else:
         name = cfg.agent if cfg.level == "waypoint" or cfg.agent == "replay" else f"{cfg.agent} (low-level)"
     return {

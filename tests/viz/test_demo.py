@@ -97,6 +97,8 @@ def test_gif_and_png_frames_and_determinism(tiny_dataset, expert_video, tmp_path
         ("episode", ["--episode", "987654"], "episode 987654 is not in split val_unseen"),
         ("output", ["--out", "/nonexistent_dir/x.mp4"], "/nonexistent_dir"),
         ("size", ["--size", "321x180"], "--size 321x180"),
+        ("random", ["--agent", "random", "--first-success"], "--first-success: not with --agent random"),
+        ("shipped", ["--agent", "bg-cma-r2r", "--checkpoint", "x.pt"], "--checkpoint: only for --agent checkpoint"),
     ],
 )
 def test_one_line_errors(tiny_dataset, tmp_path, case, args, message):
@@ -266,3 +268,45 @@ def test_episode_moments_interpolate_turns_and_steps():
     assert np.all(np.diff(heads[:7]) <= math.radians(15) + 1e-9) and math.isclose(heads[6], math.pi / 2)
     assert [len(m.trajectory) for m in moments[6:10]] == [2, 3, 4, 5]
     assert moments[-1].metrics["success"] == 1.0 and moments[-1].metrics["stopped"] == 1.0
+
+
+class _EpisodeEnv(_FakeWaypointEnv):
+    """Each episode is one decision then STOP; only the episodes in ``good`` succeed."""
+
+    def __init__(self, good):
+        super().__init__()
+        self.good, self.played = set(good), []
+
+    def reset(self, seed, options):
+        self.core = _FakeCore()  # a fresh start per episode
+        self.played.append(options["episode_id"])
+        self.current = options["episode_id"]
+        return {}, {}
+
+    def step(self, action):
+        obs, r, term, trunc, info = super().step(action)
+        if term[0]:
+            info = {"success": np.array([float(self.current in self.good)])}
+        return obs, r, term, trunc, info
+
+
+class _Ep:
+    def __init__(self, i):
+        self.episode_id = i
+
+
+class _StopActor:
+    def __init__(self):
+        self.last = {}
+
+    def act(self, env, obs, info, fresh):
+        return "go" if fresh[0] else "stop"
+
+
+def test_first_success_plays_in_order_and_stops_at_the_first_completed_episode():
+    env = _EpisodeEnv(good={7, 9})
+    ep, tried, metrics = demo.first_success(env, _StopActor(), [_Ep(3), _Ep(5), _Ep(7), _Ep(9)], 0, True, False)
+    assert (ep.episode_id, tried, metrics["success"]) == (7, 3, 1.0)
+    assert env.played == [3, 5, 7]
+    with pytest.raises(SystemExit, match="completes none of the 2 episodes"):
+        demo.first_success(_EpisodeEnv(good=set()), _StopActor(), [_Ep(1), _Ep(2)], 0, True, False)
