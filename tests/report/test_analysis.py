@@ -259,3 +259,26 @@ def test_compare_can_leave_out_the_episodes_a_selection_saw(tmp_path):
     assert "4 episodes after the first 2;" in render(tmp_path / "an")
     with pytest.raises(SystemExit, match="after the split's first 6"):
         compare(Compare(folder=res, base="a", other="b", data=tmp_path / "data", skip_first=6))
+
+
+def test_curves_pick_the_best_spl_epoch_and_measure_the_last_third(tmp_path):
+    from tinav.report.analysis import Curves, curves, render_curves
+
+    sr = [0.05, 0.10, 0.20, 0.25, 0.22, 0.30, 0.26, 0.27, 0.31]  # 9 epochs: the last third is epochs 7-9
+    spl = [0.04, 0.08, 0.15, 0.21, 0.18, 0.20, 0.22, 0.19, 0.22]  # the best SPL ties at epochs 7 and 9: training keeps 7
+    rows = [
+        {"epoch": i + 1, "loss": 1.0, "select_split": "val_select", "val_select_success": a, "val_select_spl": b,
+         "val_select_episodes": 500, "seconds": 360.0}
+        for i, (a, b) in enumerate(zip(sr, spl))
+    ]  # fmt: skip
+    log = tmp_path / "log.jsonl"
+    log.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    c = curves(Curves([log]))["runs"][str(log)]
+    assert (c["best_epoch"], c["best_SR"], c["best_SPL"]) == (7, 0.26, 0.22)
+    assert c["last_third_epochs"] == [7, 9]
+    assert c["last_third_max_move"] == pytest.approx(0.04) and c["last_third_range"] == [0.26, 0.31]
+    assert c["last_third_mean_SR"] == pytest.approx(0.28) and c["wall_hours"] == pytest.approx(0.9)
+    assert "| 9 | val_select (500) | 7, 26.0, 22.0 | epochs 7-9 | 4.0 | 26.0-31.0 | 28.0 | 0.90 |" in render_curves({"runs": {"x": c}})
+    (tmp_path / "bad.jsonl").write_text(json.dumps({"epoch": 1, "loss": 1.0}) + "\n")
+    with pytest.raises(SystemExit, match="field 'val_unseen_success' missing from epoch 1"):
+        curves(Curves([tmp_path / "bad.jsonl"]))

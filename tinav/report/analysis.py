@@ -23,11 +23,17 @@ attention is:
   share of the attention over the detected categories that goes to the categories the instruction names,
   against the share those categories would get if attention were uniform over the detected ones.
 
+``curves`` reads training logs (``log.jsonl``) and says whether each run's selection curve has settled: the
+selection SR and SPL per epoch, the epoch ``best.pt`` holds (the highest selection SPL, as training picks it), and
+over the last third of the epochs the largest move of the SR between consecutive epochs, its range and its mean,
+with the run's wall time (the sum of the epochs' ``seconds``, the selection evaluations included).
+
 ``readme`` renders the committed analysis JSON into the README's ``analysis`` section.
 """
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,6 +98,18 @@ class Attention:
     """Write the JSON here (atomically); it is always printed."""
     threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads."""
+
+
+@dataclass
+class Curves:
+    """How settled training runs' selection curves are, from their ``log.jsonl``."""
+
+    logs: Annotated[list[Path], tyro.conf.Positional]
+    """Training logs (``runs/RUN/log.jsonl``, or their copies in ``results/training/``)."""
+    out: Path | None = None
+    """Write the JSON here (atomically); it is always printed."""
+    readme: Path | None = None
+    """Also write the table into this README's ``curves`` section."""
 
 
 @dataclass
@@ -436,6 +454,76 @@ def render(folder: Path) -> str:
     return "\n".join(lines)
 
 
+def curve_summary(rows: list[dict]) -> dict:
+    """The settledness of one run's selection curve (see the module's ``curves``), from its log rows."""
+    split = rows[0].get("select_split", "val_unseen")
+    sr = [float(r[f"{split}_success"]) for r in rows]
+    spl = [float(r[f"{split}_spl"]) for r in rows]
+    n = len(rows)
+    tail = list(range(n - max(2, (n + 2) // 3), n)) if n >= 2 else [0]  # the last third, at least two epochs
+    moves = [abs(sr[i] - sr[i - 1]) for i in tail[1:]]
+    best = max(range(n), key=lambda i: (spl[i], -i))  # ties: the first, as training keeps it
+    return {
+        "epochs": n,
+        "select_split": split,
+        "select_episodes": rows[0].get(f"{split}_episodes"),
+        "SR": sr,
+        "SPL": spl,
+        "loss": [float(r["loss"]) for r in rows if "loss" in r],
+        "best_epoch": int(rows[best]["epoch"]),
+        "best_SR": sr[best],
+        "best_SPL": spl[best],
+        "last_third_epochs": [int(rows[tail[0]]["epoch"]), int(rows[tail[-1]]["epoch"])],
+        "last_third_max_move": max(moves) if moves else 0.0,
+        "last_third_range": [min(sr[i] for i in tail), max(sr[i] for i in tail)],
+        "last_third_mean_SR": float(np.mean([sr[i] for i in tail])),
+        "wall_hours": sum(float(r.get("seconds", 0.0)) for r in rows) / 3600,
+    }
+
+
+def curves(cmd: Curves) -> dict:
+    """The curve summary of every log, by log file."""
+    out = {}
+    for path in cmd.logs:
+        cli.check_input_file(path, "LOGS")
+    for path in cmd.logs:
+        try:
+            rows = [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+        except ValueError as e:
+            raise SystemExit(f"{path}: not a JSON-lines training log ({e})") from None
+        if not rows:
+            raise SystemExit(f"{path}: no epochs logged")
+        split = rows[0].get("select_split", "val_unseen")
+        for r in rows:
+            missing = [k for k in ("epoch", f"{split}_success", f"{split}_spl") if k not in r]
+            if missing:
+                raise SystemExit(f"{path}: field {missing[0]!r} missing from epoch {r.get('epoch', '?')}'s row")
+        out[str(path)] = curve_summary(rows)
+    return {"kind": "curves", "runs": out}
+
+
+def render_curves(doc: dict) -> str:
+    """The README table of a ``curves`` document (SR and SPL in %)."""
+    lines = [
+        "| run (log) | epochs | selection | best.pt: epoch, SR, SPL | last third | largest move between epochs | range | mean SR | hours |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for path, c in doc["runs"].items():
+        lo, hi = c["last_third_range"]
+        cells = [
+            str(c["epochs"]),
+            f"{c['select_split']} ({c['select_episodes']})",
+            f"{c['best_epoch']}, {_pct(c['best_SR'])}, {_pct(c['best_SPL'])}",
+            f"epochs {c['last_third_epochs'][0]}-{c['last_third_epochs'][1]}",
+            _pct(c["last_third_max_move"]),
+            f"{_pct(lo)}-{_pct(hi)}",
+            _pct(c["last_third_mean_SR"]),
+            f"{c['wall_hours']:.2f}",
+        ]
+        lines.append(f"| `{path}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _emit(doc: dict, out: Path | None) -> dict:
 
     text = strict_json(doc, indent=1) + "\n"
@@ -445,7 +533,7 @@ def _emit(doc: dict, out: Path | None) -> dict:
     return doc
 
 
-def main(cmd: Compare | Attention | Readme):
+def main(cmd: Compare | Attention | Curves | Readme):
     """Run one subcommand (its flags and output file are checked first)."""
     cli.check_flags(cmd)
     if getattr(cmd, "out", None) is not None:
@@ -454,6 +542,16 @@ def main(cmd: Compare | Attention | Readme):
         return _emit(compare(cmd), cmd.out)
     if isinstance(cmd, Attention):
         return _emit(attention(cmd), cmd.out)
+    if isinstance(cmd, Curves):
+        if cmd.readme is not None:
+            cli.check_input_file(cmd.readme, "--readme")
+        doc = curves(cmd)
+        if cmd.readme is not None:
+            logs = " ".join(str(p) for p in cmd.logs)
+            replace_section(
+                cmd.readme, "curves", f"`python -m tinav.analysis curves {logs} --readme {cmd.readme}`:\n\n{render_curves(doc)}"
+            )
+        return _emit(doc, cmd.out)
 
     text = render(cmd.folder)
     replace_section(cmd.readme, "analysis", f"`python -m tinav.analysis readme {cmd.folder} --readme {cmd.readme}`:\n\n{text}")
@@ -464,6 +562,6 @@ def main(cmd: Compare | Attention | Readme):
 if __name__ == "__main__":
     cli.run(
         main,
-        {"compare": Compare, "attention": Attention, "readme": Readme},
+        {"compare": Compare, "attention": Attention, "curves": Curves, "readme": Readme},
         description="Why two agents differ: paired episode comparison, and how selective their word and object attention is.",
     )
