@@ -27,25 +27,47 @@ def waypoint_oracle(core, rows: np.ndarray, cands: Candidates) -> np.ndarray:
     """
     k = cands.mask.shape[1]
     out = np.full(len(rows), k, dtype=np.int64)
-    collider = core.mover.collider
     asked = [
         i for i, r in enumerate(rows) if core.fields[r] is not None and core.distance[r] >= ORACLE_STOP_DISTANCE and cands.mask[i].any()
     ]
-    if not asked:
-        return out
+    if asked:
+        d = candidate_goal_distances(core, rows, cands, asked)[asked]
+        d = np.where(cands.mask[asked], np.minimum(d, np.finfo(np.float64).max), np.inf)  # a valid candidate beats an invalid one
+        out[asked] = np.argmin(d, axis=1)
+    return out
+
+
+def candidate_goal_distances(core, rows: np.ndarray, cands: Candidates, asked=None) -> np.ndarray:
+    """``(len(rows), K)`` geodesic distances to the goal of each candidate's end point (inf: no candidate, or a row not asked).
+
+    The end point is the straight move cut at its first contact by the collision kernel, all rows in one launch.
+
+    Args:
+        core: the env's ``BatchCore`` (poses, houses, goal fields, collider).
+        rows: the env rows of the candidates.
+        cands: their candidates (``heading``, ``distance``, ``mask``: ``(len(rows), K)``).
+        asked: the indices into ``rows`` to compute (default: every row with a goal field).
+    """
+    k = cands.mask.shape[1]
+    out = np.full((len(rows), k), np.inf)
+    if asked is None:
+        asked = [i for i, r in enumerate(rows) if core.fields[r] is not None]
     pairs = [(i, j) for i in asked for j in np.flatnonzero(cands.mask[i])]
+    if not pairs:
+        return out
     ii, jj = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
     rr = np.asarray(rows)[ii]
     h = core.heading[rr] + cands.heading[ii, jj]
     move = np.stack([-np.sin(h) * cands.distance[ii, jj], -np.cos(h) * cands.distance[ii, jj]], axis=1)
     start = core.position[rr][:, [0, 2]]
+    collider = core.mover.collider
     slot = np.array([collider.slot(core.scene[r]) for r in rr], dtype=np.int32)
     _, toi = collider.query(slot, start, move)
     ends = start + toi[:, None] * move
     for i in asked:
         sel = ii == i
-        d = core.fields[rows[i]].distance(np.stack([ends[sel, 0], np.zeros(sel.sum()), ends[sel, 1]], axis=1))
-        out[i] = int(jj[sel][int(np.argmin(d))])
+        if sel.any():
+            out[i, jj[sel]] = core.fields[rows[i]].distance(np.stack([ends[sel, 0], np.zeros(sel.sum()), ends[sel, 1]], axis=1))
     return out
 
 
