@@ -120,6 +120,8 @@ class Readme:
     """Folder of ``compare`` and ``attention`` JSON files."""
     readme: Path = Path("README.md")
     """README to rewrite."""
+    section: str = "analysis"
+    """Which section (between ``<!-- NAME:start -->`` and ``<!-- NAME:end -->``)."""
 
 
 def _step_cap(model: str | None) -> int:
@@ -554,7 +556,8 @@ def main(cmd: Compare | Attention | Curves | Readme):
         return _emit(doc, cmd.out)
 
     text = render(cmd.folder)
-    replace_section(cmd.readme, "analysis", f"`python -m tinav.analysis readme {cmd.folder} --readme {cmd.readme}`:\n\n{text}")
+    flags = "" if cmd.section == "analysis" else f" --section {cmd.section}"
+    replace_section(cmd.readme, cmd.section, f"`python -m tinav.analysis readme {cmd.folder} --readme {cmd.readme}{flags}`:\n\n{text}")
     print(text)
     return text
 
