@@ -90,3 +90,24 @@ def test_eval_plays_a_shipped_agent_and_refuses_a_checkpoint_beside_it(tiny_data
     r = subprocess.run([*base, "--checkpoint", str(out), "--out", str(tmp_path / "x.json")], capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "--checkpoint: not with --agent graph-cma-r2r" in r.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["ship", "--name", "bg-cma-r2r", "--checkpoint", "/nonexistent/best.pt"], "--checkpoint"),
+        (["ship", "--name", "bg-cma-r2r", "--checkpoint", "JUNK"], "not a tinav training checkpoint"),
+        (["list", "--readme", "/nonexistent/README.md"], "--readme"),
+    ],
+)
+def test_zoo_cli_errors_are_one_line_and_touch_no_shipped_file(tmp_path, argv, message):
+    import subprocess
+    import sys
+
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    argv = [str(tmp_path / "junk.pt") if a == "JUNK" else a for a in argv]
+    before = {p.name: p.stat().st_mtime_ns for p in zoo.WEIGHTS.iterdir()}
+    r = subprocess.run([sys.executable, "-m", "tinav.agent.zoo", *argv], capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert message in r.stderr.strip().splitlines()[-1]
+    assert {p.name: p.stat().st_mtime_ns for p in zoo.WEIGHTS.iterdir()} == before
