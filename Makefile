@@ -34,7 +34,8 @@ demo: $(STAMP)
 	@echo "demo video: $(CURDIR)/demo.mp4"
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	# The slowest tests are listed, to keep the suite under 15 minutes on a 2-core machine.
+	$(PY) -m pytest -q --durations=15
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow
