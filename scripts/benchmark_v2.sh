@@ -30,19 +30,20 @@ step_replay() {  # the expert's ground-truth actions replayed in tinav/VLNCE-v0,
   done
 }
 
-step_blind() {  # random and forward, low level, on val_unseen (action statistics from train)
+step_blind() {  # random and forward, low level, on val_unseen (SPLIT=val_seen for that split; action statistics from train)
+  local split=${SPLIT:-val_unseen}
   for a in random forward; do
-    $PY -m tinav.eval --data "$DATA" --split val_unseen --agent $a --level low --name "$a (low-level)" \
-      --out "$OUT/val_unseen/$a (low-level).json" --threads 1
+    $PY -m tinav.eval --data "$DATA" --split "$split" --agent $a --level low --name "$a (low-level)" \
+      --out "$OUT/$split/$a (low-level).json" --threads 1
   done
 }
 
 step_waypoint() {  # expert, random and forward at the waypoint level, over benchmark v2's frozen predictor
   # (BENCH=r2r_v2 bash scripts/waypoint_training.sh encoders makes it; restore copies the committed one)
-  local P=${PREDICTOR:-runs/encoders_r2r_v2/predictor/waypoint_predictor.pt}
+  local P=${PREDICTOR:-runs/encoders_r2r_v2/predictor/waypoint_predictor.pt} split=${SPLIT:-val_unseen}
   for a in expert random forward; do
-    $PY -m tinav.eval --data "$DATA" --split val_unseen --agent $a --level waypoint --predictor "$P" --name $a \
-      --out "$OUT/val_unseen/$a.json" --threads 1
+    $PY -m tinav.eval --data "$DATA" --split "$split" --agent $a --level waypoint --predictor "$P" --name $a \
+      --out "$OUT/$split/$a.json" --threads 1
   done
 }
 
