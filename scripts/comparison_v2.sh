@@ -67,7 +67,7 @@ evaluate() {  # evaluate RUN: best.pt on all of val_seen and val_unseen, one spl
   for split in val_seen val_unseen; do
     # shellcheck disable=SC2046
     $PY -m tinav.eval --data "$DATA" --split $split --checkpoint "runs/${1}_r2r_v2/best.pt" --name "$(field "$1" 3)" \
-      --out "$(result "$1" $split)" $T $(field "$1" 5)
+      --out "$(result "$1" $split)" $T $(field "$1" 5) || return 1
   done
 }
 

@@ -72,6 +72,8 @@ def _shares(x: np.ndarray, bounds=(0.25, 0.5, 1.0)) -> dict:
 
 
 def summarise(records, checkpoint: Path, split: str, episodes: int) -> dict:
+    if not records:
+        raise SystemExit(f"{checkpoint}: no decisions were played on {split}")
     label = np.array([r[0] for r in records])
     choice = np.array([r[1] for r in records])
     k = records[0][4]
@@ -116,6 +118,10 @@ if __name__ == "__main__":
     if len(sys.argv) not in (4, 5, 6):
         raise SystemExit(__doc__.splitlines()[2])
     ckpt, data, out = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
+    if not ckpt.is_file() or not data.is_dir():
+        raise SystemExit(f"{ckpt if not ckpt.is_file() else data}: no such {'checkpoint' if not ckpt.is_file() else 'dataset folder'}")
+    if len(sys.argv) > 4 and not (sys.argv[4].isdigit() and int(sys.argv[4]) > 0):
+        raise SystemExit(f"EPISODES {sys.argv[4]!r}: expected a positive whole number")
     n = int(sys.argv[4]) if len(sys.argv) > 4 else 200
     split = sys.argv[5] if len(sys.argv) > 5 else "train"
     doc = probe(ckpt, data, split, n)

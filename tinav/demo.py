@@ -446,7 +446,7 @@ def render_demo(cfg: DemoConfig, progress: bool | None = None) -> dict:
                 if cfg.max_frames is not None and video.frames >= cfg.max_frames:
                     break
             if found is not None and metrics and metrics != found:  # the filmed play must be the one that succeeded; no video else
-                raise RuntimeError(f"episode {episode.episode_id}: the filmed play ({metrics}) differs from the search's ({found})")
+                raise SystemExit(f"--first-success: episode {episode.episode_id} played differently when filmed; no video written")
     except (ValueError, OSError) as e:
         raise SystemExit(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     finally:

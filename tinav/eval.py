@@ -41,7 +41,7 @@ from tinav.agent.zoo import SHIPPED, ShippedName, shipped_checkpoint
 from tinav.data import DatasetFormatError, read_split
 from tinav.envs import make_vec
 from tinav.errors import InputError
-from tinav.io import atomic_write, commit_id, finite_or_none, strict_json
+from tinav.io import atomic_write, commit_id, finite_or_none, sha256_file, strict_json
 from tinav.metrics import METRIC_KEYS, SHORT_NAMES, aggregate
 from tinav.runtime import init_taichi
 
@@ -225,7 +225,16 @@ def _document(cfg: EvalConfig, actor, rows: list[dict]) -> dict:
         "config": {key: (str(v) if isinstance(v, Path) else v) for key, v in asdict(cfg).items()},
         "seed": cfg.seed,
         **_training(actor),
+        **_shipped(cfg),
     }
+
+
+def _shipped(cfg: EvalConfig) -> dict:
+    """The file and SHA-256 of a shipped agent's weights, so its numbers trace to them."""
+    if cfg.agent not in SHIPPED:
+        return {}
+    path = shipped_checkpoint(cfg.agent)
+    return {"shipped": {"name": cfg.agent, "file": str(path.relative_to(path.parents[3])), "sha256": sha256_file(path)}}
 
 
 def _training(actor) -> dict:

@@ -508,7 +508,8 @@ def _resume(cfg: TrainConfig, agent, opt, last: Path, log_path: Path, dist: Dist
         theirs = {"lr_schedule": "constant", **ck["config"]}  # a run from before the option had a constant lr
         for key in RESUME_KEYS:
             if key in theirs and theirs[key] != mine[key]:
-                raise ValueError(f"field 'config.{key}' is {theirs[key]!r}, this run has {mine[key]!r}")
+                hint = f"; pass --lr-schedule {theirs[key]} to continue it" if key == "lr_schedule" else ""
+                raise ValueError(f"field 'config.{key}' is {theirs[key]!r}, this run has {mine[key]!r}{hint}")
         span, mine_span = (theirs.get("sizes") or {}).get("epochs"), mine["sizes"]["epochs"]
         if mine["lr_schedule"] == "cosine" and span is not None and span != mine_span:  # the cosine spans the run's epochs
             raise ValueError(f"field 'config.sizes.epochs' is {span!r}, this run has {mine_span!r} (a cosine lr spans the run's epochs)")

@@ -87,6 +87,11 @@ def test_eval_plays_a_shipped_agent_and_refuses_a_checkpoint_beside_it(tiny_data
     assert r.returncode == 0, r.stderr[-2000:]
     doc = json.loads(out.read_text())
     assert doc["name"] == "graph-cma-r2r (shipped)" and doc["model"] == "graph-cma" and len(doc["episodes"]) == 2
+    assert doc["shipped"] == {
+        "name": "graph-cma-r2r",
+        "file": "tinav/agent/weights/graph-cma-r2r.pt",
+        "sha256": zoo.manifest()["graph-cma-r2r"]["sha256"],
+    }
     r = subprocess.run([*base, "--checkpoint", str(out), "--out", str(tmp_path / "x.json")], capture_output=True, text=True)
     assert r.returncode != 0 and "Traceback" not in r.stderr
     assert "--checkpoint: not with --agent graph-cma-r2r" in r.stderr.strip().splitlines()[-1]
@@ -111,3 +116,20 @@ def test_zoo_cli_errors_are_one_line_and_touch_no_shipped_file(tmp_path, argv, m
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert message in r.stderr.strip().splitlines()[-1]
     assert {p.name: p.stat().st_mtime_ns for p in zoo.WEIGHTS.iterdir()} == before
+
+
+def test_a_refused_ship_keeps_the_shipped_agent_usable(tmp_path, monkeypatch):
+    _, ck = _checkpoint(tmp_path, "bg-cma")
+    folder = tmp_path / "weights"
+    zoo.ship("bg-cma-r2r", ck, [], folder)
+    good = (folder / "bg-cma-r2r.pt").read_bytes()
+    monkeypatch.setattr(zoo, "MAX_BYTES", 1000)
+    with pytest.raises(SystemExit, match="over the 0 MB limit"):
+        zoo.ship("bg-cma-r2r", ck, [], folder)
+    assert zoo.shipped_checkpoint("bg-cma-r2r", folder).read_bytes() == good
+    assert sorted(p.name for p in folder.iterdir()) == ["agents.json", "bg-cma-r2r.pt"]  # no staged file left
+    monkeypatch.undo()
+    (folder / "agents.json").write_text("{not json")
+    with pytest.raises(SystemExit, match="agents.json: not JSON"):
+        zoo.ship("bg-cma-r2r", ck, [], folder)
+    assert (folder / "bg-cma-r2r.pt").read_bytes() == good

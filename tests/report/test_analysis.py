@@ -282,3 +282,9 @@ def test_curves_pick_the_best_spl_epoch_and_measure_the_last_third(tmp_path):
     (tmp_path / "bad.jsonl").write_text(json.dumps({"epoch": 1, "loss": 1.0}) + "\n")
     with pytest.raises(SystemExit, match="field 'val_unseen_success' missing from epoch 1"):
         curves(Curves([tmp_path / "bad.jsonl"]))
+    (tmp_path / "list.jsonl").write_text("[1]\n")
+    with pytest.raises(SystemExit, match="a line is not a JSON object"):
+        curves(Curves([tmp_path / "list.jsonl"]))
+    (tmp_path / "null.jsonl").write_text(json.dumps({**rows[0], "val_select_spl": None}) + "\n")
+    with pytest.raises(SystemExit, match="field 'val_select_spl' of epoch 1's row is not a number"):
+        curves(Curves([tmp_path / "null.jsonl"]))

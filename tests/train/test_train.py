@@ -271,8 +271,9 @@ def test_the_cosine_schedule_falls_from_lr_to_a_tenth_and_the_constant_one_stays
     flat = TrainConfig(data=tmp_path, out=tmp_path, preset="quick", lr=3e-4, lr_schedule="constant")
     assert {scheduled_lr(flat, e, t, total) for e in range(2) for t in range(total)} == {3e-4}
     # The defaults: the model's (cosine for the waypoint models, chosen on val_select; VLN-CE's constant lr for the others).
-    defaults = {m: TrainConfig(data=tmp_path, out=tmp_path, model=m).lr_schedule for m in ("bg-cma", "graph-cma", "cma", "sasra")}
-    assert defaults == {"bg-cma": "cosine", "graph-cma": "cosine", "cma": "constant", "sasra": "constant"}
+    models = ("bg-cma", "graph-cma", "waypoint-models", "cma", "sasra")
+    defaults = {m: TrainConfig(data=tmp_path, out=tmp_path, model=m).lr_schedule for m in models}
+    assert defaults == {"bg-cma": "cosine", "graph-cma": "cosine", "waypoint-models": "cosine", "cma": "constant", "sasra": "constant"}
 
 
 def test_each_update_steps_at_the_scheduled_lr(tmp_path):
@@ -337,7 +338,7 @@ def test_resume_continues_the_cosine_schedule_exactly(tiny_dataset, predictor, r
     ck = torch.load(tmp_path / "half" / "last.pt", weights_only=True)
     del ck["config"]["lr_schedule"]
     torch.save(ck, tmp_path / "half" / "last.pt")
-    with pytest.raises(SystemExit, match="config.lr_schedule' is 'constant'"):
+    with pytest.raises(SystemExit, match="config.lr_schedule' is 'constant', this run has 'cosine'; pass --lr-schedule constant"):
         T.train(run(tmp_path / "half", resume=True))
 
 

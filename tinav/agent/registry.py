@@ -228,6 +228,8 @@ _LOW = {
 # The cosine from 1e-3 to 1e-4 was chosen on val_select against the constant 1e-3, on BG-CMA alone: best SPL 0.217
 # against 0.203, and moves of the SR of at most 3.8 points between the last third's epochs, against 16 (README,
 # "Training the waypoint agents").
+# Waypoint Models share the waypoint recipe, the schedule included: one recipe for every waypoint-level model of
+# Table 1, as the lr before it.
 _WAYPOINT = {"level": "waypoint", "presets": _WAYPOINT_PRESETS, "chunk": 10, "lr": 1e-3, "optimizer": "adamw", "lr_schedule": "cosine"}
 MODELS: dict[str, ModelSpec] = {
     s.name: s

@@ -17,6 +17,7 @@ the README can be traced to the file that made it::
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -98,24 +99,28 @@ def ship(name: str, checkpoint: Path, evals: list[Path], folder: Path = WEIGHTS)
     if model != MODELS[name]:
         raise SystemExit(f"--checkpoint {checkpoint}: holds a {model} model, and {name} ships a {MODELS[name]}")
     results = [_eval_metrics(p, checkpoint) for p in evals]
+    doc = manifest(folder)  # a bad manifest is refused before anything is written
     out = Path(folder) / f"{name}.pt"
+    staged = out.with_name(f".{out.name}.staged")  # the shipped file is replaced only once the new one passes
     slim = {k: ck[k] for k in ("agent", "epoch", "best_spl", "config", "world_size") if k in ck}
-    atomic_torch_save(slim, out)
-    size = out.stat().st_size
-    if size > MAX_BYTES:
-        out.unlink()
-        raise SystemExit(f"--checkpoint {checkpoint}: its agent takes {size / 1e6:.1f} MB, over the {MAX_BYTES / 1e6:.0f} MB limit")
-    record = {
-        "model": model,
-        "sha256": sha256_file(out),
-        "bytes": size,
-        "source": str(checkpoint),
-        "epoch": ck.get("epoch"),
-        "train_seed": ck["config"].get("seed"),
-        "shipped_at_commit": commit_id(),
-        "evals": results,
-    }
-    doc = manifest(folder)
+    try:
+        atomic_torch_save(slim, staged)
+        size = staged.stat().st_size
+        if size > MAX_BYTES:
+            raise SystemExit(f"--checkpoint {checkpoint}: its agent takes {size / 1e6:.1f} MB, over the {MAX_BYTES / 1e6:.0f} MB limit")
+        record = {
+            "model": model,
+            "sha256": sha256_file(staged),
+            "bytes": size,
+            "source": str(checkpoint),
+            "epoch": ck.get("epoch"),
+            "train_seed": ck["config"].get("seed"),
+            "shipped_at_commit": commit_id(),
+            "evals": results,
+        }
+        os.replace(staged, out)
+    finally:
+        staged.unlink(missing_ok=True)
     doc[name] = record
     atomic_write(Path(folder) / MANIFEST, strict_json({k: doc[k] for k in sorted(doc, key=_order)}, indent=1) + "\n")
     return record

@@ -495,11 +495,17 @@ def curves(cmd: Curves) -> dict:
             raise SystemExit(f"{path}: not a JSON-lines training log ({e})") from None
         if not rows:
             raise SystemExit(f"{path}: no epochs logged")
+        if not all(isinstance(r, dict) for r in rows):
+            raise SystemExit(f"{path}: not a training log (a line is not a JSON object)")
         split = rows[0].get("select_split", "val_unseen")
         for r in rows:
-            missing = [k for k in ("epoch", f"{split}_success", f"{split}_spl") if k not in r]
+            need = ("epoch", f"{split}_success", f"{split}_spl")
+            missing = [k for k in need if k not in r]
             if missing:
                 raise SystemExit(f"{path}: field {missing[0]!r} missing from epoch {r.get('epoch', '?')}'s row")
+            bad = [k for k in (*need, "loss", "seconds") if k in r and (isinstance(r[k], bool) or not isinstance(r[k], int | float))]
+            if bad:
+                raise SystemExit(f"{path}: field {bad[0]!r} of epoch {r.get('epoch', '?')}'s row is not a number")
         out[str(path)] = curve_summary(rows)
     return {"kind": "curves", "runs": out}
 
