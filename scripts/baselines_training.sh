@@ -42,8 +42,8 @@ step_analysis() {  # WPN's follower against its straight moves, and WPN against 
   $PY -m tinav.analysis compare results --base "sasra (2 DAgger iterations)" --other sasra --data "$DATA" \
     --skip-first 100 --out $A/sasra_vs_2_iterations_held_out.json  # the episodes the selection did not see
   $PY scripts/store_rounds.py runs/sasra_store/store results/diagnostics/r2r_store_iterations/sasra_store_rounds.json
-  $PY -m tinav.analysis readme $A --readme README.md
-  $PY -m tinav.results results/r2r --readme README.md
+  $PY -m tinav.analysis readme $A --readme docs/benchmark_v1.md
+  $PY -m tinav.results results/r2r --readme docs/benchmark_v1.md
 }
 
 step_extend() {  # a diagnostic of the plateau: WPN resumed past its preset's 20 epochs to 30, in a copy (runs/wpn_ext)
@@ -61,7 +61,7 @@ step_extend() {  # a diagnostic of the plateau: WPN resumed past its preset's 20
     --out $A/wpn_30_vs_20_epochs.json
   $PY -m tinav.analysis compare results --base waypoint-models --other "waypoint-models (30 epochs)" --data "$DATA" \
     --skip-first 500 --out $A/wpn_30_vs_20_epochs_held_out.json
-  $PY -m tinav.analysis readme $A --readme README.md
+  $PY -m tinav.analysis readme $A --readme docs/benchmark_v1.md
 }
 
 step_logs() {  # the training logs and curves into results/training/ (runs/ does not outlive a session)

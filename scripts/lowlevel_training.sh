@@ -82,7 +82,7 @@ step_analysis() {  # the store runs against the online loop's, episode by episod
     --out "$A/cma_store_vs_4_iterations.json"
   $PY -m tinav.analysis compare results --base "cma (store, 4 DAgger iterations)" --other "cma (store)" --data "$DATA" \
     --skip-first 100 --out "$A/cma_store_vs_4_iterations_held_out.json"  # the episodes the selection did not see
-  $PY -m tinav.analysis readme $A --readme README.md
+  $PY -m tinav.analysis readme $A --readme docs/benchmark_v1.md
 }
 
 step_collapse() {  # a diagnostic: cma's last epoch (10, after the sixth DAgger iteration) on the selection episodes

@@ -99,10 +99,10 @@ step_analysis() {
   at runs/graphcma_onehot/best.pt "graph-cma, one-hot O" attention_onehot
   at runs/graphcma_no_lg/best.pt "graph-cma, no L_G" attention_no_lg
   at runs/graphcma_oracle/best.pt "graph-cma, oracle detector" attention_oracle
-  $PY -m tinav.analysis readme $A --readme README.md
+  $PY -m tinav.analysis readme $A --readme docs/benchmark_v1.md
 }
 
-step_table() { $PY -m tinav.results results/r2r --readme README.md; }
+step_table() { $PY -m tinav.results results/r2r --readme docs/benchmark_v1.md; }
 
 step_quick() {
   # The quick variants: every model's --preset quick run on the small dataset, and its losses per epoch. A change that
