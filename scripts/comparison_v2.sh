@@ -5,14 +5,17 @@
 # Usage: bash scripts/comparison_v2.sh list                 the runs, and which have their evals committed
 #        bash scripts/comparison_v2.sh pair RUN [RUN]       train side by side, then evaluate both and copy their logs
 #        bash scripts/comparison_v2.sh queue RUN...           one after the other: train, evaluate, copy the logs
-#        bash scripts/comparison_v2.sh train RUN... | eval RUN... | logs RUN...
+#        bash scripts/comparison_v2.sh train RUN... | eval RUN... | logs RUN... | attention RUN...
+#        bash scripts/comparison_v2.sh compare              the paired comparisons whose evals exist
+#        bash scripts/comparison_v2.sh tables               every README table of the comparison, from the committed JSON
 # A pair cut off (a session's end) continues with RESUME=1 and the same command. It needs the v2 encoders
 # (BENCH=r2r_v2 bash scripts/waypoint_training.sh restore).
 BENCH=r2r_v2
 source "$(dirname "$0")/encoders.sh"
 
 # RUN -> "model|seed|name|train flags|eval flags"; the run folder is runs/RUN_r2r_v2, the eval JSON
-# results/r2r_v2/SPLIT/<name, with " (" as ", " and no ")">_s<seed>.json, the log results/training/RUN_r2r_v2_*.
+# results/r2r_v2/SPLIT/<name, with " (" as ", " and no ")">_s<seed>.json, the log results/training/RUN_r2r_v2_*, a
+# waypoint agent's attention results/analysis_v2/attention_<name, with " (", ", " and " " as "_", no ")">_s<seed>.json.
 declare -A SPEC=(
   # The default recipe (frozen encoders, AdamW at 1e-3 with the cosine to 1e-4, chosen on val_select): Table 1's rows.
   [bgcma]="bg-cma|0|bg-cma||"
@@ -29,11 +32,12 @@ declare -A SPEC=(
   [graphcma_onehot]="graph-cma|0|graph-cma (one-hot O)|--no-label-embedding|"
   [graphcma_oracle]="graph-cma|0|graph-cma (oracle detector)|--detector oracle|"
   [graphcma_finetune]="graph-cma|0|graph-cma (fine-tuned RGB)|--finetune-rgb|"
-  # Table 3's low-level pairs and the other Table 1 baselines.
-  [cma_store]="cma|0|cma (store)||"
-  [law_store]="law|0|law (store)||"
-  [cmaerg_store]="cma+erg|0|cma+erg (store)||"
-  [lawerg_store]="law+erg|0|law+erg (store)||"
+  # Table 3's low-level pairs and the other Table 1 baselines (the low-level models train over the feature store,
+  # their default loop).
+  [cma_store]="cma|0|cma||"
+  [law_store]="law|0|law||"
+  [cmaerg_store]="cma+erg|0|cma+erg||"
+  [lawerg_store]="law+erg|0|law+erg||"
   [sasra_store]="sasra|0|sasra||--num-envs 16"
   [wpn]="waypoint-models|0|waypoint-models||--num-envs 16"
   # The constant lr of 1e-3, against which the cosine was chosen (BG-CMA, with and without the instruction).
@@ -43,6 +47,27 @@ declare -A SPEC=(
 ORDER="bgcma graphcma bgcma_noinstr bgcma_s1 graphcma_s1 bgcma_s2 graphcma_s2 graphcma_noinstr graphcma_nolg graphcma_onehot
 graphcma_oracle graphcma_finetune bgcma_finetune cma_store law_store cmaerg_store lawerg_store sasra_store wpn bgcma_constant
 bgcma_noinstr_constant"
+# The paired comparisons: "file|base|other" (other - base), each on val_unseen and val_seen where both have evals; the
+# file is results/analysis_v2/<file>_<split>.json. Every seed of each is paired with the same seed of the other.
+PAIRS="graphcma_vs_bgcma|bg-cma|graph-cma
+bgcma_vs_no_instruction|bg-cma (no instruction)|bg-cma
+graphcma_vs_no_instruction|graph-cma (no instruction)|graph-cma
+nolg_vs_graphcma|graph-cma|graph-cma (no L_G)
+nolg_vs_bgcma|bg-cma|graph-cma (no L_G)
+onehot_vs_graphcma|graph-cma|graph-cma (one-hot O)
+oracle_vs_graphcma|graph-cma|graph-cma (oracle detector)
+finetune_vs_graphcma|graph-cma|graph-cma (fine-tuned RGB)
+bgcma_finetune_vs_bgcma|bg-cma|bg-cma (fine-tuned RGB)
+cmaerg_vs_cma|cma|cma+erg
+lawerg_vs_law|law|law+erg
+wpn_vs_bgcma|bg-cma|waypoint-models
+bgcma_cosine_vs_constant|bg-cma (constant lr)|bg-cma
+bgcma_constant_vs_no_instruction|bg-cma (no instruction, constant lr)|bg-cma (constant lr)"
+
+evaluated() {  # evaluated NAME SPLIT: whether an eval of that row name exists in the split's folder
+  local stem=${1// (/, }
+  compgen -G "results/$BENCH/$2/${stem%)}_s*.json" > /dev/null || test -e "results/$BENCH/$2/${stem%)}.json"
+}
 
 field() {  # field RUN K: the K-th (1-based) field of RUN's spec
   [ -n "${SPEC[$1]+x}" ] || { echo "$0: unknown run '$1' (bash $0 list)" >&2; exit 2; }
@@ -77,6 +102,42 @@ logs() {  # logs RUN: its training log and curve into results/training/ (runs/ d
   cp "runs/${1}_r2r_v2/curve.png" "results/training/${1}_r2r_v2_curve.png"
 }
 
+attention() {  # attention RUN: how selective a waypoint agent's attention is, on the first 200 val_unseen episodes
+  local name seed slug
+  case $(field "$1" 1) in bg-cma | graph-cma) ;; *) echo "attention: $1 is not a waypoint agent, skipped"; return 0 ;; esac
+  name=$(field "$1" 3)
+  seed=$(field "$1" 2)
+  slug=${name// (/_}
+  slug=${slug//, /_}
+  slug=${slug// /_}
+  $PY -m tinav.analysis attention --checkpoint "runs/${1}_r2r_v2/best.pt" --data "$DATA" --name "$name (seed $seed)" \
+    --out "results/analysis_v2/attention_${slug%)}_s$seed.json" $T > /dev/null
+}
+
+compare() {  # every pair of PAIRS whose two rows have evals, on both splits
+  local file base other split
+  while IFS='|' read -r file base other; do
+    for split in val_unseen val_seen; do
+      evaluated "$base" $split && evaluated "$other" $split || continue
+      $PY -m tinav.analysis compare "results/$BENCH/$split" --base "$base" --other "$other" --data "$DATA" \
+        --split $split --out "results/analysis_v2/${file}_$split.json" > /dev/null || return 1
+      echo "results/analysis_v2/${file}_$split.json"
+    done
+  done <<< "$PAIRS"
+}
+
+tables() {  # the comparison's README tables, from the committed JSON
+  local r curves=()
+  for r in $ORDER; do
+    if [ -e "results/training/${r}_r2r_v2_log.jsonl" ]; then curves+=("results/training/${r}_r2r_v2_log.jsonl"); fi
+  done
+  $PY -m tinav.results results/$BENCH/val_unseen --readme README.md --section blind-v2 > /dev/null
+  $PY -m tinav.results results/$BENCH/val_seen --readme README.md --section results-v2-seen > /dev/null
+  $PY -m tinav.analysis curves "${curves[@]}" --out results/analysis_v2/curves.json --readme README.md > /dev/null
+  $PY -m tinav.analysis readme results/analysis_v2 --readme README.md --section analysis-v2 > /dev/null
+  echo "README.md: sections blind-v2, results-v2-seen, curves and analysis-v2 rewritten"
+}
+
 cmd=${1:-list}
 shift || true
 for r in "$@"; do field "$r" 1 > /dev/null; done  # every name checked before any work starts
@@ -92,10 +153,13 @@ case $cmd in
     wait
     for r in "$@"; do evaluate "$r" & done
     wait
-    for r in "$@"; do logs "$r"; done ;;
-  queue) for r in "$@"; do train "$r" && evaluate "$r" && logs "$r" || exit 1; done ;;
+    for r in "$@"; do logs "$r" && attention "$r"; done ;;
+  queue) for r in "$@"; do train "$r" && evaluate "$r" && logs "$r" && attention "$r" || exit 1; done ;;
   train) for r in "$@"; do train "$r" & done; wait ;;
   eval) for r in "$@"; do evaluate "$r" & done; wait ;;
   logs) for r in "$@"; do logs "$r"; done ;;
-  *) echo "$0: unknown command '$cmd' (list, pair, queue, train, eval, logs)" >&2; exit 2 ;;
+  attention) for r in "$@"; do attention "$r" || exit 1; done ;;
+  compare) compare ;;
+  tables) tables ;;
+  *) echo "$0: unknown command '$cmd' (list, pair, queue, train, eval, logs, attention, compare, tables)" >&2; exit 2 ;;
 esac

@@ -227,7 +227,7 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     (tmp_path / "t.json").write_text(json.dumps(att))
     md = render(tmp_path)
     assert "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] | +30.0 | 2 | 7 | 0.18 |" in md
-    assert "| a (0) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
+    assert "| a (seed 0, val_unseen) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
     assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | sofa (3) |" in md
     assert "| g (val_unseen, 3 episodes) | 25.0 | 9 | 0.950 | 1.50 |" in md  # SR on these episodes, then the words
     assert md.count("| w (val_unseen, 3 episodes) |") == 1  # a bg-cma file: in the word table only

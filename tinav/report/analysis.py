@@ -417,17 +417,16 @@ def render(folder: Path) -> str:
             "| agent (seed) | SR | OSR | near goal, failed | TL | hit the step cap | same trajectory for all instructions |",
             "|---|---|---|---|---|---|---|",
         ]
-        seen = set()
+        # One row per eval file, grouped by split, then by agent and seed.
+        rows = {}
         for _, d in comps:
             for name, profiles in d["seeds"].items():
                 for s in profiles:
-                    key = (name, s["file"])
-                    if key in seen:
-                        continue
-                    seen.add(key)
                     cells = [_pct(s["SR"]), _pct(s["OSR"]), _pct(s["near_goal_but_failed"]), f"{s['TL']:.2f}"]
                     cells += [f"{_pct(s['hit_cap'])} (cap {s['step_cap']})", _pct(s["same_trajectory_for_all_instructions"])]
-                    lines.append(f"| {name} ({s['train_seed']}) | " + " | ".join(cells) + " |")
+                    label = f"| {name} (seed {s['train_seed']}, {d['split']}) | "
+                    rows.setdefault(s["file"], ((d["split"], name, s["train_seed"]), label + " | ".join(cells) + " |"))
+        lines += [row for _, row in sorted(rows.values(), key=lambda kv: tuple(str(k) for k in kv[0]))]
         lines.append("")
     atts = [(p, d) for p, d in docs if d["kind"] == "attention"]
     if atts:
