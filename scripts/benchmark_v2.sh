@@ -30,9 +30,9 @@ step_replay() {  # the expert's ground-truth actions replayed in tinav/VLNCE-v0,
   done
 }
 
-step_blind() {  # random and forward, low level, on val_unseen (SPLIT=val_seen for that split; action statistics from train)
+step_blind() {  # random, forward and the expert (shortest-path follower), low level, on val_unseen (SPLIT=val_seen for that split; action statistics from train)
   local split=${SPLIT:-val_unseen}
-  for a in random forward; do
+  for a in random forward expert; do
     $PY -m tinav.eval --data "$DATA" --split "$split" --agent $a --level low --name "$a (low-level)" \
       --out "$OUT/$split/$a (low-level).json" --threads 1
   done
