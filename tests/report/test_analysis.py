@@ -59,6 +59,43 @@ def test_attention_shares_against_uniform_and_all_on_the_named_object():
     assert dict(doc["most_attended"]) == {NAMES[0]: 1, "sofa": 1}  # the uniform one's argmax is the first category
 
 
+def test_the_score_spread_is_that_of_the_scores_behind_the_softmax():
+    scores = np.random.default_rng(0).normal(0.0, 0.7, len(NAMES))
+    weights = np.exp(scores) / np.exp(scores).sum()
+    conf = np.zeros(len(NAMES))
+    conf[3] = 0.5
+    uniform = np.full(len(NAMES), 1 / len(NAMES))
+    doc = attention_shares([(1, conf, weights, uniform), (2, conf, uniform, uniform)], {1: "go", 2: "go"}, NAMES)
+    assert doc["score_std_text_keyed"] == pytest.approx((np.std(scores) + 0.0) / 2)  # a uniform row's scores are level
+
+
+def test_object_scale_of_an_erg_that_passes_no_message():
+    import torch
+
+    from tinav.agent.erg import ERG, NODE_DIM
+    from tinav.report.analysis import object_scale
+
+    erg = ERG(None)  # one-hot O: D_lab is the identity, whose rows have norm 1
+    with torch.no_grad():
+        erg.gcn.adjacency.copy_(torch.eye(len(NAMES)))  # no message between categories
+    policy = torch.nn.Module()
+    policy.attn_o = torch.nn.Module()
+    policy.attn_o.k = torch.nn.Linear(erg.out_dim, 8, bias=False)
+    agent = type("Agent", (), {"erg": erg, "policy": policy, "device": "cpu"})()
+    nodes = np.zeros((len(NAMES), NODE_DIM), np.float32)
+    for u in (2, 5):
+        nodes[u, :3] = (0.0, 1.0, 0.8)
+        nodes[u, 3 + u] = 1.0
+    doc = object_scale(agent, [nodes])
+    # An undetected category's node is zero, and with E = I nothing reaches it through the ReLU layers.
+    assert doc["o_norm_undetected"] == 0.0
+    assert doc["label_embedding_norm"] == pytest.approx(1.0)
+    with torch.no_grad():
+        o = erg(torch.from_numpy(nodes)[None])["O"][0]
+    assert doc["o_norm_detected"] == pytest.approx(float(o[[2, 5]].norm(dim=-1).mean()), rel=1e-5)
+    assert object_scale(agent, []) == {}
+
+
 def test_word_selectivity_is_one_for_uniform_rows_and_ignores_the_padding():
     uniform = np.array([0.25, 0.25, 0.25, 0.25, 0.0, 0.0])  # 4 words, 2 padding
     peaked = np.array([0.7, 0.1, 0.1, 0.1, 0.0, 0.0])
@@ -228,13 +265,16 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     md = render(tmp_path)
     assert "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] | +30.0 | 2 | 7 | 0.18 |" in md
     assert "| a (seed 0, val_unseen) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
-    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | sofa (3) |" in md
+    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | – | –, – | sofa (3) |" in md  # a file before the scale was measured
+    scaled = {**att, "name": "s", "score_std_text_keyed": 0.05, "o_norm_detected": 0.36, "o_norm_undetected": 0.09}
+    (tmp_path / "s.json").write_text(json.dumps(scaled))
+    assert "| 0.900 | 0.050 | 0.36, 0.09 | sofa (3) |" in render(tmp_path)
     assert "| g (val_unseen, 3 episodes) | 25.0 | 9 | 0.950 | 1.50 |" in md  # SR on these episodes, then the words
     assert md.count("| w (val_unseen, 3 episodes) |") == 1  # a bg-cma file: in the word table only
     # A value the measurement could not compute (no decision with a detection: NaN) prints as a dash, not "nan".
     (tmp_path / "n.json").write_text(json.dumps({**att, "name": "n", "entropy_text_keyed": float("nan"), "most_attended": []}))
     md = render(tmp_path)
-    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | – |  |" in md and "nan" not in md.lower()
+    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | – | – | –, – |  |" in md and "nan" not in md.lower()
     (tmp_path / "n.json").unlink()
     del comp["paired"]["seeds"]
     (tmp_path / "c.json").write_text(json.dumps(comp))

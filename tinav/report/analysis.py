@@ -21,7 +21,10 @@ attention is:
   five times a uniform share);
 - for ``graph-cma``, over the objects (``Ô = Attn(Ĉ, O)``, the text-keyed one, and ``Ō = Attn(h, O)``): the
   share of the attention over the detected categories that goes to the categories the instruction names,
-  against the share those categories would get if attention were uniform over the detected ones.
+  against the share those categories would get if attention were uniform over the detected ones; the spread
+  (standard deviation over the ``U`` categories) of ``Ô``'s scores, which a softmax needs to be selective: it is
+  that of the log weights; and the mean norms of the rows of ``O`` (detected and undetected categories), of the
+  keys of the detected ones and of the label embeddings, on the first 512 decisions' node matrices.
 
 ``curves`` reads training logs (``log.jsonl``) and says whether each run's selection curve has settled: the
 selection SR and SPL per epoch, the epoch ``best.pt`` holds (the highest selection SPL, as training picks it), and
@@ -40,6 +43,7 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
+import torch
 import tyro
 
 from tinav import cli
@@ -259,10 +263,12 @@ def mentioned_categories(text: str, names) -> set[int]:
 class _Recorder:
     """Wraps a waypoint agent's PolicyActor; keeps the word attention, and the ERG and object attention, of every real decision."""
 
-    def __init__(self, actor):
+    def __init__(self, actor, keep_nodes: int = 512):
         self.actor, self.pending = actor, []
         self.decisions: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
         self.words: list[np.ndarray] = []
+        self.nodes: list[np.ndarray] = []  # the first ``keep_nodes`` decisions' ERG node matrices (U, D)
+        self.keep_nodes = keep_nodes
 
     def act(self, env, obs, info, fresh):
         actions = self.actor.act(env, obs, info, fresh)
@@ -273,7 +279,7 @@ class _Recorder:
         if "erg" in last:
             text = last["attention"]["objects_text"].detach().cpu().numpy()
             erg = last["erg"]
-            self.pending = [((int(ids[i]), erg["nodes"][i][:, 2].copy(), text[i], erg["beta"][i]), words[i]) for i in range(len(ids))]
+            self.pending = [((int(ids[i]), erg["nodes"][i].copy(), text[i], erg["beta"][i]), words[i]) for i in range(len(ids))]
         return actions
 
     def idle(self, actions, rows):
@@ -282,7 +288,10 @@ class _Recorder:
             if i not in skip:
                 self.words.append(words)
                 if objects is not None:
-                    self.decisions.append(objects)
+                    eid, nodes, a_text, a_h = objects
+                    if len(self.nodes) < self.keep_nodes:
+                        self.nodes.append(nodes)
+                    self.decisions.append((eid, nodes[:, 2], a_text, a_h))
         return self.actor.idle(actions, rows)
 
 
@@ -317,7 +326,7 @@ def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
     """
     mentioned = {e: mentioned_categories(t, names) for e, t in instruction_of.items()}
     share = {"text": [], "h": []}
-    uniform, detected_mass, detected_share, entropy, top = [], [], [], [], {}
+    uniform, detected_mass, detected_share, entropy, spread, top = [], [], [], [], [], {}
     for eid, conf, a_text, a_h in decisions:
         det = np.flatnonzero(conf > 0)
         if len(det) == 0:
@@ -328,6 +337,7 @@ def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
         detected_share.append(len(det) / len(conf))
         p = np.clip(a_text, 1e-12, None)
         entropy.append(float(-(p * np.log(p)).sum() / np.log(len(p))))
+        spread.append(float(np.log(p).std()))  # log softmax = the scores less a constant: this is the scores' spread
         named = [u for u in det if u in mentioned[eid]]
         if not named:
             continue
@@ -343,7 +353,33 @@ def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
         "mass_on_detected_text_keyed": float(np.mean(detected_mass)) if detected_mass else float("nan"),
         "detected_share_of_categories": float(np.mean(detected_share)) if detected_share else float("nan"),
         "entropy_text_keyed": float(np.mean(entropy)) if entropy else float("nan"),
+        "score_std_text_keyed": float(np.mean(spread)) if spread else float("nan"),
         "most_attended": sorted(top.items(), key=lambda kv: -kv[1])[:10],
+    }
+
+
+def object_scale(agent, nodes: list[np.ndarray]) -> dict:
+    """How large the ERG's ``O`` and the text-keyed attention's keys are, on recorded node matrices.
+
+    A softmax over the ``U`` categories is only as selective as its scores spread, and the scores are
+    the query times the keys ``k(O_u)``: small rows of ``O`` give level scores unless the projections
+    grow to make up for them. Reported: the mean norm of the rows of ``O`` of the detected and of the
+    undetected categories, of the keys of the detected ones, and of the label embeddings ``D_lab``.
+    """
+    if not nodes:
+        return {}
+    x = torch.from_numpy(np.stack(nodes)).float().to(agent.device)
+    with torch.no_grad():
+        o = agent.erg(x)["O"]
+        keys = agent.policy.attn_o.k(o)
+    det = x[..., 2] > 0
+    norm, key_norm = o.norm(dim=-1), keys.norm(dim=-1)
+    return {
+        "scale_decisions": len(nodes),
+        "o_norm_detected": float(norm[det].mean()) if det.any() else float("nan"),
+        "o_norm_undetected": float(norm[~det].mean()) if (~det).any() else float("nan"),
+        "key_norm_detected": float(key_norm[det].mean()) if det.any() else float("nan"),
+        "label_embedding_norm": float(agent.erg.labels.norm(dim=-1).mean()),
     }
 
 
@@ -366,6 +402,7 @@ def attention(cfg: Attention) -> dict:
         "SR": float(np.mean([r["success"] for r in rows])),
         **word_selectivity(actor.words),
         **doc,
+        **object_scale(agent, actor.nodes),
     }
 
 
@@ -440,8 +477,9 @@ def render(folder: Path) -> str:
         lines += [
             "",
             "| agent | decisions (with a named object in view) | Ô on named objects | Ō on named objects | if uniform "
-            "| Ô on detected | detected share of U | Ô entropy / log U | most attended | file |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| Ô on detected | detected share of U | Ô entropy / log U | Ô scores' spread | rows of O: detected, undetected "
+            "| most attended | file |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for p, d in atts:
             if not d["decisions"]:
@@ -450,6 +488,9 @@ def render(folder: Path) -> str:
             cells = [f"{d['decisions']} ({d['decisions_with_a_named_detected_category']})"]
             cells += [_pct(d[k]) for k in ("named_share_text_keyed", "named_share_h_keyed", "named_share_if_uniform")]
             cells += [_pct(d["mass_on_detected_text_keyed"]), _pct(d["detected_share_of_categories"]), _fixed(d["entropy_text_keyed"], 3)]
+            # Files written before these were measured have a dash.
+            rows_of_o = f"{_fixed(d.get('o_norm_detected'), 2)}, {_fixed(d.get('o_norm_undetected'), 2)}"
+            cells += [_fixed(d.get("score_std_text_keyed"), 3), rows_of_o]
             lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | {top} | `{p}` |")
         lines.append("")
     return "\n".join(lines)
