@@ -291,7 +291,7 @@ class _Recorder:
                     eid, nodes, a_text, a_h = objects
                     if len(self.nodes) < self.keep_nodes:
                         self.nodes.append(nodes)
-                    self.decisions.append((eid, nodes[:, 2], a_text, a_h))
+                    self.decisions.append((eid, nodes[:, 2].copy(), a_text, a_h))  # not a view that keeps the whole matrix
         return self.actor.idle(actions, rows)
 
 
