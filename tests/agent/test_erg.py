@@ -331,3 +331,6 @@ def test_explain_dumps_the_erg_and_attention_of_every_decision(tiny_dataset, tmp
     att = attention(Attention(checkpoint=tmp_path / "run" / "last.pt", data=data, episodes=2, num_envs=2))
     assert att["model"] == "graph-cma" and att["word_decisions"] == att["decisions"] >= 1
     assert 0 < att["word_entropy"] <= 1 + 1e-9 and att["word_peak"] >= 1 - 1e-9
+    # and the scale of O on the recorded node matrices: the label embeddings are MiniLM's unit sentence vectors
+    assert att["scale_decisions"] == min(512, att["decisions"]) and att["o_norm_detected"] > 0
+    assert att["label_embedding_norm"] == pytest.approx(1.0, abs=1e-4) and att["score_std_text_keyed"] >= 0
