@@ -80,6 +80,13 @@ result() {  # result RUN SPLIT: its eval JSON
   echo "results/$BENCH/$2/${name%)}_s$(field "$1" 2).json"
 }
 
+state() {  # state RUN: evaluated, or how many epochs its run folder has logged (a run cut off resumes with RESUME=1)
+  local log="runs/${1}_r2r_v2/log.jsonl"
+  if [ -e "$(result "$1" val_unseen)" ]; then echo evaluated
+  elif [ -s "$log" ]; then echo "$(wc -l < "$log") epochs logged"
+  else echo -; fi
+}
+
 train() {  # train RUN: one run, its progress in runs/RUN_r2r_v2.out
   local resume=${RESUME:+--resume}
   # shellcheck disable=SC2046  # the flags split into words
@@ -144,8 +151,7 @@ for r in "$@"; do field "$r" 1 > /dev/null; done  # every name checked before an
 case $cmd in
   list)
     for r in $ORDER; do
-      printf '%-20s %-16s seed %s  %-44s %s\n' "$r" "$(field $r 1)" "$(field $r 2)" "$(field $r 3)" \
-        "$(test -e "$(result $r val_unseen)" && echo evaluated || echo -)"
+      printf '%-20s %-16s seed %s  %-44s %s\n' "$r" "$(field $r 1)" "$(field $r 2)" "$(field $r 3)" "$(state $r)"
     done ;;
   pair)
     [ $# -ge 1 ] && [ $# -le 2 ] || { echo "$0: pair takes one or two runs" >&2; exit 2; }

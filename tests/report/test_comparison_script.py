@@ -32,6 +32,11 @@ def test_list_marks_a_run_evaluated_only_when_its_eval_file_exists(workdir: Path
     rows = {line.split()[0]: line for line in _run("list", cwd=workdir).stdout.splitlines()}
     assert rows["graphcma_nolg"].endswith("evaluated")
     assert rows["graphcma"].endswith(" -")
+    # A run cut off before its evals says how far it got.
+    (workdir / "runs" / "graphcma_r2r_v2").mkdir(parents=True)
+    (workdir / "runs" / "graphcma_r2r_v2" / "log.jsonl").write_text('{"epoch": 1}\n{"epoch": 2}\n{"epoch": 3}\n')
+    rows = {line.split()[0]: line for line in _run("list", cwd=workdir).stdout.splitlines()}
+    assert rows["graphcma"].endswith("3 epochs logged")
 
 
 def test_the_store_runs_are_the_rows_of_tables_1_and_3(workdir: Path):
