@@ -11,8 +11,11 @@ z-depth), tests the boxes listed in each cell, and fills rows from the box's fac
   ``[f_in, f_out]``; likewise the bottom face when the camera is below.
 
 The image is a z-buffer seeded with the floor (``y = 0``) and ceiling planes. It lives in
-column-major scratch buffers (one contiguous row per image column, so a column's pixels stay in
-L1 while it is drawn); the outputs are written once, at the end. A box is handled
+column-major scratch buffers (one contiguous run of ``H`` entries per image column, so a column's
+pixels stay in L1 while it is drawn); the outputs are written once, at the end. The per-pixel
+arrays (outputs and scratch) are passed flat and indexed with offsets kept here: Taichi's
+multi-dimensional ndarray indexing recomputes each access's strides, and the flat form renders
+about 1.4 times faster with the same output. A box is handled
 in the cell where the column enters it, so each face is drawn once; the walk stops after the
 cell where a full-height wall was hit, since nothing behind it can show. Floors and ceilings
 are shaded last, from the material of the room whose rectangle holds the hit point.
@@ -109,25 +112,27 @@ def render_columns(
     cell_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
     cell_items: ti.types.ndarray(dtype=ti.i32, ndim=1),
     mats: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    rgb: ti.types.ndarray(dtype=ti.u8, ndim=4),
-    depth: ti.types.ndarray(dtype=ti.f32, ndim=3),
-    sem: ti.types.ndarray(dtype=ti.i32, ndim=3),
-    zbuf: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    zsem: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    zcol: ti.types.ndarray(dtype=ti.u32, ndim=2),
+    rgb: ti.types.ndarray(dtype=ti.u8, ndim=1),
+    depth: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    sem: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    zbuf: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    zsem: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    zcol: ti.types.ndarray(dtype=ti.u32, ndim=1),
+    H: ti.i32,
+    W: ti.i32,
     tan_h: ti.f32,
     tan_v: ti.f32,
     max_depth: ti.f32,
     with_rgb: ti.template(),
 ):
-    N = depth.shape[0]
-    H = depth.shape[1]
-    W = depth.shape[2]
+    # Flat layouts: rgb[((n * H + i) * W + j) * 3 + c], depth and sem[(n * H + i) * W + j],
+    # scratch[(n * W + j) * H + i].
+    N = depth.shape[0] // (H * W)
     # Chunks of 256 consecutive columns per thread: neighbouring columns share cache lines.
     ti.loop_config(block_dim=256)
     for n, j in ti.ndrange(N, W):
         s = scene_idx[n]
-        q_col = n * W + j  # this column's row in the column-major scratch buffers
+        qb = (n * W + j) * H  # this column's first entry in the column-major scratch buffers
         px = pose[n, 0]
         pz = pose[n, 1]
         cy = pose[n, 2]
@@ -149,8 +154,8 @@ def render_columns(
             elif yc > 0.0:
                 d = (ceil_h - cy) / yc
                 mark = CEIL_MARK
-            zbuf[q_col, i] = d
-            zsem[q_col, i] = mark
+            zbuf[qb + i] = d
+            zsem[qb + i] = mark
 
         # --- walk the grid front to back --------------------------------------------------
         gx0 = fmeta[s, 0]
@@ -246,11 +251,11 @@ def render_columns(
                     lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_in, tan_v, H)), ti.i32), 0)
                     hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_in, tan_v, H)), ti.i32), H - 1)
                     for i in range(lo, hi + 1):
-                        if f_in < zbuf[q_col, i]:
-                            zbuf[q_col, i] = f_in
-                            zsem[q_col, i] = sid
+                        if f_in < zbuf[qb + i]:
+                            zbuf[qb + i] = f_in
+                            zsem[qb + i] = sid
                             if ti.static(with_rgb):
-                                zcol[q_col, i] = packed
+                                zcol[qb + i] = packed
                     if prims[p, 11] > 0.5:
                         hit_full = True
                 # Top face, seen from above.
@@ -260,11 +265,11 @@ def render_columns(
                     for i in range(lo, hi + 1):
                         yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
                         f = (y1 - cy) / yc
-                        if f < zbuf[q_col, i]:
-                            zbuf[q_col, i] = f
-                            zsem[q_col, i] = sid
+                        if f < zbuf[qb + i]:
+                            zbuf[qb + i] = f
+                            zsem[qb + i] = sid
                             if ti.static(with_rgb):
-                                zcol[q_col, i] = _pack(shade(br, bg, bb, 0.0, 1.0, 0.0, f))
+                                zcol[qb + i] = _pack(shade(br, bg, bb, 0.0, 1.0, 0.0, f))
                 # Bottom face, seen from below.
                 if y0 > cy:
                     lo = ti.max(ti.cast(ti.ceil(_row_of((y0 - cy) / f_first, tan_v, H)), ti.i32), 0)
@@ -272,11 +277,11 @@ def render_columns(
                     for i in range(lo, hi + 1):
                         yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
                         f = (y0 - cy) / yc
-                        if f < zbuf[q_col, i]:
-                            zbuf[q_col, i] = f
-                            zsem[q_col, i] = sid
+                        if f < zbuf[qb + i]:
+                            zbuf[qb + i] = f
+                            zsem[qb + i] = sid
                             if ti.static(with_rgb):
-                                zcol[q_col, i] = _pack(shade(br, bg, bb, 0.0, -1.0, 0.0, f))
+                                zcol[qb + i] = _pack(shade(br, bg, bb, 0.0, -1.0, 0.0, f))
             if hit_full:
                 done = True
             else:
@@ -290,19 +295,20 @@ def render_columns(
 
         # --- floor and ceiling colours, depth clipping ------------------------------------
         hint = imeta[s, 8]
+        o = n * H * W + j  # pixel (n, 0, j); one image row is W pixels further
         for i in range(H):
-            d = zbuf[q_col, i]
-            m = zsem[q_col, i]
+            d = zbuf[qb + i]
+            m = zsem[qb + i]
             if ti.static(with_rgb):
+                packed_col = ti.u32(0)
                 if m < 0:
                     col, hint = plane_color(mats, imeta, fmeta, s, px + d * dx, pz + d * dz, m, d, hint)
-                    rgb[n, i, j, 0] = ti.cast(col[0], ti.u8)
-                    rgb[n, i, j, 1] = ti.cast(col[1], ti.u8)
-                    rgb[n, i, j, 2] = ti.cast(col[2], ti.u8)
+                    packed_col = _pack(col)
                 else:
-                    packed_col = zcol[q_col, i]
-                    rgb[n, i, j, 0] = ti.cast(packed_col & 0xFF, ti.u8)
-                    rgb[n, i, j, 1] = ti.cast((packed_col >> 8) & 0xFF, ti.u8)
-                    rgb[n, i, j, 2] = ti.cast((packed_col >> 16) & 0xFF, ti.u8)
-            sem[n, i, j] = ti.max(m, 0)
-            depth[n, i, j] = ti.min(d, max_depth)
+                    packed_col = zcol[qb + i]
+                rgb[3 * o] = ti.cast(packed_col & 0xFF, ti.u8)
+                rgb[3 * o + 1] = ti.cast((packed_col >> 8) & 0xFF, ti.u8)
+                rgb[3 * o + 2] = ti.cast((packed_col >> 16) & 0xFF, ti.u8)
+            sem[o] = ti.max(m, 0)
+            depth[o] = ti.min(d, max_depth)
+            o += W

@@ -77,6 +77,13 @@ def _prim_row(box, color, full: bool) -> list[float]:
     return [box.cx, box.cz, box.hx, box.hz, math.cos(box.yaw), math.sin(box.yaw), box.y0, box.y1, *color, 1.0 if full else 0.0]
 
 
+def _reuse(array: np.ndarray | None, shape: tuple[int, ...], dtype) -> np.ndarray:
+    """``array`` if the kernel can fill it in place (shape, dtype, C order), else a new one."""
+    if array is not None and array.shape == shape and array.dtype == dtype and array.flags.c_contiguous and array.flags.writeable:
+        return array
+    return np.empty(shape, dtype=dtype)
+
+
 class Renderer:
     """Batched RGB, depth and semantic rendering of tinav scenes on the CPU.
 
@@ -166,14 +173,10 @@ class Renderer:
         return self._arrays
 
     def _buffers(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Column-major z-buffer, id and colour scratch for ``n`` views (grown, never shrunk)."""
-        cols = n * self.width
-        if self._scratch is None or self._scratch[0].shape[0] < cols:
-            self._scratch = (
-                np.empty((cols, self.height), np.float32),
-                np.empty((cols, self.height), np.int32),
-                np.empty((cols, self.height), np.uint32),
-            )
+        """Flat column-major z-buffer, id and colour scratch for ``n`` views (grown, never shrunk)."""
+        size = n * self.width * self.height
+        if self._scratch is None or self._scratch[0].shape[0] < size:
+            self._scratch = (np.empty(size, np.float32), np.empty(size, np.int32), np.empty(size, np.uint32))
         return self._scratch
 
     def _prepare(self, scenes, positions, headings) -> tuple[np.ndarray, np.ndarray]:
@@ -252,7 +255,8 @@ class Renderer:
                 ``sensor_height`` above.
             headings: ``(N,)`` radians; 0 looks along -z, positive turns left.
             rgb: also shade colours (depth and semantic are always produced).
-            out: optional preallocated ``rgb``/``depth``/``semantic`` arrays to fill.
+            out: optional preallocated ``rgb``/``depth``/``semantic`` arrays to fill; one of
+                another shape or dtype, or not C-contiguous, is replaced by a new array.
 
         Returns:
             ``rgb`` ``(N, H, W, 3)`` uint8 (absent if ``rgb=False``), ``depth`` ``(N, H, W)``
@@ -261,26 +265,19 @@ class Renderer:
         idx, pose = self._prepare(scenes, positions, headings)
         n = len(pose)
         h, w = self.height, self.width
+        if n * h * w * 3 >= 2**31:
+            raise InputError(f"render: {n} views of {w}x{h} exceed the kernel's 32-bit pixel offsets; render fewer at a time")
         out = {} if out is None else out
-        depth = out.get("depth")
-        if depth is None or depth.shape != (n, h, w):
-            depth = np.empty((n, h, w), dtype=np.float32)
-        sem = out.get("semantic")
-        if sem is None or sem.shape != (n, h, w):
-            sem = np.empty((n, h, w), dtype=np.int32)
-        color = self._dummy_rgb
-        if rgb:
-            color = out.get("rgb")
-            if color is None or color.shape != (n, h, w, 3):
-                color = np.empty((n, h, w, 3), dtype=np.uint8)
+        depth = _reuse(out.get("depth"), (n, h, w), np.float32)
+        sem = _reuse(out.get("semantic"), (n, h, w), np.int32)
+        color = _reuse(out.get("rgb"), (n, h, w, 3), np.uint8) if rgb else self._dummy_rgb
         if n == 0:
             result = {"depth": depth, "semantic": sem}
             if rgb:
                 result["rgb"] = color
             return result
-        self._kernel(
-            idx, pose, *self._concatenated(), color, depth, sem, *self._buffers(n), self.tan_h, self.tan_v, self.max_depth, bool(rgb)
-        )
+        flat = (color.reshape(-1), depth.reshape(-1), sem.reshape(-1))  # views: the arrays are C-contiguous
+        self._kernel(idx, pose, *self._concatenated(), *flat, *self._buffers(n), h, w, self.tan_h, self.tan_v, self.max_depth, bool(rgb))
         result = {"depth": depth, "semantic": sem}
         if rgb:
             result["rgb"] = color

@@ -88,3 +88,23 @@ def test_depth_is_in_range_at_the_limits(camera):
     assert np.all(np.isfinite(d)) and d.min() >= 0.0 and d.max() <= r.max_depth
     rows = d[:, -1, :] if camera == "floor" else d[:, 0, :]  # the bottom row sees the floor, the top row the ceiling
     assert rows.max() < 0.01, f"the nearest plane should be within 1 cm, got {rows.max()}"
+
+
+def test_out_arrays_are_filled_in_place_or_replaced():
+    """The kernel writes flat views of its outputs: an ``out`` array it cannot view flat is replaced, never half-filled."""
+    pos, head = [[2.0, 0.0, 3.0], [3.0, 0.0, 2.0]], [0.3, -1.2]
+    fresh = R.render(SCENE, pos, head)
+    reusable = {k: np.zeros_like(v) for k, v in fresh.items()}
+    filled = R.render(SCENE, pos, head, out=reusable)
+    for key, value in fresh.items():
+        assert filled[key] is reusable[key]
+        np.testing.assert_array_equal(filled[key], value)
+    wide = {k: np.zeros((2, R.height, 2 * R.width) + v.shape[3:], v.dtype) for k, v in fresh.items()}
+    strided = {k: v[:, :, ::2] for k, v in wide.items()}  # the right shape and dtype, not C-contiguous
+    wrong_dtype = {k: np.zeros(v.shape, np.float64) for k, v in fresh.items()}
+    for out in (strided, wrong_dtype):
+        got = R.render(SCENE, pos, head, out=out)
+        for key, value in fresh.items():
+            assert got[key] is not out[key]
+            np.testing.assert_array_equal(got[key], value)
+    assert not any(v.any() for v in wide.values())
