@@ -29,8 +29,10 @@ same instructions every time.
 from __future__ import annotations
 
 import re
+from bisect import bisect_right
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
 
@@ -223,8 +225,13 @@ class _G:
     def pick(self, options: Sequence, weights: Sequence[float] | None = None):
         if weights is None:
             return options[int(self.rng.integers(len(options)))]
-        w = np.asarray(weights, dtype=float)
-        return options[int(self.rng.choice(len(options), p=w / w.sum()))]
+        # What ``rng.choice(len(options), p=w / w.sum())`` draws, from the same one uniform, without
+        # its argument checks (twice this method's cost): the cumulative shares, normalised by the
+        # last, searched on the right. The sum stays numpy's (pairwise), so every draw is the same.
+        total = float(np.asarray(weights, dtype=float).sum())
+        cdf = list(accumulate(float(w) / total for w in weights))
+        last = cdf[-1]
+        return options[bisect_right([c / last for c in cdf], self.rng.random())]
 
 
 @dataclass

@@ -31,6 +31,7 @@ goal off the free cells has no component of its own, so the nearest one decides 
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import weakref
@@ -69,7 +70,8 @@ _OFFSETS: tuple[tuple[int, int], ...] = tuple(
 _PAD = 3  # the longest move, so that shifted views of a padded grid never leave it
 
 
-def _touched_cells(di: int, dj: int) -> list[tuple[int, int]]:
+@functools.cache
+def _touched_cells(di: int, dj: int) -> tuple[tuple[int, int], ...]:
     """Return the cells a centre-to-centre segment ``(0,0) -> (di,dj)`` touches, ends excluded.
 
     Cells are unit squares around integer centres; a cell touched only at a corner counts, so a
@@ -85,7 +87,12 @@ def _touched_cells(di: int, dj: int) -> list[tuple[int, int]]:
             cells.add((int(math.floor(i + 0.5)), int(math.floor(j + 0.5))))
     cells.discard((0, 0))
     cells.discard((di, dj))
-    return sorted(cells)
+    return tuple(sorted(cells))
+
+
+# Both directions of every move, sorted by (di, dj), and their lengths in cells.
+_MOVES: list[tuple[int, int]] = sorted([*_OFFSETS, *((-di, -dj) for di, dj in _OFFSETS)])
+_MOVE_LENGTHS = np.array([math.hypot(di, dj) for di, dj in _MOVES])
 
 
 # The stencil of cells around a point's cell that the point connects to in a straight line:
@@ -150,28 +157,34 @@ def _build_tables(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
     def shifted(di: int, dj: int) -> np.ndarray:
         return padded[_PAD + di : _PAD + di + rows, _PAD + dj : _PAD + dj + cols]
 
-    src, dst, weight = [], [], []
+    # Each node's neighbours, in the 32 move directions sorted by (di, dj): since nodes are
+    # numbered in row-major cell order, every row's neighbours then come out in increasing node
+    # order, which is the canonical CSR that a COO build with sorted indices gives, built directly.
+    nodes_padded = np.full((rows + 2 * _PAD, cols + 2 * _PAD), -1, dtype=np.int32)
+    nodes_padded[_PAD:-_PAD, _PAD:-_PAD] = node
+    valid = np.zeros((n, len(_MOVES)), dtype=bool)
+    neighbour = np.empty((n, len(_MOVES)), dtype=np.int32)
+    ci, cj = cells[:, 0] + _PAD, cells[:, 1] + _PAD
     for di, dj in _OFFSETS:
         ok = free & shifted(di, dj)
         for ti, tj in _touched_cells(di, dj):
             ok &= shifted(ti, tj)
-        i, j = np.nonzero(ok)
-        a, b = node[i, j], node[i + di, j + dj]
-        w = np.full(len(a), grid.resolution * math.hypot(di, dj))
-        src += [a, b]
-        dst += [b, a]
-        weight += [w, w]
-    graph = sparse.csr_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))), shape=(n + 1, n + 1))
-    graph.sort_indices()
-    # The virtual node's slots, the last row's entries, appended as they are (a COO build would
-    # sum the duplicate self-loops into one).
+        ok_padded = np.zeros_like(padded)
+        ok_padded[_PAD:-_PAD, _PAD:-_PAD] = ok
+        forward, backward = _MOVES.index((di, dj)), _MOVES.index((-di, -dj))
+        valid[:, forward] = ok_padded[ci, cj]  # this cell -> the one (di, dj) away
+        valid[:, backward] = ok_padded[ci - di, cj - dj]  # the cell (di, dj) back -> this cell, reversed
+        neighbour[:, forward] = nodes_padded[ci + di, cj + dj]
+        neighbour[:, backward] = nodes_padded[ci - di, cj - dj]
+    # The virtual node's row holds its slots as they are (a COO build would sum the duplicate
+    # self-loops into one).
     slots = len(_STENCIL)
-    indptr = graph.indptr.copy()
-    indptr[n + 1] += slots
-    graph = sparse.csr_matrix(
-        (np.concatenate([graph.data, np.zeros(slots)]), np.concatenate([graph.indices, np.full(slots, n, graph.indices.dtype)]), indptr),
-        shape=graph.shape,
-    )
+    counts = np.append(valid.sum(axis=1), slots)
+    indptr = np.zeros(n + 2, dtype=np.int32)
+    np.cumsum(counts, out=indptr[1:])
+    data = np.concatenate([np.broadcast_to(_MOVE_LENGTHS * grid.resolution, valid.shape)[valid], np.zeros(slots)])
+    indices = np.concatenate([neighbour[valid], np.full(slots, n, dtype=np.int32)])
+    graph = sparse.csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
     if n:
         _, (ni, nj) = ndimage.distance_transform_edt(~free, return_indices=True)
         nearest = node[ni, nj]
