@@ -1,7 +1,8 @@
 """Naive per-pixel 3D raycaster: every pixel tests every box. The benchmark's baseline.
 
-Same inputs, outputs and shading as ``raycast.render_columns``, but no 2D grid, no column
-coherence and no early exit: the design a first attempt would take.
+Same scene arrays, outputs and shading as ``raycast.render_columns``, but no 2D grid, no column
+coherence, no early exit and the outputs indexed as ``(N, H, W[, 3])`` arrays: the design a first
+attempt would take.
 """
 
 import taichi as ti
