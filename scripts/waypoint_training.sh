@@ -24,7 +24,15 @@ step_restore() {
   cp "results/encoders/$BENCH/rgb_encoder.pt" "$R"
 }
 
+only_v1() {  # benchmark v2's waypoint runs are the comparison's, named and queued by scripts/comparison_v2.sh
+  if [ "$BENCH" = r2r_v2 ]; then
+    echo "$0 $1: benchmark v2's runs are scripts/comparison_v2.sh's (bash scripts/comparison_v2.sh list)" >&2
+    exit 2
+  fi
+}
+
 step_train() {
+  only_v1 train
   local resume=${RESUME:+--resume}
   $PY -m tinav.train --model bg-cma --data "$DATA" --out runs/bgcma_frozen$SUFFIX --preset default --predictor $P --rgb-encoder $R $T $resume &
   $PY -m tinav.train --model graph-cma --data "$DATA" --out runs/graphcma_frozen$SUFFIX --preset default --predictor $P --rgb-encoder $R $T $resume &
@@ -32,6 +40,7 @@ step_train() {
 }
 
 step_eval() {
+  only_v1 eval
   for split in val_unseen val_seen; do
     $PY -m tinav.eval --data "$DATA" --split $split --checkpoint runs/bgcma_frozen$SUFFIX/best.pt --name "bg-cma (frozen encoders)" \
       --out "results/$BENCH/$split/bg-cma, frozen encoders_s0.json" $T &
