@@ -93,6 +93,15 @@ def test_object_scale_of_an_erg_that_passes_no_message():
     with torch.no_grad():
         o = erg(torch.from_numpy(nodes)[None])["O"][0]
     assert doc["o_norm_detected"] == pytest.approx(float(o[[2, 5]].norm(dim=-1).mean()), rel=1e-5)
+    assert doc["adjacency_diagonal_mean"] == 1.0 and doc["adjacency_off_diagonal_std"] == 0.0
+    with torch.no_grad():
+        erg.gcn.adjacency.fill_(0.5).fill_diagonal_(2.0)
+        erg.gcn.adjacency[0, 1] = 1.5  # one off-diagonal entry moved: off-diagonal values 0.5 (U² - U - 1 of them) and 1.5
+    doc = object_scale(agent, [nodes])
+    off = np.full(len(NAMES) * (len(NAMES) - 1), 0.5)
+    off[0] = 1.5
+    assert doc["adjacency_diagonal_mean"] == pytest.approx(2.0)
+    assert doc["adjacency_off_diagonal_std"] == pytest.approx(np.std(off, ddof=1), rel=1e-5)
     assert object_scale(agent, []) == {}
 
 
@@ -265,16 +274,17 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     md = render(tmp_path)
     assert "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] | +30.0 | 2 | 7 | 0.18 |" in md
     assert "| a (seed 0, val_unseen) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
-    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | – | –, – | sofa (3) |" in md  # a file before the scale was measured
+    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | – | –, – | –, – | sofa (3) |" in md  # a file before the scale was measured
     scaled = {**att, "name": "s", "score_std_text_keyed": 0.05, "o_norm_detected": 0.36, "o_norm_undetected": 0.09}
+    scaled |= {"adjacency_diagonal_mean": 0.995, "adjacency_off_diagonal_std": 0.017}
     (tmp_path / "s.json").write_text(json.dumps(scaled))
-    assert "| 0.900 | 0.050 | 0.36, 0.09 | sofa (3) |" in render(tmp_path)
+    assert "| 0.900 | 0.050 | 0.36, 0.09 | 0.995, 0.017 | sofa (3) |" in render(tmp_path)
     assert "| g (val_unseen, 3 episodes) | 25.0 | 9 | 0.950 | 1.50 |" in md  # SR on these episodes, then the words
     assert md.count("| w (val_unseen, 3 episodes) |") == 1  # a bg-cma file: in the word table only
     # A value the measurement could not compute (no decision with a detection: NaN) prints as a dash, not "nan".
     (tmp_path / "n.json").write_text(json.dumps({**att, "name": "n", "entropy_text_keyed": float("nan"), "most_attended": []}))
     md = render(tmp_path)
-    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | – | – | –, – |  |" in md and "nan" not in md.lower()
+    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | – | – | –, – | –, – |  |" in md and "nan" not in md.lower()
     (tmp_path / "n.json").unlink()
     del comp["paired"]["seeds"]
     (tmp_path / "c.json").write_text(json.dumps(comp))

@@ -364,7 +364,10 @@ def object_scale(agent, nodes: list[np.ndarray]) -> dict:
     A softmax over the ``U`` categories is only as selective as its scores spread, and the scores are
     the query times the keys ``k(O_u)``: small rows of ``O`` give level scores unless the projections
     grow to make up for them. Reported: the mean norm of the rows of ``O`` of the detected and of the
-    undetected categories, of the keys of the detected ones, and of the label embeddings ``D_lab``.
+    undetected categories, of the keys of the detected ones, and of the label embeddings ``D_lab``; and
+    how far the GCN's learned adjacency ``E`` moved from its initialisation (the identity plus noise of
+    standard deviation 0.01): the mean of its diagonal and the standard deviation off it. An ``E`` near
+    the identity passes almost no message between categories.
     """
     if not nodes:
         return {}
@@ -374,12 +377,16 @@ def object_scale(agent, nodes: list[np.ndarray]) -> dict:
         keys = agent.policy.attn_o.k(o)
     det = x[..., 2] > 0
     norm, key_norm = o.norm(dim=-1), keys.norm(dim=-1)
+    e = agent.erg.gcn.adjacency.detach()
+    off = e[~torch.eye(len(e), dtype=torch.bool, device=e.device)]
     return {
         "scale_decisions": len(nodes),
         "o_norm_detected": float(norm[det].mean()) if det.any() else float("nan"),
         "o_norm_undetected": float(norm[~det].mean()) if (~det).any() else float("nan"),
         "key_norm_detected": float(key_norm[det].mean()) if det.any() else float("nan"),
         "label_embedding_norm": float(agent.erg.labels.norm(dim=-1).mean()),
+        "adjacency_diagonal_mean": float(e.diagonal().mean()),
+        "adjacency_off_diagonal_std": float(off.std()),
     }
 
 
@@ -478,8 +485,8 @@ def render(folder: Path) -> str:
             "",
             "| agent | decisions (with a named object in view) | Ô on named objects | Ō on named objects | if uniform "
             "| Ô on detected | detected share of U | Ô entropy / log U | Ô scores' spread | rows of O: detected, undetected "
-            "| most attended | file |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "| E: diagonal, off-diagonal std | most attended | file |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for p, d in atts:
             if not d["decisions"]:
@@ -490,7 +497,8 @@ def render(folder: Path) -> str:
             cells += [_pct(d["mass_on_detected_text_keyed"]), _pct(d["detected_share_of_categories"]), _fixed(d["entropy_text_keyed"], 3)]
             # Files written before these were measured have a dash.
             rows_of_o = f"{_fixed(d.get('o_norm_detected'), 2)}, {_fixed(d.get('o_norm_undetected'), 2)}"
-            cells += [_fixed(d.get("score_std_text_keyed"), 3), rows_of_o]
+            adjacency = f"{_fixed(d.get('adjacency_diagonal_mean'), 3)}, {_fixed(d.get('adjacency_off_diagonal_std'), 3)}"
+            cells += [_fixed(d.get("score_std_text_keyed"), 3), rows_of_o, adjacency]
             lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | {top} | `{p}` |")
         lines.append("")
     return "\n".join(lines)
