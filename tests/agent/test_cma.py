@@ -7,7 +7,7 @@ import torch
 from tinav.agent.actors import LowLevelBaseline, rollout
 from tinav.agent.cma import CMAPolicy
 from tinav.agent.oracles import INFLECTION_WEIGHT, FollowerOracle, dagger_beta, inflection_weights
-from tinav.agent.policy import GraphCMA, WaypointCMA
+from tinav.agent.policy import Attention, GraphCMA, WaypointCMA, scores_through
 from tinav.envs.vlnce import VLNCEVectorEnv
 from tinav.scene import NUM_CATEGORIES
 
@@ -22,6 +22,43 @@ def test_dagger_beta_starts_with_teacher_forcing_and_decays():
     assert dagger_beta(0) == 1.0
     assert dagger_beta(1) == pytest.approx(0.75)
     assert dagger_beta(4) == pytest.approx(0.75**4)
+
+
+@pytest.mark.parametrize("bias", [False, True])
+def test_scores_through_the_projection_equal_the_projected_keys_and_their_gradients(bias):
+    torch.manual_seed(0)
+    linear = torch.nn.Linear(384, 128, bias=bias).double()
+    query = torch.randn(5, 128, dtype=torch.float64, requires_grad=True)
+    keys = torch.randn(5, 100, 384, dtype=torch.float64, requires_grad=True)
+    fast = scores_through(query, linear, keys)
+    # The reference projects every key first, in numpy.
+    w, b = linear.weight.detach().numpy(), (linear.bias.detach().numpy() if bias else 0.0)
+    ref = np.einsum("bh,bkh->bk", query.detach().numpy(), keys.detach().numpy() @ w.T + b)
+    np.testing.assert_allclose(fast.detach().numpy(), ref, rtol=1e-12, atol=1e-12)
+    # The gradients of the projected form, by autograd, for every input and parameter.
+    slow = torch.einsum("bh,bkh->bk", query, linear(keys))
+    upstream = torch.randn_like(fast)
+    grads = torch.autograd.grad((fast * upstream).sum(), [query, keys, *linear.parameters()])
+    expect = torch.autograd.grad((slow * upstream).sum(), [query, keys, *linear.parameters()])
+    for got, want in zip(grads, expect):
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-10)
+
+
+def test_attention_weights_and_pooling_by_numpy():
+    torch.manual_seed(1)
+    attn = Attention(512, 384).double()
+    query, keys = torch.randn(4, 512, dtype=torch.float64), torch.randn(4, 9, 384, dtype=torch.float64)
+    mask = torch.ones(4, 9, dtype=torch.bool)
+    mask[1, 3:] = False
+    pooled, w = attn(query, keys, mask)
+    q, k = attn.q.weight.detach().numpy(), attn.k.weight.detach().numpy()
+    s = np.einsum("bh,bkh->bk", query.numpy() @ q.T, keys.numpy() @ k.T) / np.sqrt(128)
+    s = np.where(mask.numpy(), s, -np.inf)
+    e = np.exp(s - s.max(1, keepdims=True))
+    ref_w = e / e.sum(1, keepdims=True)
+    np.testing.assert_allclose(w.detach().numpy(), ref_w, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(pooled.detach().numpy(), np.einsum("bk,bkd->bd", ref_w, keys.numpy()), rtol=1e-10, atol=1e-12)
+    assert (w[1, 3:] == 0).all()
 
 
 def _inputs(b=3, m=7, p=4, seed=0):

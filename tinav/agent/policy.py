@@ -11,12 +11,31 @@ nearest the candidate), as in the Graph-CMA paper's §3.3 without the ERG terms:
 
 ``Attn(q, K) = Σ_k softmax_k(q W_q (K_k W_k)^T) K_k``, dot-product attention with learned
 projections. The recurrent state resets through ``(1 - done)`` masks.
+
+A score ``q · (K_k W + b)`` of every key is computed as ``(q W^T) · K_k + q · b``
+(:func:`scores_through`): the same sum in another order, without projecting each of the ``K`` keys.
+With the ERG's 100 object rows of 384 values that is most of the attention's cost.
 """
 
 from __future__ import annotations
 
 import torch
 from torch import nn
+
+
+def scores_through(query: torch.Tensor, linear: nn.Linear, keys: torch.Tensor) -> torch.Tensor:
+    """``query · linear(keys[:, k])`` for every key, ``(B, K)``, without projecting the keys.
+
+    Args:
+        query: ``(B, out)``, in ``linear``'s output space.
+        linear: the keys' projection ``in → out`` (with or without a bias).
+        keys: ``(B, K, in)``.
+
+    ``(query W) · key + query · b`` costs ``out · in`` multiply-adds per row instead of
+    ``K · out · in``; it equals the projected form up to float rounding.
+    """
+    scores = torch.einsum("bi,bki->bk", query @ linear.weight, keys)
+    return scores if linear.bias is None else scores + (query @ linear.bias)[:, None]
 
 
 class Attention(nn.Module):
@@ -45,7 +64,7 @@ class Attention(nn.Module):
         Returns:
             ``(B, k_dim)`` pooled keys and ``(B, K)`` attention weights.
         """
-        scores = torch.einsum("bh,bkh->bk", self.q(query), self.k(keys)) * self.scale
+        scores = scores_through(self.q(query), self.k, keys) * self.scale
         if mask is not None:
             scores = scores.masked_fill(~mask, float("-inf"))
         w = torch.softmax(scores, dim=-1)
@@ -190,7 +209,7 @@ class WaypointCMA(nn.Module):
         c_hat, w_text = self.attn_c(h, text, text_mask)
         v_hat, w_vis = self.attn_v(c_hat, cands, mask)
         q = self.w_a(torch.cat([h, c_hat, v_hat], dim=-1))
-        logits = torch.einsum("bh,bkh->bk", q, self.w_v(cands))
+        logits = scores_through(q, self.w_v, cands)
         return logits.masked_fill(~mask, float("-inf")), h, {"text": w_text, "vision": w_vis}
 
 
@@ -244,6 +263,6 @@ class GraphCMA(WaypointCMA):
         v_hat, w_vis = self.attn_v(c_hat, cands, mask)
         o_hat, w_obj = self.attn_o(c_hat, objects)
         q = self.w_a(torch.cat([h, c_hat, v_hat, o_hat], dim=-1))
-        logits = torch.einsum("bh,bkh->bk", q, self.w_v(cands))
+        logits = scores_through(q, self.w_v, cands)
         attn = {"text": w_text, "vision": w_vis, "objects": beta, "objects_text": w_obj}
         return logits.masked_fill(~mask, float("-inf")), h, attn

@@ -35,7 +35,7 @@ from torch import nn
 
 from tinav.actions import wrap_angles
 from tinav.agent.cma import ablated
-from tinav.agent.policy import InstructionEncoder
+from tinav.agent.policy import InstructionEncoder, scores_through
 
 NUM_PANO = 12
 PANO_ANGLE = 2 * math.pi / NUM_PANO
@@ -73,7 +73,10 @@ def from_bins(view: np.ndarray, distance_bin: np.ndarray, offset: np.ndarray) ->
 
 
 class _Attend(nn.Module):
-    """Scaled dot-product attention of a query over keys ``K = keys W_k`` and values (masked keys get no weight)."""
+    """Scaled dot-product attention of a query over keys ``K = keys W_k`` and values (masked keys get no weight).
+
+    The scores are :func:`tinav.agent.policy.scores_through`'s: the keys are never projected one by one.
+    """
 
     def __init__(self, q_dim: int, k_dim: int, hidden: int = 128):
         super().__init__()
@@ -83,7 +86,7 @@ class _Attend(nn.Module):
 
     def forward(self, q: torch.Tensor, keys: torch.Tensor, values: torch.Tensor, mask: torch.Tensor | None = None):
         """``(B, q_dim)``, ``(B, K, k_dim)``, ``(B, K, v_dim)`` → ``(B, v_dim)`` and ``(B, K)`` weights."""
-        scores = torch.einsum("bh,bkh->bk", self.q(q), self.k(keys)) * self.scale
+        scores = scores_through(self.q(q), self.k, keys) * self.scale
         if mask is not None:
             scores = scores.masked_fill(~mask, float("-inf"))
         w = torch.softmax(scores, -1)
