@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from tinav.agent.registry import model_spec
-from tinav.report.bench import Train, bench_train
+from tinav.report.bench import Policy, Train, bench_policy, bench_train
 
 
 def test_train_profile_splits_a_decision_into_its_parts(tiny_dataset):
@@ -36,3 +36,15 @@ def test_train_profile_of_a_low_level_erg_model_splits_the_store_epoch(tiny_data
     assert {"ERG (GCN)", "policy forward", "L_G", "backward", "optimizer", "total"} <= set(store)
     assert not any(k.startswith("env") or k == "oracle" for k in store)
     assert abs(sum(r["share"] for k, r in store.items() if k != "total") - 1.0) < 0.01
+
+
+def test_policy_bench_times_both_forms_of_the_scores_and_finds_the_same_logits():
+    result = bench_policy(Policy(rows=3, steps=2, objects=7, repeats=1, threads=1))
+    rows = {r["model"]: r for r in result["policy"]}
+    assert set(rows) == {"bg-cma", "graph-cma"}
+    assert rows["graph-cma"]["objects"] == 7 and rows["bg-cma"]["objects"] == 0
+    for r in rows.values():
+        assert r["projected_ms"] > 0 and r["through_ms"] > 0
+        assert abs(r["speedup"] - r["projected_ms"] / r["through_ms"]) < 0.02
+        # The same sum in another order: equal up to rounding, and not bit for bit (so the naive form did run).
+        assert 0 < r["max_logit_diff"] < 1e-4

@@ -5,6 +5,7 @@ Usage::
     python -m tinav.bench render --json
     python -m tinav.bench env --json
     python -m tinav.bench train --data DATA --json
+    python -m tinav.bench policy --json
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -126,6 +127,36 @@ class Train:
 
 
 @dataclass
+class Policy:
+    """The waypoint policies' forward and backward over a rollout, with each form of the attention scores.
+
+    The scores taken through the key projection (:func:`tinav.agent.policy.scores_through`) against projecting
+    every key first (the naive form). The two forms alternate, ``repeats`` times each, in one process on random
+    inputs of the default presets' sizes; the medians and their ratio are reported, with the largest difference
+    between the two forms' logits.
+    """
+
+    models: tuple[Literal["bg-cma", "graph-cma"], ...] = ("bg-cma", "graph-cma")
+    """Policies to measure (bg-cma: BG-CMA's; graph-cma: with the ERG's object rows)."""
+    rows: Annotated[int, cli.at_least(1)] = 16
+    """Batch rows (the envs of a training step)."""
+    steps: Annotated[int, cli.at_least(1)] = 20
+    """Decisions per rollout; backward runs once through all of them, as in training."""
+    objects: Annotated[int, cli.at_least(1)] = 100
+    """ERG object rows per step (graph-cma)."""
+    repeats: Annotated[int, cli.at_least(1)] = 15
+    """Timed rollouts per form; the medians are reported."""
+    seed: Annotated[int, cli.at_least(0)] = 0
+    """Seed of the weights and inputs."""
+    json: bool = False
+    """Print one JSON object instead of a table."""
+    out: Path | None = None
+    """Also write the JSON result to this file (atomically)."""
+    threads: Annotated[int | None, cli.at_least(1)] = None
+    """Taichi and torch threads (default: every core)."""
+
+
+@dataclass
 class Readme:
     """Rewrite the README's benchmark section from saved benchmark JSON files."""
 
@@ -145,7 +176,7 @@ class Readme:
     """The file whose section between the bench markers is replaced."""
 
 
-COMMANDS = {"render": Render, "env": Env, "train": Train, "readme": Readme}
+COMMANDS = {"render": Render, "env": Env, "train": Train, "policy": Policy, "readme": Readme}
 
 
 def _median_rate(fn, items: int, repeats: int) -> float:
@@ -359,6 +390,80 @@ def bench_train(cfg: Train) -> dict:
     return out
 
 
+def bench_policy(cfg: Policy) -> dict:
+    """Median seconds of a rollout's forward and backward with each form of the attention scores, in one run."""
+    import contextlib
+
+    import torch  # lazy: the render and env benches do not need it
+
+    from tinav.agent import policy as policy_module  # lazy: pulls torch
+
+    def projected(query, linear, keys):  # the naive form: every key through the projection
+        return torch.einsum("bh,bkh->bk", query, linear(keys))
+
+    @contextlib.contextmanager
+    def scores(form):
+        kept = policy_module.scores_through
+        policy_module.scores_through = form
+        try:
+            yield
+        finally:
+            policy_module.scores_through = kept
+
+    machine = _machine(cfg.threads)
+    torch.set_num_threads(machine["threads"])
+    rows = []
+    for model in cfg.models:
+        torch.manual_seed(cfg.seed)
+        net = policy_module.GraphCMA() if model == "graph-cma" else policy_module.WaypointCMA()
+        b, k, m = cfg.rows, 12, 80
+        g = torch.Generator().manual_seed(cfg.seed)
+        text = torch.randn(b, m, net.text.out_dim, generator=g)
+        text_mask = torch.ones(b, m, dtype=torch.bool)
+        cand = torch.randn(cfg.steps, b, k, net.hidden, generator=g)
+        cand_mask = torch.rand(cfg.steps, b, k, generator=g) < 0.6
+        objects = torch.randn(cfg.steps, b, cfg.objects, 384, generator=g) if model == "graph-cma" else None
+        heading = torch.randn(cfg.steps, b, generator=g)
+
+        def rollout(net=net, text=text, text_mask=text_mask, cand=cand, cand_mask=cand_mask, objects=objects, heading=heading):
+            n = text.shape[0]
+            h, ones, total, logits = torch.zeros(n, net.hidden), torch.ones(n), 0.0, []
+            for t in range(cfg.steps):
+                extra = () if objects is None else (objects[t],)
+                out, h, _ = net(text, text_mask, cand[t], cand_mask[t], heading[t], h, ones, *extra)
+                logits.append(out.detach())
+                total = total + out.masked_fill(out.isinf(), 0).sum()
+            net.zero_grad(set_to_none=True)
+            total.backward()
+            return torch.stack(logits)
+
+        with scores(projected):
+            naive_logits = rollout()
+        fast_logits = rollout()
+        finite = naive_logits.isfinite()
+        times = {"through": [], "projected": []}
+        for _ in range(cfg.repeats):
+            for form in ("projected", "through"):
+                with scores(projected) if form == "projected" else contextlib.nullcontext():
+                    t = time.perf_counter()
+                    rollout()
+                    times[form].append(time.perf_counter() - t)
+        through, naive = statistics.median(times["through"]), statistics.median(times["projected"])
+        rows.append(
+            {
+                "model": model,
+                "rows": b,
+                "steps": cfg.steps,
+                "objects": cfg.objects if model == "graph-cma" else 0,
+                "projected_ms": round(1e3 * naive, 2),
+                "through_ms": round(1e3 * through, 2),
+                "speedup": round(naive / through, 2),
+                "max_logit_diff": float((naive_logits[finite] - fast_logits[finite]).abs().max()),
+            }
+        )
+    return {"policy": rows, "machine": machine}
+
+
 def _bench_store(tc, agent, opt, env, train_eps, minilm, cfg: Train, profile: list | None = None) -> dict:
     """A low-level model's feature-store loop: frames/s of collection and of training over the frames.
 
@@ -456,7 +561,7 @@ def update_readme(cfg: Readme) -> None:
     replace_section(cfg.readme, "bench", "\n".join(parts))
 
 
-def main(cmd: Render | Env | Train | Readme) -> dict | None:
+def main(cmd: Render | Env | Train | Policy | Readme) -> dict | None:
     """Run the chosen benchmark and print its result (its flags and output file are checked first)."""
     cli.check_flags(cmd)
     if isinstance(cmd, Readme):
@@ -466,7 +571,7 @@ def main(cmd: Render | Env | Train | Readme) -> dict | None:
         cli.check_output_file(cmd.out, "--out")
     if isinstance(cmd, Train):
         cli.check_input_file(cmd.predictor, "--predictor")
-    result = {Render: bench_render, Env: bench_env, Train: bench_train}[type(cmd)](cmd)
+    result = {Render: bench_render, Env: bench_env, Train: bench_train, Policy: bench_policy}[type(cmd)](cmd)
     if cmd.out is not None:
         atomic_write(cmd.out, strict_json(result, indent=1) + "\n")
     print(strict_json(result, indent=1) if cmd.json else _table(result))
