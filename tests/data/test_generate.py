@@ -172,6 +172,24 @@ def test_an_interrupted_regeneration_leaves_the_old_dataset_as_it_was(tiny_datas
     assert [p.name for p in tmp_path.iterdir()] == ["data"], "an interrupted generation must leave no temporary folder"
 
 
+def test_a_dataset_generated_through_a_link_goes_to_its_target_and_the_link_stays(tmp_path):
+    # Before, the finished folder was renamed over the link itself: the data landed beside the link, not on the
+    # disk it pointed to, and the temporary folder was made there too.
+    import tinav.data.generate as gen
+
+    (tmp_path / "disk").mkdir()
+    (tmp_path / "work").mkdir()
+    link = tmp_path / "work" / "data"
+    link.symlink_to(tmp_path / "disk" / "data")  # dangling until the generation ends
+    one_each = gen.Preset(1, 1, 1, {"train": 1, "val_seen": 1, "val_unseen": 1, "test": 1})
+    gen.generate_dataset(link, one_each, seed=0, workers=1, progress=False)
+    assert link.is_symlink()
+    assert (tmp_path / "disk" / "data" / DATASET_MARKER).is_file()
+    assert [p.name for p in (tmp_path / "work").iterdir()] == ["data"]
+    assert [p.name for p in (tmp_path / "disk").iterdir()] == ["data"], "temporary folders left behind"
+    assert read_split(link, "val_unseen")[0], "the split reads through the link"
+
+
 def test_a_folder_without_its_marker_is_refused(tiny_dataset, tmp_path):
     import shutil
 

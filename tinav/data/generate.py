@@ -578,7 +578,8 @@ def generate_dataset(
     Raises:
         InputError: a bad preset, seed or worker count, or an ``out`` that exists without ``force``.
     """
-    out = Path(out)
+    # Through a symbolic link (a dataset kept on another disk): into its target, and the link stays.
+    out = Path(os.path.realpath(out)) if Path(out).is_symlink() else Path(out)
     if isinstance(preset, str) and preset not in PRESETS:
         raise InputError(f"preset: unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
