@@ -56,7 +56,9 @@ step_bench() {
   # `small` dataset the old commit generates (OLD_DATA, made when missing), relabelled with this commit's format
   # version for this one (the format added val_select and a version number in between; the train split, which the
   # bench reads, is read the same). The old commit is checked out into a worktree with its kernels and envs linked in.
-  local O N m r old=${OLD:-d4637d6} wt=/tmp/tinav_bench_old out=results/bench/back_to_back/same_houses
+  # OUT names the results' folder, PROFILE=0 leaves the profile out.
+  local O N m r old=${OLD:-d4637d6} wt out=${OUT:-results/bench/back_to_back/same_houses}
+  wt=/tmp/tinav_bench_$old
   test -d $wt || git worktree add -f $wt "$old"
   test -e $wt/tinav/envs || ln -s ../envs $wt/tinav/envs
   test -e $wt/tinav/kernels || ln -s ../kernels $wt/tinav/kernels
@@ -79,6 +81,7 @@ for f in d.glob('*/*.json.gz'):
       $PY -m tinav.bench train --data "$N" --models $m --no-epoch --chunks 9 --json --out "$out/train_${m}_after_$r.json"
     done
   done
+  [ "${PROFILE:-1}" = 0 ] && return
   for m in bg-cma graph-cma; do  # where this commit's decision goes
     $PY -m tinav.bench train --data "$N" --models $m --no-epoch --chunks 9 --json --profile --out "$out/train_${m}_profile.json"
   done
