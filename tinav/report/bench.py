@@ -397,6 +397,7 @@ def bench_policy(cfg: Policy) -> dict:
     import torch  # lazy: the render and env benches do not need it
 
     from tinav.agent import policy as policy_module  # lazy: pulls torch
+    from tinav.agent.registry import model_spec  # lazy: pulls torch
 
     def projected(query, linear, keys):  # the naive form: every key through the projection
         return torch.einsum("bh,bkh->bk", query, linear(keys))
@@ -414,15 +415,16 @@ def bench_policy(cfg: Policy) -> dict:
     torch.set_num_threads(machine["threads"])
     rows = []
     for model in cfg.models:
+        erg = model_spec(model).with_erg
         torch.manual_seed(cfg.seed)
-        net = policy_module.GraphCMA() if model == "graph-cma" else policy_module.WaypointCMA()
+        net = policy_module.GraphCMA() if erg else policy_module.WaypointCMA()
         b, k, m = cfg.rows, 12, 80
         g = torch.Generator().manual_seed(cfg.seed)
         text = torch.randn(b, m, net.text.out_dim, generator=g)
         text_mask = torch.ones(b, m, dtype=torch.bool)
         cand = torch.randn(cfg.steps, b, k, net.hidden, generator=g)
         cand_mask = torch.rand(cfg.steps, b, k, generator=g) < 0.6
-        objects = torch.randn(cfg.steps, b, cfg.objects, 384, generator=g) if model == "graph-cma" else None
+        objects = torch.randn(cfg.steps, b, cfg.objects, 384, generator=g) if erg else None
         heading = torch.randn(cfg.steps, b, generator=g)
 
         def rollout(net=net, text=text, text_mask=text_mask, cand=cand, cand_mask=cand_mask, objects=objects, heading=heading):
@@ -454,7 +456,7 @@ def bench_policy(cfg: Policy) -> dict:
                 "model": model,
                 "rows": b,
                 "steps": cfg.steps,
-                "objects": cfg.objects if model == "graph-cma" else 0,
+                "objects": cfg.objects if erg else 0,
                 "projected_ms": round(1e3 * naive, 2),
                 "through_ms": round(1e3 * through, 2),
                 "speedup": round(naive / through, 2),
