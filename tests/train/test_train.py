@@ -183,10 +183,17 @@ def test_eval_writes_metrics_rows_commit_and_the_results_table(tiny_dataset, qui
         "forward (low-level)": ["--agent", "forward", "--level", "low"],
         "expert (low-level)": ["--agent", "expert", "--level", "low"],
     }
-    for k, (name, extra) in enumerate(runs.items()):
-        args = [*extra, "--data", str(tiny_dataset), "--split", "val_unseen", "--out", str(res / f"{k}.json")]
-        r = subprocess.run([sys.executable, "-m", "tinav.eval", *args], capture_output=True, text=True)
-        assert r.returncode == 0, (name, r.stderr[-2000:])
+    # Two at a time, one thread each (the suite's slowest test was these eight start-ups one after the other).
+    items = list(enumerate(runs.items()))
+    for pair in (items[i : i + 2] for i in range(0, len(items), 2)):
+        procs = []
+        for k, (name, extra) in pair:
+            args = [*extra, "--data", str(tiny_dataset), "--split", "val_unseen", "--threads", "1", "--out", str(res / f"{k}.json")]
+            cmd = [sys.executable, "-m", "tinav.eval", *args]
+            procs.append((name, subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)))
+        for name, proc in procs:
+            _, err = proc.communicate()
+            assert proc.returncode == 0, (name, err[-2000:])
     docs = {d["name"]: d for d in load_results(res)}
     assert set(docs) == set(runs)
     for d in docs.values():
