@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
@@ -193,6 +193,7 @@ def test_v1_houses_are_unchanged_by_the_v2_generator():
 
 @settings(max_examples=6, deadline=None)
 @given(st.integers(3, 9), st.integers(0, 10_000))
+@example(7, 454)  # a wall exactly as long as its widest door: the door's centre range rounded to below zero
 def test_room_count_option(n, seed):
     scene = generate_scene(seed, min_rooms=n, max_rooms=n)
     assert len(scene.rooms) == n

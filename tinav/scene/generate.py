@@ -365,7 +365,10 @@ class _HouseBuilder:
                 # Open plan: a wide opening, a public room flowing into the next or into the corridor.
                 width = float(min(rng.uniform(2.2, 3.6), s1 - s0 - 2 * JAMB - 0.62))
             half_gap = width / 2 + JAMB
-            c = float(rng.uniform(s0 + 0.3 + half_gap, s1 - 0.3 - half_gap))
+            # A wall exactly as long as the widest door it allows leaves no room for the centre, and float rounding
+            # may put the upper end a hair below the lower one: the door then sits at the lower end.
+            lo, hi = s0 + 0.3 + half_gap, s1 - 0.3 - half_gap
+            c = float(rng.uniform(lo, max(lo, hi)))
             center = (c, line) if axis == "x" else (line, c)
             doorways.append(Doorway((a, b), (round(center[0], 4), round(center[1], 4)), axis, round(width, 4), o.door_height))
         return doorways
