@@ -59,6 +59,7 @@ oracle_vs_graphcma|graph-cma|graph-cma (oracle detector)
 finetune_vs_graphcma|graph-cma|graph-cma (fine-tuned RGB)
 bgcma_finetune_vs_bgcma|bg-cma|bg-cma (fine-tuned RGB)
 law_vs_cma|cma|law
+sasra_vs_cma|cma|sasra
 cmaerg_vs_cma|cma|cma+erg
 lawerg_vs_law|law|law+erg
 wpn_vs_bgcma|bg-cma|waypoint-models
