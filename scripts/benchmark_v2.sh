@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Benchmark v2 (issue 14): the r2r preset generated whole, its statistics, the expert on every split, the blind
 # baselines on val_unseen and the bound by house size; the README's v2 tables come from these files.
-# Usage: bash scripts/benchmark_v2.sh [step...]   (steps: data stats replay blind waypoint size tables;
-# default: all, in order)
+# Usage: bash scripts/benchmark_v2.sh [step...]   (steps: data stats replay blind waypoint headings size
+# tables; default: all, in order)
 # Two steps at a time fit the 2 cores: `stats` and `replay` were run side by side, then `blind` and `size`.
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
@@ -47,6 +47,18 @@ step_waypoint() {  # expert, random and forward at the waypoint level, over benc
   done
 }
 
+step_headings() {  # the low-level forward from every start turned by 0, 15, ..., 345 degrees (val_unseen): its
+  # expected SR at a uniformly random heading, VLN-CE's hand-crafted agent, without the noise of one heading per path
+  local split=${SPLIT:-val_unseen} dir="results/diagnostics/forward_headings/${SPLIT:-val_unseen}" k
+  mkdir -p "$dir"
+  for k in $(seq 0 23); do
+    [ -e "$dir/forward_turns_$k.json" ] && continue
+    $PY -m tinav.eval --data "$DATA" --split "$split" --agent forward --level low --forward-turns "$k" \
+      --name "forward (low-level, $k right turns)" --out "$dir/forward_turns_$k.json" --num-envs 32 --threads 1
+  done
+  $PY -m tinav.analysis headings "$dir" --data "$DATA" --split "$split" --out "$dir/summary.json" > /dev/null
+}
+
 step_size() { $PY scripts/blind_bound_by_size.py --houses 4 --starts 8; }
 
 step_tables() {  # the README tables of the expert's replays and of the blind baselines
@@ -55,5 +67,5 @@ step_tables() {  # the README tables of the expert's replays and of the blind ba
 }
 
 steps=("$@")
-[ ${#steps[@]} -eq 0 ] && steps=(data stats replay blind waypoint size tables)
+[ ${#steps[@]} -eq 0 ] && steps=(data stats replay blind waypoint headings size tables)
 for s in "${steps[@]}"; do "step_$s"; done

@@ -38,6 +38,8 @@ declare -A SPEC=(
   [law_store]="law|0|law||"
   [cmaerg_store]="cma+erg|0|cma+erg||"
   [lawerg_store]="law+erg|0|law+erg||"
+  [cma_store_s1]="cma|1|cma||"
+  [cmaerg_store_s1]="cma+erg|1|cma+erg||"
   [sasra_store]="sasra|0|sasra||--num-envs 16"
   [wpn]="waypoint-models|0|waypoint-models||--num-envs 16"
   # The constant lr of 1e-3, against which the cosine was chosen (BG-CMA, with and without the instruction).
@@ -46,7 +48,7 @@ declare -A SPEC=(
 )
 ORDER="bgcma graphcma bgcma_noinstr bgcma_s1 graphcma_s1 bgcma_s2 graphcma_s2 graphcma_noinstr graphcma_nolg graphcma_onehot
 graphcma_oracle graphcma_finetune bgcma_finetune cma_store law_store cmaerg_store lawerg_store sasra_store wpn bgcma_constant
-bgcma_noinstr_constant"
+bgcma_noinstr_constant cma_store_s1 cmaerg_store_s1"
 # The paired comparisons: "file|base|other" (other - base), each on val_unseen and val_seen where both have evals; the
 # file is results/analysis_v2/<file>_<split>.json. Every seed of each is paired with the same seed of the other.
 PAIRS="graphcma_vs_bgcma|bg-cma|graph-cma

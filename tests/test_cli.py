@@ -113,6 +113,8 @@ FLAG_CASES = [
     ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "replay", "--threads", "0"], "--threads"),
     ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "replay", "--waypoint-follower"], "--waypoint-follower"),
     ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "random", "--level", "low", "--waypoint-follower"], "--waypoint-"),
+    ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "random", "--level", "low", "--forward-turns", "3"], "--forward-"),
+    ("tinav.eval", ["--data", NOWHERE, "--out", "OUT/r.json", "--agent", "forward", "--level", "low", "--forward-turns", "24"], "--forw"),
     ("tinav.data", ["generate", "--out", "OUT", "--preset", "tiny", "--seed", "-5"], "--seed"),
     ("tinav.data", ["generate", "--out", "OUT", "--preset", "tiny", "--workers", "0"], "--workers"),
     ("tinav.data", ["replay", NOWHERE, "--num-envs", "0"], "--num-envs"),

@@ -76,6 +76,9 @@ class EvalConfig:
     """Row name in the results table (default: the agent, or the checkpoint's run folder)."""
     seed: Annotated[int, cli.at_least(0)] = 0
     """Seed of the random baseline."""
+    forward_turns: Annotated[int, cli.at_least(0, 23)] = 0
+    """15-degree right turns the low-level ``forward`` baseline takes before walking (0: along the start heading,
+    which is uniform at random on tinav's splits, as VLN-CE's hand-crafted agent's random heading; 0-23 sweep it)."""
     threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads."""
 
@@ -125,7 +128,8 @@ def make_actor(cfg: EvalConfig, episodes, progress: bool) -> tuple[object, str, 
             size = int(pcfg.get("view_size", 64))
         return actors.WaypointBaseline(cfg.agent, pred, 5, cfg.seed), WAYPOINT_ENV, {"width": size, "height": size}
     freq, forward_steps = train_action_statistics(cfg.data) if cfg.agent != "expert" else (np.ones(4), 0)
-    return actors.LowLevelBaseline(cfg.agent, freq, forward_steps, cfg.seed), LOW_LEVEL_ENV, {"width": 64, "height": 64}
+    actor = actors.LowLevelBaseline(cfg.agent, freq, forward_steps, cfg.seed, cfg.forward_turns)
+    return actor, LOW_LEVEL_ENV, {"width": 64, "height": 64}
 
 
 def complete_episodes(path: Path) -> int | None:
@@ -163,6 +167,8 @@ def check(cfg: EvalConfig) -> None:
         shipped_checkpoint(cfg.agent)
     if cfg.waypoint_follower and cfg.agent in ("random", "forward", "expert") and cfg.level == "low":
         raise SystemExit("--waypoint-follower: --level low acts in VLN-CE's four actions already (waypoint-level agents only)")
+    if cfg.forward_turns and (cfg.agent != "forward" or cfg.level != "low"):
+        raise SystemExit(f"--forward-turns: only for --agent forward --level low, not --agent {cfg.agent} --level {cfg.level}")
     if cfg.waypoint_follower and cfg.agent == "replay":
         raise SystemExit("--waypoint-follower: --agent replay acts in VLN-CE's four actions already (waypoint-level agents only)")
 

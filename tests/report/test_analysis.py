@@ -6,8 +6,10 @@ import pytest
 
 from tinav.report.analysis import (
     Compare,
+    Headings,
     attention_shares,
     compare,
+    headings,
     instruction_invariance,
     mentioned_categories,
     render,
@@ -338,3 +340,51 @@ def test_curves_pick_the_best_spl_epoch_and_measure_the_last_third(tmp_path):
     (tmp_path / "null.jsonl").write_text(json.dumps({**rows[0], "val_select_spl": None}) + "\n")
     with pytest.raises(SystemExit, match="field 'val_select_spl' of epoch 1's row is not a number"):
         curves(Curves([tmp_path / "null.jsonl"]))
+
+
+def _forward_doc(turns, success, split="val_unseen"):
+    doc = _eval_doc(f"forward {turns}", 0, success, [0.0] * len(success), [5] * len(success))
+    return {**doc, "agent": "forward", "split": split, "config": {"level": "low", "forward_turns": turns}}
+
+
+def test_headings_averages_the_headings_and_resamples_whole_paths(tmp_path):
+    _split(tmp_path / "data", 6)  # paths {0, 1}, {2, 3}, {4, 5}
+    res = tmp_path / "res"
+    res.mkdir()
+    for k, success in enumerate([[1, 1, 0, 0, 0, 0], [1, 1, 1, 1, 0, 0], [0, 0, 0, 0, 0, 0]]):
+        (res / f"f{k}.json").write_text(json.dumps(_forward_doc(k, success)))
+    (res / "other.json").write_text(json.dumps(_eval_doc("bg-cma", 0, [1] * 6, [1.0] * 6, [2] * 6)))  # not a forward eval: ignored
+    out = headings(Headings(folder=res, data=tmp_path / "data", bootstrap=500))
+    assert out["turns"] == [0, 1, 2] and out["degrees"] == [0, 15, 30] and out["paths"] == 3
+    assert out["SR_by_heading"] == pytest.approx([1 / 3, 2 / 3, 0.0])
+    assert out["SR"] == pytest.approx(1 / 3) and out["SR_range"] == pytest.approx([0.0, 2 / 3])
+    assert out["paths_reached_at_some_heading"] == pytest.approx(2 / 3)
+    # per path (mean over headings): 2/3, 1/3, 0; a resample of whole paths can only average those
+    lo, hi = out["SR_95"]
+    assert 0.0 <= lo <= 1 / 3 <= hi <= 2 / 3
+
+
+def test_headings_refuses_a_heading_twice_and_an_empty_folder(tmp_path):
+    _split(tmp_path / "data", 2)
+    res = tmp_path / "res"
+    res.mkdir()
+    with pytest.raises(SystemExit, match="no low-level forward eval"):
+        headings(Headings(folder=res, data=tmp_path / "data"))
+    for name in ("a", "b"):
+        (res / f"{name}.json").write_text(json.dumps(_forward_doc(4, [1, 0])))
+    with pytest.raises(SystemExit, match="a second val_unseen forward eval at 4 turns"):
+        headings(Headings(folder=res, data=tmp_path / "data"))
+
+
+def test_the_forward_baseline_turns_then_walks_then_stops():
+    from tinav.actions import MOVE_FORWARD, STOP, TURN_RIGHT
+    from tinav.agent.actors import LowLevelBaseline
+
+    actor = LowLevelBaseline("forward", np.ones(4), forward_steps=3, turns=2)
+    fresh = np.array([True, False])
+    seq = [actor.act(None, None, {}, fresh if t == 0 else np.array([False, t == 2])) for t in range(7)]
+    row0 = [int(a[0]) for a in seq]
+    assert row0 == [TURN_RIGHT] * 2 + [MOVE_FORWARD] * 3 + [STOP] * 2
+    assert int(seq[2][1]) == TURN_RIGHT  # row 1 began a new episode at step 2: it turns again
+    plain = LowLevelBaseline("forward", np.ones(4), forward_steps=2)
+    assert [int(plain.act(None, None, {}, np.array([t == 0]))[0]) for t in range(3)] == [MOVE_FORWARD] * 2 + [STOP]

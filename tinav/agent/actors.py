@@ -10,7 +10,8 @@ episode.
   oracle, the upper bound);
 - ``tinav/VLNCE-v0`` (VLN-CE's low level): :class:`LowLevelBaseline` (``random``: actions drawn
   from the train split's reference action frequencies, as VLN-CE's random agent; ``forward``: the train split's mean number of forward
-  steps, then STOP, as VLN-CE's hand-crafted agent; ``expert``: the shortest-path follower).
+  steps, then STOP, as VLN-CE's hand-crafted agent, whose random heading the uniform start headings give, or a fixed
+  number of right turns first, to sweep them; ``expert``: the shortest-path follower).
 
 :func:`rollout` plays a list of episodes with N rows through the env's episode queue and
 returns one metrics row per episode, each counted once.
@@ -24,7 +25,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from tinav.actions import MOVE_FORWARD, STOP, wrap_angles
+from tinav.actions import MOVE_FORWARD, STOP, TURN_RIGHT, wrap_angles
 from tinav.agent.candidates import Camera, propose, to_env_actions
 from tinav.agent.oracles import FollowerOracle, waypoint_oracle
 from tinav.metrics import METRIC_KEYS
@@ -102,10 +103,14 @@ class LowLevelBaseline:
         action_freq: ``(4,)`` action frequencies of the train split's reference actions (``random``).
         forward_steps: forward steps before STOP (``forward``).
         seed: seed of ``random``.
+        turns: 15-degree right turns before the forward steps (``forward``): VLN-CE's hand-crafted agent draws
+            them at random, which on splits whose start headings are uniform, as tinav's are, changes the
+            distribution of nothing; a fixed number turns every start, to sweep the headings.
     """
 
-    def __init__(self, kind: str, action_freq: np.ndarray, forward_steps: int, seed: int = 0):
+    def __init__(self, kind: str, action_freq: np.ndarray, forward_steps: int, seed: int = 0, turns: int = 0):
         self.kind, self.freq, self.forward_steps = kind, np.asarray(action_freq, float), int(forward_steps)
+        self.turns = int(turns)
         self.rng = np.random.default_rng(seed)
         self.oracle = FollowerOracle()
         self.count: np.ndarray | None = None
@@ -121,7 +126,7 @@ class LowLevelBaseline:
         elif self.kind == "random":
             act = self.rng.choice(4, size=n, p=self.freq / self.freq.sum())
         else:
-            act = np.where(self.count < self.forward_steps, MOVE_FORWARD, STOP)
+            act = np.where(self.count < self.turns, TURN_RIGHT, np.where(self.count < self.turns + self.forward_steps, MOVE_FORWARD, STOP))
         self.count += 1
         return act
 

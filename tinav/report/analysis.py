@@ -1,4 +1,4 @@
-"""Why two agents differ: ``python -m tinav.analysis {compare,attention,readme} ...``.
+"""Why two agents differ: ``python -m tinav.analysis {compare,attention,curves,headings,readme} ...``.
 
 ``compare`` reads the eval JSON of two agents (several training seeds each, grouped by ``--name`` as in
 ``tinav.results``) and measures, on the same episodes:
@@ -30,6 +30,12 @@ attention is:
 selection SR and SPL per epoch, the epoch ``best.pt`` holds (the highest selection SPL, as training picks it), and
 over the last third of the epochs the largest move of the SR between consecutive epochs, its range and its mean,
 with the run's wall time (the sum of the epochs' ``seconds``, the selection evaluations included).
+
+``headings`` reads the low-level ``forward`` baseline's evals at fixed start turns (``tinav.eval --agent forward
+--level low --forward-turns K``, K = 0..23: every start turned by ``15 K`` degrees) and gives its SR at each heading
+and their mean, the expected SR of VLN-CE's hand-crafted agent (a uniformly random heading, then the forward
+steps), without the noise of one heading per path; its 95 % bootstrap interval resamples the paths, since a
+path's instructions share one trajectory.
 
 ``readme`` renders the committed analysis JSON into the README's ``analysis`` section.
 """
@@ -114,6 +120,22 @@ class Curves:
     """Write the JSON here (atomically); it is always printed."""
     readme: Path | None = None
     """Also write the table into this README's ``curves`` section."""
+
+
+@dataclass
+class Headings:
+    """The low-level forward baseline's SR over the start headings, from its evals at each ``--forward-turns``."""
+
+    folder: Annotated[Path, tyro.conf.Positional]
+    """Folder of the ``forward`` evals, one per ``--forward-turns`` value, all of one split."""
+    data: Path
+    """Dataset folder (for each episode's path id)."""
+    split: str = "val_unseen"
+    """Which split."""
+    out: Path | None = None
+    """Write the JSON here (atomically); it is always printed."""
+    bootstrap: Annotated[int, cli.at_least(1)] = 2000
+    """Bootstrap resamples of the paths."""
 
 
 @dataclass
@@ -238,6 +260,52 @@ def compare(cfg: Compare) -> dict:
             cfg.base: [_profile(base[s], brows[s], ids, trajectory_of) for s in sorted(base)],
             cfg.other: [_profile(other[s], orows[s], ids, trajectory_of) for s in sorted(other)],
         },
+    }
+
+
+def headings(cfg: Headings) -> dict:
+    """The forward baseline's SR at each start heading and over all of them (see the module docstring)."""
+    try:
+        episodes = read_split(cfg.data, cfg.split)[0]
+    except DatasetFormatError as e:
+        raise SystemExit(f"{e} (--data {cfg.data} --split {cfg.split})") from None
+    trajectory_of = {e.episode_id: e.trajectory_id for e in episodes}
+    docs: dict[int, dict] = {}
+    for doc in load_results(cfg.folder):
+        conf = doc.get("config") or {}
+        if doc["split"] != cfg.split or doc.get("agent") != "forward" or conf.get("level") != "low":
+            continue
+        turns = int(conf.get("forward_turns", 0))
+        if turns in docs:
+            raise SystemExit(f"{doc['_path']}: a second {cfg.split} forward eval at {turns} turns (the first: {docs[turns]['_path']})")
+        docs[turns] = doc
+    if not docs:
+        raise SystemExit(f"{cfg.folder}: no low-level forward eval of {cfg.split} (tinav.eval --agent forward --level low)")
+    ids = sorted(set.intersection(*(set(_rows(d)) for d in docs.values())))
+    unknown = [e for e in ids if e not in trajectory_of]
+    if unknown:
+        raise SystemExit(f"{split_path(cfg.data, cfg.split)}: episode {unknown[0]} of the eval files is not in this split")
+    turns = sorted(docs)
+    success = np.array([[_rows(docs[k])[e]["success"] for e in ids] for k in turns], dtype=float)  # (K, E)
+    paths = sorted({trajectory_of[e] for e in ids})
+    column = {t: i for i, t in enumerate(paths)}
+    path_of = np.array([column[trajectory_of[e]] for e in ids])
+    per_path = np.bincount(path_of, success.mean(0), len(paths)) / np.bincount(path_of, minlength=len(paths))
+    rng = np.random.default_rng(0)
+    draws = per_path[rng.integers(0, len(paths), size=(cfg.bootstrap, len(paths)))].mean(1)
+    return {
+        "kind": "headings",
+        "split": cfg.split,
+        "episodes": len(ids),
+        "paths": len(paths),
+        "turns": turns,
+        "degrees": [15 * k for k in turns],
+        "SR_by_heading": [float(x) for x in success.mean(1)],
+        "SR": float(success.mean()),
+        "SR_95": [float(np.quantile(draws, q)) for q in (0.025, 0.975)],
+        "SR_range": [float(success.mean(1).min()), float(success.mean(1).max())],
+        "paths_reached_at_some_heading": float(np.mean(np.bincount(path_of, success.max(0), len(paths)) > 0)),
+        "files": [docs[k]["_path"] for k in turns],
     }
 
 
@@ -589,7 +657,7 @@ def _emit(doc: dict, out: Path | None) -> dict:
     return doc
 
 
-def main(cmd: Compare | Attention | Curves | Readme):
+def main(cmd: Compare | Attention | Curves | Headings | Readme):
     """Run one subcommand (its flags and output file are checked first)."""
     cli.check_flags(cmd)
     if getattr(cmd, "out", None) is not None:
@@ -598,6 +666,8 @@ def main(cmd: Compare | Attention | Curves | Readme):
         return _emit(compare(cmd), cmd.out)
     if isinstance(cmd, Attention):
         return _emit(attention(cmd), cmd.out)
+    if isinstance(cmd, Headings):
+        return _emit(headings(cmd), cmd.out)
     if isinstance(cmd, Curves):
         if cmd.readme is not None:
             cli.check_input_file(cmd.readme, "--readme")
@@ -619,6 +689,6 @@ def main(cmd: Compare | Attention | Curves | Readme):
 if __name__ == "__main__":
     cli.run(
         main,
-        {"compare": Compare, "attention": Attention, "curves": Curves, "readme": Readme},
+        {"compare": Compare, "attention": Attention, "curves": Curves, "headings": Headings, "readme": Readme},
         description="Why two agents differ: paired episode comparison, and how selective their word and object attention is.",
     )
