@@ -205,13 +205,18 @@ def _profile(doc: dict, rows: dict[int, dict], ids: list[int], trajectory_of: di
     }
 
 
+def _trajectories(data: Path, split: str) -> tuple[list, dict[int, int]]:
+    """The split's episodes and each episode's path id (one-line errors name the flags)."""
+    try:
+        episodes = read_split(data, split)[0]
+    except DatasetFormatError as e:
+        raise SystemExit(f"{e} (--data {data} --split {split})") from None
+    return episodes, {e.episode_id: e.trajectory_id for e in episodes}
+
+
 def compare(cfg: Compare) -> dict:
     """The comparison document (see the module docstring)."""
-    try:
-        episodes = read_split(cfg.data, cfg.split)[0]
-    except DatasetFormatError as e:
-        raise SystemExit(f"{e} (--data {cfg.data} --split {cfg.split})") from None
-    trajectory_of = {e.episode_id: e.trajectory_id for e in episodes}
+    episodes, trajectory_of = _trajectories(cfg.data, cfg.split)
     results = load_results(cfg.folder)
     base, other = _by_seed(results, cfg.base, cfg.split, cfg.folder), _by_seed(results, cfg.other, cfg.split, cfg.folder)
     brows, orows = {s: _rows(d) for s, d in base.items()}, {s: _rows(d) for s, d in other.items()}
@@ -265,11 +270,7 @@ def compare(cfg: Compare) -> dict:
 
 def headings(cfg: Headings) -> dict:
     """The forward baseline's SR at each start heading and over all of them (see the module docstring)."""
-    try:
-        episodes = read_split(cfg.data, cfg.split)[0]
-    except DatasetFormatError as e:
-        raise SystemExit(f"{e} (--data {cfg.data} --split {cfg.split})") from None
-    trajectory_of = {e.episode_id: e.trajectory_id for e in episodes}
+    _, trajectory_of = _trajectories(cfg.data, cfg.split)
     docs: dict[int, dict] = {}
     for doc in load_results(cfg.folder):
         conf = doc.get("config") or {}
