@@ -24,6 +24,14 @@ declare -A SPEC=(
   [graphcma]="graph-cma|0|graph-cma||"
   [graphcma_s1]="graph-cma|1|graph-cma||"
   [graphcma_s2]="graph-cma|2|graph-cma||"
+  # The ERG issue: Graph-CMA with the ERG's fixed design (tinav.agent.erg.ERGDesign's defaults; the rows above are
+  # its legacy design), and graph-cma+ (object evidence per candidate, beyond the paper).
+  [graphcma_fixed]="graph-cma|0|graph-cma (fixed ERG)||"
+  [graphcma_fixed_s1]="graph-cma|1|graph-cma (fixed ERG)||"
+  [graphcma_fixed_s2]="graph-cma|2|graph-cma (fixed ERG)||"
+  [graphcmaplus]="graph-cma+|0|graph-cma+||"
+  [graphcmaplus_s1]="graph-cma+|1|graph-cma+||"
+  [graphcmaplus_s2]="graph-cma+|2|graph-cma+||"
   # The ablations.
   [bgcma_noinstr]="bg-cma|0|bg-cma (no instruction)|--ablate-instruction|"
   [bgcma_finetune]="bg-cma|0|bg-cma (fine-tuned RGB)|--finetune-rgb|"
@@ -48,10 +56,15 @@ declare -A SPEC=(
 )
 ORDER="bgcma graphcma bgcma_noinstr bgcma_s1 graphcma_s1 bgcma_s2 graphcma_s2 graphcma_noinstr graphcma_nolg graphcma_onehot
 graphcma_oracle graphcma_finetune bgcma_finetune cma_store law_store cmaerg_store lawerg_store sasra_store wpn bgcma_constant
-bgcma_noinstr_constant cma_store_s1 cmaerg_store_s1"
+bgcma_noinstr_constant cma_store_s1 cmaerg_store_s1 graphcma_fixed graphcmaplus graphcma_fixed_s1 graphcma_fixed_s2 graphcmaplus_s1
+graphcmaplus_s2"
 # The paired comparisons: "file|base|other" (other - base), each on val_unseen and val_seen where both have evals; the
 # file is results/analysis_v2/<file>_<split>.json. Every seed of each is paired with the same seed of the other.
 PAIRS="graphcma_vs_bgcma|bg-cma|graph-cma
+fixed_vs_bgcma|bg-cma|graph-cma (fixed ERG)
+fixed_vs_graphcma|graph-cma|graph-cma (fixed ERG)
+plus_vs_bgcma|bg-cma|graph-cma+
+plus_vs_fixed|graph-cma (fixed ERG)|graph-cma+
 bgcma_vs_no_instruction|bg-cma (no instruction)|bg-cma
 graphcma_vs_no_instruction|graph-cma (no instruction)|graph-cma
 nolg_vs_graphcma|graph-cma|graph-cma (no L_G)
@@ -115,7 +128,7 @@ logs() {  # logs RUN: its training log and curve into results/training/ (runs/ d
 
 attention() {  # attention RUN: how selective a waypoint agent's attention is, on the first 200 val_unseen episodes
   local name seed slug
-  case $(field "$1" 1) in bg-cma | graph-cma) ;; *) echo "attention: $1 is not a waypoint agent, skipped"; return 0 ;; esac
+  case $(field "$1" 1) in bg-cma | graph-cma | graph-cma+) ;; *) echo "attention: $1 is not a waypoint agent, skipped"; return 0 ;; esac
   name=$(field "$1" 3)
   seed=$(field "$1" 2)
   slug=${name// (/_}

@@ -50,10 +50,10 @@ from tinav import cli, timing
 from tinav.agent.actors import PolicyActor, rollout
 from tinav.agent.agents import AgentConfig, text_features
 from tinav.agent.checkpoint import load_predictor, read_checkpoint, save_checkpoint
-from tinav.agent.erg import GraphLoss
+from tinav.agent.erg import ERGDesign, GraphLoss
 from tinav.agent.pretrain import PretrainConfig, pretrain
 from tinav.agent.pretrain_rgb import RGBPretrainConfig, pretrain_rgb
-from tinav.agent.registry import ModelName, Preset, StorePreset, model_spec
+from tinav.agent.registry import ERG_DESIGN_MODELS, ModelName, Preset, StorePreset, model_spec
 from tinav.agent.semmap import MAP_CELLS
 from tinav.agent.store import FeatureStore, StoreData, StoreReplay, collect
 from tinav.agent.text import MiniLM
@@ -117,6 +117,18 @@ class TrainConfig:
     """Temperature of L_G."""
     label_embedding: bool = True
     """Graph-CMA's ``O = ReLU(Z · D_lab)`` with MiniLM label embeddings (False: one-hot ``D_lab``)."""
+    erg_anchor: bool | None = None
+    """Graph-CMA's ERG: ``Z ← Z + diag(q)``, each row of ``O`` anchored on its category's label (default: on)."""
+    erg_labels: Literal["sentence", "centred"] | None = None
+    """Graph-CMA's label embeddings ``D_lab``: MiniLM's, or the same less their mean row (default: centred)."""
+    erg_mask: bool | None = None
+    """Graph-CMA's object attentions over the detected categories only (default: on)."""
+    erg_lg_on: Literal["hidden", "objects"] | None = None
+    """What L_G's edge features are made of: the GCN's last hidden layer, or ``O`` (default: objects)."""
+    erg_scale: Literal["scaled", "paper"] | None = None
+    """Graph-CMA's object attention scores: unscaled as in the paper, or divided by √d (default: paper).
+    The ``erg_*`` options are graph-cma's and graph-cma+'s (tinav.agent.erg.ERGDesign); ``legacy`` runs set
+    --erg-anchor False --erg-labels sentence --erg-mask False --erg-lg-on hidden --erg-scale scaled."""
     loop: Literal["store", "online"] | None = None
     """How the model trains: over a feature store (``store``: the low-level models' default, VLN-CE's recipe: frames
     collected once with the frozen encoders, trained over for many epochs, teacher forcing then DAgger), or ``online``
@@ -156,6 +168,15 @@ class TrainConfig:
             self.lr_schedule = spec.lr_schedule
         if self.epochs is not None:
             self.sizes = replace(self.sizes, epochs=self.epochs)
+        # The ERG's design: graph-cma's defaults are ERGDesign's; the other models' ERG (if any) is the legacy one.
+        fixed = self.model in ERG_DESIGN_MODELS
+        design = ERGDesign() if fixed else ERGDesign.legacy()
+        for key, value in design.as_dict().items():
+            name = f"erg_{key}"
+            if getattr(self, name) is None:
+                setattr(self, name, value)
+            elif not fixed:
+                raise SystemExit(f"--{name.replace('_', '-')}: only {' and '.join(ERG_DESIGN_MODELS)} take the ERG's design options")
 
     def agent_config(self) -> AgentConfig:
         """The agent options of this run."""
@@ -166,6 +187,7 @@ class TrainConfig:
 RESUME_KEYS = (
     "model", "preset", "seed", "view_size", "max_candidates", "lr", "chunk", "ablate_instruction", "ablate_rgb", "ablate_depth",
     "detector", "lambda_g", "tau", "label_embedding", "finetune_rgb", "loop", "store_dtype", "lr_schedule",
+    "erg_anchor", "erg_labels", "erg_mask", "erg_lg_on", "erg_scale",
 )  # fmt: skip
 
 
@@ -309,7 +331,7 @@ def imitation_loss(decision, target: np.ndarray, w: torch.Tensor, lg: GraphLoss 
     loss = (per_row * w).sum() / w.sum().clamp(min=1.0)
     if lg is not None:
         with timing.section("L_G"):
-            loss = loss + lg.step(decision.nodes, decision.attention["erg"]["H"], same_episode, rng)
+            loss = loss + lg.step(decision.nodes, decision.attention["erg"]["G"], same_episode, rng)
     return loss
 
 

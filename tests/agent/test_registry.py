@@ -3,7 +3,7 @@ import typing
 import pytest
 import torch
 
-from tinav.agent.agents import AgentConfig, GraphAgent, LowLevelAgent, WaypointAgent, WPNAgent
+from tinav.agent.agents import AgentConfig, GraphAgent, GraphPlusAgent, LowLevelAgent, WaypointAgent, WPNAgent
 from tinav.agent.encoders import WaypointPredictor
 from tinav.agent.registry import MODELS, ModelName, model_spec
 from tinav.report.results import ERG_PAIRS
@@ -19,7 +19,7 @@ def test_each_spec_builds_its_family(name):
     torch.manual_seed(0)
     agent = spec.build(AgentConfig(model=name, label_embedding=False), WaypointPredictor())
     assert agent.spec is spec
-    waypoint = WPNAgent if name == "waypoint-models" else GraphAgent if spec.with_erg else WaypointAgent
+    waypoint = {"waypoint-models": WPNAgent, "graph-cma+": GraphPlusAgent}.get(name, GraphAgent if spec.with_erg else WaypointAgent)
     expected = {"waypoint": waypoint, "low": LowLevelAgent}[spec.level]
     assert type(agent) is expected
     assert hasattr(agent, "erg") == spec.with_erg

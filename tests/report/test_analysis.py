@@ -10,8 +10,10 @@ from tinav.report.analysis import (
     attention_shares,
     compare,
     headings,
+    hierarchical_interval,
     instruction_invariance,
     mentioned_categories,
+    paired_clusters,
     render,
     sign_test,
     word_selectivity,
@@ -274,9 +276,13 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     (tmp_path / "c.json").write_text(json.dumps(comp))
     (tmp_path / "t.json").write_text(json.dumps(att))
     md = render(tmp_path)
-    assert "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] | +30.0 | 2 | 7 | 0.18 |" in md
+    # A file from before the path-level statistics: its interval is the episodes' and the path columns are dashes.
+    assert (
+        "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] (episodes) | – | +30.0 | [+5.0, +50.0] | 2 | 7 | 0.18 | –, – | – |"
+        in md
+    )
     assert "| a (seed 0, val_unseen) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
-    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | 0.900 | – | –, – | –, – | sofa (3) |" in md  # a file before the scale was measured
+    assert "| 50.0 | 25.0 | 25.0 | 2.00 | 40.0 | 10.0 | 0.900 | – | –, – | –, – | sofa (3) |" in md  # a file before the scale was measured
     scaled = {**att, "name": "s", "score_std_text_keyed": 0.05, "o_norm_detected": 0.36, "o_norm_undetected": 0.09}
     scaled |= {"adjacency_diagonal_mean": 0.995, "adjacency_off_diagonal_std": 0.017}
     (tmp_path / "s.json").write_text(json.dumps(scaled))
@@ -286,7 +292,7 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     # A value the measurement could not compute (no decision with a detection: NaN) prints as a dash, not "nan".
     (tmp_path / "n.json").write_text(json.dumps({**att, "name": "n", "entropy_text_keyed": float("nan"), "most_attended": []}))
     md = render(tmp_path)
-    assert "| 50.0 | 25.0 | 25.0 | 40.0 | 10.0 | – | – | –, – | –, – |  |" in md and "nan" not in md.lower()
+    assert "| 50.0 | 25.0 | 25.0 | 2.00 | 40.0 | 10.0 | – | – | –, – | –, – |  |" in md and "nan" not in md.lower()
     (tmp_path / "n.json").unlink()
     del comp["paired"]["seeds"]
     (tmp_path / "c.json").write_text(json.dumps(comp))
@@ -388,3 +394,42 @@ def test_the_forward_baseline_turns_then_walks_then_stops():
     assert int(seq[2][1]) == TURN_RIGHT  # row 1 began a new episode at step 2: it turns again
     plain = LowLevelBaseline("forward", np.ones(4), forward_steps=2)
     assert [int(plain.act(None, None, {}, np.array([t == 0]))[0]) for t in range(3)] == [MOVE_FORWARD] * 2 + [STOP]
+
+
+def _direct_interval(base, other, cluster, draws, seed=0):
+    """The seeds-then-clusters bootstrap written out episode by episode (the same draws as hierarchical_interval)."""
+    rng = np.random.default_rng(seed)
+    ids = sorted(set(cluster))
+    members = {c: [e for e in range(len(cluster)) if cluster[e] == c] for c in ids}
+    gaps = []
+    for _ in range(draws):
+        sb = rng.integers(len(base), size=len(base))
+        so = rng.integers(len(other), size=len(other))
+        picked = rng.integers(len(ids), size=len(ids))
+        episodes = [e for k in picked for e in members[ids[k]]]
+        gaps.append(np.mean([np.mean([other[s][e] for s in so]) - np.mean([base[s][e] for s in sb]) for e in episodes]))
+    return [np.quantile(gaps, 0.025), np.quantile(gaps, 0.975)]
+
+
+def test_the_path_interval_equals_a_direct_computation_and_is_wider_than_the_episode_one():
+    # 40 paths of 3 instructions each; an agent's outcome depends on the path, barely on the instruction, so the
+    # three episodes of a path are correlated and the episode bootstrap overstates how much data there is.
+    rng = np.random.default_rng(3)
+    paths = np.repeat(np.arange(40), 3)
+    easy_b, easy_o = rng.random(40) < 0.3, rng.random(40) < 0.4
+    base = np.stack([(easy_b[paths] ^ (rng.random(120) < 0.05)).astype(float) for _ in range(3)])
+    other = np.stack([(easy_o[paths] ^ (rng.random(120) < 0.05)).astype(float) for _ in range(2)])
+    by_path, gaps = hierarchical_interval(base, other, paths, 300)
+    np.testing.assert_allclose(by_path, _direct_interval(base, other, paths, 300), rtol=1e-12)
+    by_episode, _ = hierarchical_interval(base.mean(0, keepdims=True), other.mean(0, keepdims=True), np.arange(120), 300)
+    assert by_path[1] - by_path[0] > 1.4 * (by_episode[1] - by_episode[0])
+    assert len(gaps) == 300
+
+
+def test_paths_are_won_by_the_agent_with_more_successes_on_them():
+    paths = np.array([0, 0, 1, 1, 2, 2])
+    base = np.array([[1, 1, 0, 0, 1, 0]])
+    other = np.array([[1, 0, 1, 1, 0, 1]])
+    out = paired_clusters(base, other, paths)
+    assert (out["only_base"], out["only_other"], out["level"], out["paths"]) == (1, 1, 1, 3)
+    assert out["sign_test_p"] == pytest.approx(sign_test(1, 1))

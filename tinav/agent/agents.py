@@ -36,9 +36,9 @@ from tinav.agent.candidates import Camera, Candidates, propose, to_env_actions
 from tinav.agent.cma import CMAPolicy, spatial
 from tinav.agent.detect import Detector, DetectorConfig, scene_categories
 from tinav.agent.encoders import RGBEncoder
-from tinav.agent.erg import ERG, erg_nodes, label_embeddings
+from tinav.agent.erg import ERG, NODE_DIM, ERGDesign, candidate_columns, erg_nodes, label_embeddings
 from tinav.agent.oracles import ORACLE_STOP_DISTANCE, FollowerOracle, dagger_beta, inflection_weights, schedule_beta, waypoint_oracle
-from tinav.agent.policy import GraphCMA, WaypointCMA
+from tinav.agent.policy import GraphCMA, GraphCMAPlus, WaypointCMA
 from tinav.agent.sasra import SASRAPolicy
 from tinav.agent.semmap import SemanticMapper, pixel_labels
 from tinav.agent.text import MiniLM
@@ -73,11 +73,30 @@ class AgentConfig:
     """``O = ReLU(Z · D_lab)`` with MiniLM label embeddings (False: one-hot ``D_lab``)."""
     finetune_rgb: bool = False
     """Train the RGB CNN with the policy (False: it is frozen, as BG-CMA's ResNet)."""
+    erg_anchor: bool = ERGDesign.anchor
+    """Graph-CMA's ERG: ``Z ← Z + diag(q)``, ``O_u`` anchored on category u's label (:class:`ERGDesign`)."""
+    erg_labels: str = ERGDesign.labels
+    """Graph-CMA's ``D_lab``: ``sentence`` or ``centred`` (:class:`ERGDesign`)."""
+    erg_mask: bool = ERGDesign.mask
+    """Graph-CMA's object attentions over the detected categories only (:class:`ERGDesign`)."""
+    erg_lg_on: str = ERGDesign.lg_on
+    """What L_G acts on: ``hidden`` (``H_4``) or ``objects`` (``O``) (:class:`ERGDesign`)."""
+    erg_scale: str = ERGDesign.scale
+    """Graph-CMA's object attention scores: ``paper`` (unscaled) or ``scaled`` (:class:`ERGDesign`)."""
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> AgentConfig:
-        """The agent options among a run's config entries (other entries are ignored)."""
-        return cls(**{f.name: d[f.name] for f in fields(cls) if f.name in d})
+        """The agent options among a run's config entries (other entries are ignored).
+
+        A config from before the ERG's design options (a checkpoint without ``erg_*`` entries) gets
+        :meth:`ERGDesign.legacy`'s, the design it was trained with.
+        """
+        legacy = {f"erg_{k}": v for k, v in ERGDesign.legacy().as_dict().items()}
+        return cls(**{**legacy, **{f.name: d[f.name] for f in fields(cls) if f.name in d}})
+
+    def erg_design(self) -> ERGDesign:
+        """The ERG design of these options."""
+        return ERGDesign(anchor=self.erg_anchor, labels=self.erg_labels, mask=self.erg_mask, lg_on=self.erg_lg_on, scale=self.erg_scale)
 
 
 @dataclass
@@ -231,10 +250,11 @@ class _CellEncoders:
 class _ERGPart:
     """The detector and the ERG (trainable GCN, frozen label embeddings) of the +ERG agents."""
 
-    def _init_erg(self, cfg: AgentConfig, labels: np.ndarray | None) -> None:
+    def _init_erg(self, cfg: AgentConfig, labels: np.ndarray | None, design: ERGDesign | None = None) -> None:
+        """The ERG of ``design`` (None: :meth:`ERGDesign.legacy`, the low-level +ERG models')."""
         if labels is None and cfg.label_embedding:
             labels = label_embeddings(MiniLM())
-        self.erg = ERG(labels if cfg.label_embedding else None).to(self.device)
+        self.erg = ERG(labels if cfg.label_embedding else None, design=design).to(self.device)
         self._init_detector(cfg)
 
     def _init_detector(self, cfg: AgentConfig) -> None:
@@ -249,16 +269,24 @@ class _ERGPart:
             cats = self._categories[scene.scene_id] = scene_categories(scene)
         return self.detector.detect(sem, depth, headings, cats, (core.episode[r].episode_id, core.steps[r]))
 
-    def _nodes(self, core, rows: np.ndarray, views) -> np.ndarray:
-        """Node matrices ``(N, U, D)``; ``views(i)`` gives row ``i``'s ``(semantic, depth in metres, headings)``."""
-        return np.stack([erg_nodes(self._detect(core, r, *views(i))) for i, r in enumerate(rows)])
+    def _nodes(self, core, rows: np.ndarray, views, columns=None) -> np.ndarray:
+        """Node matrices ``(N, U, D)``; ``views(i)`` gives row ``i``'s ``(semantic, depth in metres, headings)``.
+
+        ``columns(i, detections)``, if given, adds ``(U, c)`` columns after ``D`` to row ``i``'s matrix.
+        """
+        out = []
+        for i, r in enumerate(rows):
+            det = self._detect(core, r, *views(i))
+            x = erg_nodes(det)
+            out.append(x if columns is None else np.concatenate([x, columns(i, det)], axis=1))
+        return np.stack(out)
 
 
 # ---------------------------------------------------------------------------------------------
 # Waypoint agents
 # ---------------------------------------------------------------------------------------------
 class WaypointAgent:
-    """The BG-CMA agent: frozen predictor and depth encoder, trainable RGB encoder and policy."""
+    """The BG-CMA agent: frozen predictor, depth and RGB encoders (the RGB CNN trains with ``finetune_rgb``), trainable policy."""
 
     def __init__(self, cfg: AgentConfig, predictor, spec):
         self.cfg, self.spec = cfg, spec
@@ -328,12 +356,22 @@ class GraphAgent(WaypointAgent, _ERGPart):
         # BG-CMA's RGB encoder and policy are drawn first and then replaced: the draws keep the
         # torch RNG where the runs of benchmark v1 had it, so their seeds reproduce.
         super().__init__(cfg, predictor, spec)
-        self._init_erg(cfg, labels)
+        design = cfg.erg_design()
+        self._init_erg(cfg, labels, design)
         self.rgb = self._new_rgb()
-        self.policy = GraphCMA(
-            object_dim=self.erg.out_dim, ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth
+        self.policy = self.policy_class(
+            object_dim=self.erg.out_dim,
+            object_mask=design.mask,
+            object_scaled=design.scale == "scaled",
+            ablate_instruction=cfg.ablate_instruction,
+            ablate_rgb=cfg.ablate_rgb,
+            ablate_depth=cfg.ablate_depth,
         ).to(self.device)
         self.params = self._rgb_params() + list(self.policy.parameters()) + list(self.erg.parameters())
+
+    policy_class = GraphCMA
+    per_candidate = False
+    """Whether the node matrices carry each candidate view's confidences after ``D`` (``graph-cma+``)."""
 
     def state_dict(self) -> dict:
         return {**super().state_dict(), "erg": self.erg.state_dict()}
@@ -351,16 +389,34 @@ class GraphAgent(WaypointAgent, _ERGPart):
             v = cands.view[i, valid]
             return obs["semantic"][i, v], obs["depth"][i, v, ..., 0] * scale, cands.heading[i, valid]
 
-        return self._nodes(core, rows, views)
+        k = cands.mask.shape[1]
+
+        def columns(i, det):
+            return candidate_columns(det, np.flatnonzero(cands.mask[i]), k)
+
+        return self._nodes(core, rows, views, columns if self.per_candidate else None)
 
     def step(self, obs, cands, c, text_mask, prev_heading, h, not_done, nodes=None):
         """As :meth:`WaypointAgent.step` with the ERG of ``nodes``; the attention weights add ``"erg"`` (``O``, ``Z``, ``H``)."""
         dev = self.device
+        x = torch.from_numpy(nodes).to(dev)
         with timing.section("ERG (GCN)"):
-            erg = self.erg(torch.from_numpy(nodes).to(dev))
+            erg = self.erg(x)
         inputs = self._inputs(obs, cands, c, text_mask)
-        logits, h, attn = self.policy(*inputs, prev_heading.to(dev), h.to(dev), not_done.to(dev), erg["O"])
+        per_cand = x[..., NODE_DIM:].transpose(1, 2) if self.per_candidate else None
+        logits, h, attn = self.policy(*inputs, prev_heading.to(dev), h.to(dev), not_done.to(dev), erg["O"], erg["detected"], per_cand)
         return logits.cpu(), h, {**attn, "erg": erg}
+
+
+class GraphPlusAgent(GraphAgent):
+    """``graph-cma+``: Graph-CMA whose candidates' logits add their own views' objects, weighted by ``Ô``'s attention.
+
+    Beyond the paper (:class:`tinav.agent.policy.GraphCMAPlus`); its node matrices carry each candidate
+    view's confidences after ``D`` (:func:`tinav.agent.erg.candidate_columns`).
+    """
+
+    policy_class = GraphCMAPlus
+    per_candidate = True
 
 
 class WaypointRollout:

@@ -10,14 +10,19 @@ depth feature maps of the current view, and ``a_{t-1}`` the previous action:
 - ``p_t = softmax(h_t W_out)`` over STOP, FORWARD, LEFT and RIGHT.
 
 VLN-CE uses an ImageNet ResNet50 for RGB and a DD-PPO ResNet for depth; neither can be had
-offline here, so RGB is a small CNN trained with the policy, and depth is the waypoint
-predictor's depth CNN (pretrained on tinav's own houses, frozen, like VLN-CE's depth encoder).
+offline here, so RGB is a small CNN pretrained on simulator labels (``tinav.agent.pretrain_rgb``)
+and frozen, as VLN-CE freezes its ResNet (``--finetune-rgb`` trains it with the policy), and depth
+is the waypoint predictor's depth CNN (pretrained on tinav's own houses, frozen, like VLN-CE's depth
+encoder).
 
 Training (``python -m tinav.train --model cma``) is VLN-CE's imitation learning: the oracle is
 the shortest-path follower to the goal, the loss is inflection-weighted cross-entropy
 (coefficient 3.2: a step whose oracle action differs from the previous step's weighs 3.2, and so
-does the first step of an episode, as in VLN-CE), and the executed action is the oracle's with
-probability ``β = 0.75^epoch`` (epoch 0 is teacher forcing), else the policy's (DAgger).
+does the first step of an episode, as in VLN-CE). By default it runs over a feature store
+(:class:`tinav.agent.registry.StorePreset`): teacher-forced episodes first, then DAgger
+iterations whose episodes the oracle acts in with probability ``β = p^iteration`` (``p = 0.75``
+at the ``default`` preset), else the policy. The online loop (``--loop online``) draws
+``β = 0.75^epoch`` (:func:`tinav.agent.oracles.dagger_beta`) instead.
 
 LAW (Raychaudhuri et al. 2021) is the same CMA trained with language-aligned supervision: its
 oracle follows the next node of the reference path instead of the geodesic to the goal

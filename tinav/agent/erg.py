@@ -13,22 +13,51 @@ h × h`` and ``W_4: h × U``, so ``Z = H_5`` is ``U × U`` as in the paper. One 
 relations between categories) is shared by the layers; it starts as the identity plus noise.
 The weights start with He (Kaiming) initialisation for ReLU: with PyTorch's default ``nn.Linear``
 initialisation each of the 5 layers shrank the signal about 2.5×, so ``Z`` and ``O`` started about
-50× smaller than the first layer's output, the object attention over ``O`` was exactly uniform and
-the ERG carried no information to the policy (measured on a trained checkpoint; see the test).
+50× smaller than the first layer's output. He initialisation fixed that scale, but not the uniform
+object attention: a trained Graph-CMA's text-keyed attention stayed uniform over the detected
+categories (entropy / log U 0.999–1.000 on three seeds, README "Benchmark v2"), for the reasons
+below that :class:`ERGDesign` addresses.
 
 **Label attention** (lines 13–14, equation 2): ``O = ReLU(Z · D_lab)`` with ``D_lab`` (``U × 384``)
 the frozen MiniLM embeddings of the category words: no parameters. The ``one-hot O`` ablation
 replaces ``D_lab`` by the identity.
+
+**The design's options** (:class:`ERGDesign`; the paper is silent on each, and the first runs used
+``ERGDesign.legacy()``, which left the object attention uniform):
+
+- ``anchor``: ``Z ← Z + diag(q)``, a residual around the 5-layer GCN with its last layer started
+  ten times smaller, so that at initialisation ``O_u ≈ ReLU(q_u · D_lab[u])``: row ``u`` of ``O`` is
+  category ``u``'s own label embedding, as equation 2 reads when ``Z`` is "the attention map" of
+  object ``u`` over the labels. Without it, the random last layer mixes the label columns, and a row
+  of ``O`` does not know which object it is (its own label ranked 46th of 99 on a trained checkpoint).
+- ``labels``: ``sentence`` (the mean-pooled, L2-normalised MiniLM token features of the name) or
+  ``centred`` (the same less their mean row, then normalised again). The paper's "same space" is the
+  text encoder's: the labels and the instruction are both embedded by TinyBERT, here MiniLM, whose
+  token features the instruction's BiLSTM reads; ``sentence`` is that space. The rows of ``D_lab``
+  share a mean direction (norm 0.39), which a non-negative ``Z`` adds up into every row of ``O``
+  (detected rows' pairwise cosine 0.96); ``centred`` removes it.
+- ``mask``: the object attentions ``Ō`` and ``Ô`` see only the detected categories (with none
+  detected, both are 0). The paper's ERG has "empty" nodes for the undetected categories; their rows
+  of ``O`` are not zero after the GCN, and took 62 % of ``Ô``'s magnitude.
+- ``lg_on``: L_G's edge features from ``H_4`` (``hidden``) or from ``O`` (``objects``), what the
+  policy reads: on ``H_4`` alone, training could switch ``O`` off (its detected rows fell from 2.25
+  to 0.43) without L_G noticing.
+- ``scale``: the object attentions' scores as the paper's equations state them, ``q W_q (k W_k)^T``
+  (``paper``), or divided by ``√d`` as the other attentions are (``scaled``).
 
 **Edge features and L_G**: the relation of objects ``u`` and ``v`` at a step is
 ``e_uv = H_4[u] ⊙ H_4[v]``, the element-wise product of their states in the GCN's last hidden layer
 (``h``-dimensional; it sees both nodes after four rounds of message passing over ``E``). L_G is an
 InfoNCE over the pairs detected at two adjacent steps ``t`` and ``t+1`` of an episode: for each
 such pair ``p``, the anchor ``e_p(t)``, the positive ``e_p(t+1)`` and, as negatives, the other
-pairs' ``e_p'(t+1)``: ``L_G = mean_p -log softmax_p'(cos(e_p(t), e_p'(t+1)) / τ)[p]``.
+pairs' ``e_p'(t+1)``: ``L_G = mean_p -log softmax_p'(cos(e_p(t), e_p'(t+1)) / τ)[p]``. With
+``lg_on = "objects"`` the edge is ``O[u] ⊙ O[v]`` instead.
 """
 
 from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -38,6 +67,42 @@ from tinav.agent.detect import Detection
 from tinav.scene.categories import CATEGORY_NAMES, NUM_CATEGORIES
 
 NODE_DIM = 3 + NUM_CATEGORIES
+ANCHORED_LAST_LAYER = 0.1
+"""With ``anchor``, the GCN's last layer starts this many times its He initialisation (``Z ≈ diag(q)``)."""
+
+
+@dataclass(frozen=True)
+class ERGDesign:
+    """How the ERG and Graph-CMA's object attentions are built (see the module docstring, "The design's options").
+
+    The defaults are the fixed design; :meth:`legacy` is the design the runs before it used (a checkpoint
+    without these fields loads as that).
+    """
+
+    anchor: bool = True
+    """``Z ← Z + diag(q)`` with the GCN's last layer started small: ``O_u ≈ ReLU(q_u · D_lab[u])`` at init."""
+    labels: Literal["sentence", "centred"] = "centred"
+    """``D_lab``: MiniLM's mean-pooled, normalised name embeddings, or the same less their mean row (renormalised)."""
+    mask: bool = True
+    """The object attentions see only the detected categories (0 where none is)."""
+    lg_on: Literal["hidden", "objects"] = "objects"
+    """L_G's edge features from the GCN's last hidden layer ``H_4`` or from ``O``."""
+    scale: Literal["scaled", "paper"] = "paper"
+    """The object attentions' scores unscaled, as the paper writes them, or divided by ``√d``."""
+
+    @classmethod
+    def legacy(cls) -> ERGDesign:
+        """The design of every run before the ERG issue (the shipped ``graph-cma-r2r`` too)."""
+        return cls(anchor=False, labels="sentence", mask=False, lg_on="hidden", scale="scaled")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def centred_labels(labels: np.ndarray) -> np.ndarray:
+    """``D_lab`` less its mean row, each row renormalised to unit length."""
+    c = labels - labels.mean(axis=0, keepdims=True)
+    return (c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
 
 def erg_nodes(detections: list[Detection], num_categories: int = NUM_CATEGORIES) -> np.ndarray:
@@ -52,6 +117,19 @@ def erg_nodes(detections: list[Detection], num_categories: int = NUM_CATEGORIES)
     return x
 
 
+def candidate_columns(detections: list[Detection], views: np.ndarray, k: int, num_categories: int = NUM_CATEGORIES) -> np.ndarray:
+    """``(U, k)``: each category's highest confidence in each candidate's own view (0: not detected there).
+
+    ``views[i]`` is the candidate whose view is a detection's ``view`` ``i`` (the ``graph-cma+`` columns that
+    follow :func:`erg_nodes`' ``D``).
+    """
+    q = np.zeros((num_categories, k), np.float32)
+    for d in detections:
+        j = views[d.view]
+        q[d.category, j] = max(q[d.category, j], d.confidence)
+    return q
+
+
 class GCN(nn.Module):
     """``Z = ReLU(E · H · W)`` stacked over 5 layers with a shared learned adjacency ``E``.
 
@@ -60,16 +138,20 @@ class GCN(nn.Module):
         in_dim: ``D``.
         hidden: ``h``.
         layers: number of layers (the paper's 5).
+        anchor: add ``diag(q)`` (the nodes' confidences) to ``Z``, and start the last layer small.
     """
 
-    def __init__(self, num_nodes: int = NUM_CATEGORIES, in_dim: int = NODE_DIM, hidden: int = 128, layers: int = 5):
+    def __init__(self, num_nodes: int = NUM_CATEGORIES, in_dim: int = NODE_DIM, hidden: int = 128, layers: int = 5, anchor: bool = False):
         super().__init__()
         self.adjacency = nn.Parameter(torch.eye(num_nodes) + 0.01 * torch.randn(num_nodes, num_nodes))
         dims = [in_dim] + [hidden] * (layers - 1) + [num_nodes]
         self.weights = nn.ModuleList(nn.Linear(a, b, bias=False) for a, b in zip(dims[:-1], dims[1:]))
         for w in self.weights:  # keeps the signal's scale through the ReLU layers (see the module docstring)
             nn.init.kaiming_normal_(w.weight, nonlinearity="relu")
-        self.hidden = hidden
+        if anchor:
+            with torch.no_grad():
+                self.weights[-1].weight.mul_(ANCHORED_LAST_LAYER)
+        self.hidden, self.anchor = hidden, anchor
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, U, D)`` nodes → ``Z`` ``(B, U, U)`` and the last hidden layer ``H_4`` ``(B, U, h)``."""
@@ -79,6 +161,8 @@ class GCN(nn.Module):
             if k == len(self.weights) - 1:
                 hidden = h
             h = torch.relu(torch.einsum("uv,bvd->bud", self.adjacency, w(h)))
+        if self.anchor:
+            h = h + torch.diag_embed(x[..., 2])
         return h, hidden
 
 
@@ -88,19 +172,29 @@ class ERG(nn.Module):
     Args:
         label_embeddings: ``(U, m)`` frozen category embeddings ``D_lab``; None: the identity (one-hot O).
         hidden: GCN hidden size.
+        design: the anchor, the labels' centring and L_G's features (the mask and the scale are the
+            policy's); default: :meth:`ERGDesign.legacy`.
     """
 
-    def __init__(self, label_embeddings: np.ndarray | None, hidden: int = 128):
+    def __init__(self, label_embeddings: np.ndarray | None, hidden: int = 128, design: ERGDesign | None = None):
         super().__init__()
-        self.gcn = GCN(hidden=hidden)
+        self.design = design = design or ERGDesign.legacy()
+        self.gcn = GCN(hidden=hidden, anchor=design.anchor)
         lab = np.eye(NUM_CATEGORIES, dtype=np.float32) if label_embeddings is None else np.asarray(label_embeddings, np.float32)
+        if label_embeddings is not None and design.labels == "centred":
+            lab = centred_labels(lab)
         self.register_buffer("labels", torch.from_numpy(lab))
         self.out_dim = lab.shape[1]
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """``(B, U, D)`` nodes → ``{"O": (B, U, m), "Z": (B, U, U), "H": (B, U, h)}``."""
+        """``(B, U, D)`` nodes → ``{"O": (B, U, m), "Z": (B, U, U), "H": (B, U, h), "G": L_G's states, "detected": (B, U)}``.
+
+        Columns past ``D`` (``graph-cma+``'s per-candidate confidences, :func:`candidate_columns`) are not the GCN's.
+        """
+        x = x[..., :NODE_DIM]
         z, hidden = self.gcn(x)
-        return {"O": torch.relu(z @ self.labels), "Z": z, "H": hidden}
+        o = torch.relu(z @ self.labels)
+        return {"O": o, "Z": z, "H": hidden, "G": o if self.design.lg_on == "objects" else hidden, "detected": x[..., 2] > 0}
 
 
 def label_embeddings(minilm) -> np.ndarray:
@@ -189,7 +283,7 @@ class GraphLoss:
 
         Args:
             nodes: ``(N, U, D)`` ERG nodes of this step.
-            hidden: ``(N, U, h)`` the GCN's last hidden layer ``H`` of this step.
+            hidden: ``(N, U, h)`` the states L_G acts on this step (the ERG's ``"G"``: ``H_4``, or ``O``).
             same_episode: ``(N,)`` rows whose previous step is of the same episode.
             rng: draws the pairs (:func:`detected_pairs`).
         """

@@ -9,8 +9,10 @@ nearest the candidate), as in the Graph-CMA paper's §3.3 without the ERG terms:
 - ``p_{t,j} = softmax_j([h_t, Ĉ_t, V̂_t] W_a (V_j W_v)^T)`` over the candidates plus STOP (a
   learned candidate vector).
 
-``Attn(q, K) = Σ_k softmax_k(q W_q (K_k W_k)^T) K_k``, dot-product attention with learned
-projections. The recurrent state resets through ``(1 - done)`` masks.
+``Attn(q, K) = Σ_k softmax_k(q W_q (K_k W_k)^T / √d) K_k``, dot-product attention with learned
+projections of size ``d`` (128). The paper writes it without the ``1/√d``; Graph-CMA's object
+attentions can take the paper's form (:class:`tinav.agent.erg.ERGDesign`'s ``scale``). The recurrent
+state resets through ``(1 - done)`` masks.
 
 A score ``q · (K_k W + b)`` of every key is computed as ``(q W^T) · K_k + q · b``
 (:func:`scores_through`): the same sum in another order, without projecting each of the ``K`` keys.
@@ -45,13 +47,14 @@ class Attention(nn.Module):
         q_dim: query size.
         k_dim: key (and value) size.
         hidden: projection size.
+        scaled: divide the scores by ``√hidden`` (False: the paper's unscaled dot product).
     """
 
-    def __init__(self, q_dim: int, k_dim: int, hidden: int = 128):
+    def __init__(self, q_dim: int, k_dim: int, hidden: int = 128, scaled: bool = True):
         super().__init__()
         self.q = nn.Linear(q_dim, hidden, bias=False)
         self.k = nn.Linear(k_dim, hidden, bias=False)
-        self.scale = hidden**-0.5
+        self.scale = hidden**-0.5 if scaled else 1.0
 
     def forward(self, query: torch.Tensor, keys: torch.Tensor, mask: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Pool ``keys`` by their match with ``query``.
@@ -59,15 +62,19 @@ class Attention(nn.Module):
         Args:
             query: ``(B, q_dim)``.
             keys: ``(B, K, k_dim)``.
-            mask: ``(B, K)`` bool, True for valid keys.
+            mask: ``(B, K)`` bool, True for valid keys. A row with no valid key pools to 0 with weights 0.
 
         Returns:
             ``(B, k_dim)`` pooled keys and ``(B, K)`` attention weights.
         """
         scores = scores_through(self.q(query), self.k, keys) * self.scale
-        if mask is not None:
-            scores = scores.masked_fill(~mask, float("-inf"))
-        w = torch.softmax(scores, dim=-1)
+        if mask is None:
+            w = torch.softmax(scores, dim=-1)
+        else:
+            # A row with no valid key is softmaxed whole and then zeroed: masking all of it would give NaN
+            # weights, and NaN gradients even where the row is multiplied by 0.
+            some = mask.any(dim=-1, keepdim=True)
+            w = torch.softmax(scores.masked_fill(~mask & some, float("-inf")), dim=-1) * some
         return torch.einsum("bk,bkd->bd", w, keys), w
 
 
@@ -223,14 +230,17 @@ class GraphCMA(WaypointCMA):
 
     Args:
         object_dim: ``m``, the size of an ERG object feature (384 with label embeddings, U one-hot).
+        object_mask: ``Ō`` and ``Ô`` attend only over the detected categories (0 where none is).
+        object_scaled: the object attentions' scores divided by ``√d`` (False: the paper's unscaled form).
         **kwargs: :class:`WaypointCMA`'s.
     """
 
-    def __init__(self, object_dim: int = 384, **kwargs):
+    def __init__(self, object_dim: int = 384, object_mask: bool = False, object_scaled: bool = True, **kwargs):
         super().__init__(**kwargs)
         hidden, c_dim = self.hidden, self.text.out_dim
-        self.attn_o_hist = Attention(hidden, object_dim)
-        self.attn_o = Attention(c_dim, object_dim)
+        self.attn_o_hist = Attention(hidden, object_dim, scaled=object_scaled)
+        self.attn_o = Attention(c_dim, object_dim, scaled=object_scaled)
+        self.object_mask = object_mask
         self.gru = nn.GRUCell(object_dim + hidden + 32, hidden)
         self.w_a = nn.Linear(hidden + c_dim + hidden + object_dim, hidden)
 
@@ -244,10 +254,14 @@ class GraphCMA(WaypointCMA):
         h: torch.Tensor,
         not_done: torch.Tensor,
         objects: torch.Tensor | None = None,
+        detected: torch.Tensor | None = None,
+        candidate_objects: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
         """One decision step; as :meth:`WaypointCMA.forward`, with ``objects`` ``(B, U, m)`` the ERG's ``O``.
 
-        The attention weights add ``"objects"`` (``β`` of ``Ō``, ``(B, U)``) and ``"objects_text"`` (of ``Ô``).
+        ``detected`` ``(B, U)`` bool marks the detected categories (the mask, with ``object_mask``);
+        ``candidate_objects`` is :class:`GraphCMAPlus`'s. The attention weights add ``"objects"`` (``β`` of
+        ``Ō``, ``(B, U)``) and ``"objects_text"`` (of ``Ô``).
         """
         if self.ablate_instruction:
             text = torch.zeros_like(text)
@@ -255,14 +269,42 @@ class GraphCMA(WaypointCMA):
         b = cand.shape[0]
         cands = torch.cat([cand, self.stop.expand(b, 1, -1)], dim=1)
         mask = torch.cat([cand_mask, torch.ones(b, 1, dtype=torch.bool, device=cand.device)], dim=1)
+        object_mask = detected if self.object_mask else None
         v_bar, _ = self.attn_v_hist(h, cands, mask)
-        o_bar, beta = self.attn_o_hist(h, objects)
+        o_bar, beta = self.attn_o_hist(h, objects, object_mask)
         a = torch.relu(self.w_action(torch.stack([prev_heading.sin(), prev_heading.cos()], dim=-1)))
         h = self.gru(torch.cat([o_bar, v_bar, a], dim=-1), h)
         c_hat, w_text = self.attn_c(h, text, text_mask)
         v_hat, w_vis = self.attn_v(c_hat, cands, mask)
-        o_hat, w_obj = self.attn_o(c_hat, objects)
+        o_hat, w_obj = self.attn_o(c_hat, objects, object_mask)
         q = self.w_a(torch.cat([h, c_hat, v_hat, o_hat], dim=-1))
-        logits = scores_through(q, self.w_v, cands)
+        logits = scores_through(q, self.w_v, cands) + self.object_evidence(w_obj, candidate_objects, cands.shape[1])
         attn = {"text": w_text, "vision": w_vis, "objects": beta, "objects_text": w_obj}
         return logits.masked_fill(~mask, float("-inf")), h, attn
+
+    def object_evidence(self, w_obj: torch.Tensor, candidate_objects: torch.Tensor | None, k: int) -> torch.Tensor | float:
+        """What the objects add to each candidate's logit: nothing in the paper's Graph-CMA."""
+        return 0.0
+
+
+class GraphCMAPlus(GraphCMA):
+    """Graph-CMA with object evidence per candidate (beyond the paper; the ``graph-cma+`` model).
+
+    The paper's ``Ô`` is one vector for the whole panorama, so it can favour a candidate only through
+    the heading features its objects carry. Here the categories detected in candidate ``j``'s own view,
+    weighted by the text-keyed object attention ``w`` of ``Ô``, add to that candidate's logit:
+    ``p_{t,j} ∝ exp(s_j + g · Σ_u w_u q_{j,u})`` with ``q_{j,u}`` the confidence of category ``u`` in
+    view ``j`` (0 if not detected there), ``s_j`` Graph-CMA's score and ``g`` a learned gain. STOP gets
+    no evidence.
+    """
+
+    def __init__(self, evidence_gain: float = 1.0, **kwargs):
+        super().__init__(**kwargs)
+        self.evidence_gain = nn.Parameter(torch.tensor(float(evidence_gain)))
+
+    def object_evidence(self, w_obj: torch.Tensor, candidate_objects: torch.Tensor | None, k: int) -> torch.Tensor:
+        """``g · Σ_u w_u q_{j,u}`` for each candidate ``j`` (``candidate_objects`` ``(B, K - 1, U)``), 0 for STOP."""
+        if candidate_objects is None:
+            raise ValueError("graph-cma+ needs each candidate's detections (candidate_objects)")
+        ev = torch.einsum("bu,bju->bj", w_obj, candidate_objects) * self.evidence_gain
+        return torch.cat([ev, ev.new_zeros(ev.shape[0], k - ev.shape[1])], dim=1)

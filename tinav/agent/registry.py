@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
-from tinav.agent.agents import AgentConfig, GraphAgent, LowLevelAgent, WaypointAgent, WPNAgent
+from tinav.agent.agents import AgentConfig, GraphAgent, GraphPlusAgent, LowLevelAgent, WaypointAgent, WPNAgent
 from tinav.envs import VLNCEConfig, make_vec
 from tinav.envs.waypoint import MAX_DECISIONS
 
@@ -247,10 +247,19 @@ MODELS: dict[str, ModelSpec] = {
         ),
         ModelSpec("bg-cma", "BG-CMA: CMA over the predicted waypoints", with_erg=False, factory=WaypointAgent, **_WAYPOINT),
         ModelSpec("graph-cma", "Graph-CMA: BG-CMA with the ERG and L_G", with_erg=True, factory=GraphAgent, erg_of="bg-cma", **_WAYPOINT),
+        ModelSpec(
+            "graph-cma+",
+            "Graph-CMA whose candidates add their own views' objects, keyed by the instruction (beyond the paper)",
+            with_erg=True,
+            factory=GraphPlusAgent,
+            **_WAYPOINT,
+        ),
         ModelSpec("waypoint-models", "Waypoint Models: WPN predicts its own waypoint", with_erg=False, factory=WPNAgent, **_WAYPOINT),
     )
 }
-ModelName = Literal["cma", "law", "cma+erg", "law+erg", "sasra", "bg-cma", "graph-cma", "waypoint-models"]
+ModelName = Literal["cma", "law", "cma+erg", "law+erg", "sasra", "bg-cma", "graph-cma", "graph-cma+", "waypoint-models"]
+ERG_DESIGN_MODELS = ("graph-cma", "graph-cma+")
+"""The models whose ERG takes :class:`tinav.agent.erg.ERGDesign`'s options (the low-level +ERG models keep the legacy one)."""
 
 
 def model_spec(name: str) -> ModelSpec:

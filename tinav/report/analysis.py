@@ -3,11 +3,16 @@
 ``compare`` reads the eval JSON of two agents (several training seeds each, grouped by ``--name`` as in
 ``tinav.results``) and measures, on the same episodes:
 
-- the gap in SR and SPL between the means over each agent's seeds, each seed's numbers, and a 95 % bootstrap
-  interval over the episodes (of the seed-averaged gap; it says how much the episode sample alone moves the gap,
-  not the seeds);
+- the gap in SR and SPL between the means over each agent's seeds, each seed's numbers, and a 95 % interval
+  from a hierarchical bootstrap (:func:`hierarchical_interval`): each draw resamples each agent's training seeds,
+  then the paths (``--by path``, the default: a path's instructions share one trajectory and its houses' layout,
+  so its episodes are not independent), or the houses (``--by house``), or the episodes (``--by episode``, the
+  old interval, which speaks only of the episode sample and is too narrow); the episode-level interval is kept
+  beside it (``delta_SR_95_episodes``);
 - the paired outcomes: episodes only one of the two agents succeeds on, over the training seeds both have
-  (seed 0 against seed 0, ...), with the exact two-sided sign test (McNemar) on them;
+  (seed 0 against seed 0, ...), with the exact two-sided sign test (McNemar) on them; and the same over the
+  paths (``paired_paths``): a path counts for the agent whose successes on its episodes, summed over the seed
+  pairs, are more, and the sign test runs over those paths;
 - where the failures come from: the decision or step cap (``steps`` at the env's limit), the oracle success
   that did not end in success (reached the goal's 3 m, then left or did not stop);
 - how much the trajectory depends on the instruction: the share of paths (with ≥ 2 instructions) whose rows are
@@ -43,10 +48,9 @@ path's instructions share one trajectory.
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 import torch
@@ -60,6 +64,7 @@ from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split, split_path
 from tinav.io import atomic_write, replace_section, strict_json
 from tinav.report.explain import waypoint_session
+from tinav.report.grounding import Grounding, grounding, mentioned_categories
 from tinav.report.results import json_documents, load_results
 from tinav.scene.categories import CATEGORY_NAMES
 
@@ -81,7 +86,9 @@ class Compare:
     out: Path | None = None
     """Write the JSON here (atomically); it is always printed."""
     bootstrap: Annotated[int, cli.at_least(1)] = 2000
-    """Bootstrap resamples of the episodes."""
+    """Bootstrap draws."""
+    by: Literal["path", "house", "episode"] = "path"
+    """What the bootstrap resamples after the seeds: paths (trajectory ids), houses (scene ids) or episodes."""
     skip_first: Annotated[int, cli.at_least(0)] = 0
     """Leave out the split's first N episodes: those a run's checkpoint selection saw (its preset's ``eval_episodes``:
     500 for the waypoint models, 100 over the store), so that two checkpoints of one run chosen on them compare on
@@ -205,6 +212,57 @@ def _profile(doc: dict, rows: dict[int, dict], ids: list[int], trajectory_of: di
     }
 
 
+def hierarchical_interval(
+    base: np.ndarray, other: np.ndarray, cluster: np.ndarray, draws: int, seed: int = 0, level: float = 0.95
+) -> tuple[list[float], np.ndarray]:
+    """The ``level`` interval of the gap ``mean(other) - mean(base)`` under a seeds-then-clusters bootstrap.
+
+    Args:
+        base: ``(S_b, E)`` one value per training seed and episode (success, SPL, ...).
+        other: ``(S_o, E)`` the other agent's, on the same episodes.
+        cluster: ``(E,)`` each episode's cluster (its path or house; ``arange(E)``: the episodes themselves).
+        draws: bootstrap draws.
+        seed: the draws' seed.
+        level: the interval's coverage.
+
+    Each draw takes ``S_b`` of base's seeds and ``S_o`` of other's with replacement, and as many clusters as there
+    are with replacement; the gap is the mean over the drawn clusters' episodes of the drawn other seeds' mean less
+    the drawn base seeds' mean. Returns the interval and the draws' gaps.
+    """
+    rng = np.random.default_rng(seed)
+    _, inv = np.unique(cluster, return_inverse=True)
+    c = inv.max() + 1
+    counts = np.bincount(inv, minlength=c)
+    sums_b = np.stack([np.bincount(inv, weights=row, minlength=c) for row in np.asarray(base, np.float64)])
+    sums_o = np.stack([np.bincount(inv, weights=row, minlength=c) for row in np.asarray(other, np.float64)])
+    gaps = np.empty(draws)
+    for k in range(draws):
+        sb = rng.integers(len(sums_b), size=len(sums_b))
+        so = rng.integers(len(sums_o), size=len(sums_o))
+        w = np.bincount(rng.integers(c, size=c), minlength=c)
+        gaps[k] = w @ (sums_o[so].mean(0) - sums_b[sb].mean(0)) / (w @ counts)
+    tail = (1 - level) / 2
+    return [float(np.quantile(gaps, tail)), float(np.quantile(gaps, 1 - tail))], gaps
+
+
+def paired_clusters(base: np.ndarray, other: np.ndarray, cluster: np.ndarray) -> dict:
+    """Clusters (paths) won by each agent: the one with more successes over their episodes and the seed pairs.
+
+    ``base`` and ``other`` are ``(S, E)`` successes of the seed pairs (seed 0 against seed 0, ...).
+    """
+    _, inv = np.unique(cluster, return_inverse=True)
+    c = inv.max() + 1
+    diff = np.bincount(inv, weights=(np.asarray(other, np.float64) - np.asarray(base, np.float64)).sum(0), minlength=c)
+    only_base, only_other = int(np.sum(diff < 0)), int(np.sum(diff > 0))
+    return {
+        "paths": int(c),
+        "only_base": only_base,
+        "only_other": only_other,
+        "level": int(np.sum(diff == 0)),
+        "sign_test_p": sign_test(only_base, only_other),
+    }
+
+
 def _trajectories(data: Path, split: str) -> tuple[list, dict[int, int]]:
     """The split's episodes and each episode's path id (one-line errors name the flags)."""
     try:
@@ -231,13 +289,25 @@ def compare(cfg: Compare) -> dict:
     if unknown:
         raise SystemExit(f"{split_path(cfg.data, cfg.split)}: episode {unknown[0]} of the eval files is not in this split")
 
-    def per_episode(rows_by_seed, key):  # (E,) mean over seeds
-        return np.mean([[rows[e][key] for e in ids] for rows in rows_by_seed.values()], axis=0)
+    def per_seed(rows_by_seed, key):  # (S, E)
+        return np.array([[rows[e][key] for e in ids] for _, rows in sorted(rows_by_seed.items())], np.float64)
 
-    gaps = {k: per_episode(orows, m) - per_episode(brows, m) for k, m in (("SR", "success"), ("SPL", "spl"))}
-    rng = np.random.default_rng(0)
-    draws = rng.integers(0, len(ids), size=(cfg.bootstrap, len(ids)))
-    interval = {k: [float(100 * np.quantile(g[draws].mean(1), q)) for q in (0.025, 0.975)] for k, g in gaps.items()}
+    metrics = (("SR", "success"), ("SPL", "spl"))
+    gaps = {k: per_seed(orows, m).mean(0) - per_seed(brows, m).mean(0) for k, m in metrics}
+    scene_of = {e.episode_id: e.scene_id for e in episodes}
+    clusters = {
+        "path": np.array([trajectory_of[e] for e in ids]),
+        "house": np.unique([scene_of[e] for e in ids], return_inverse=True)[1],
+        "episode": np.arange(len(ids)),
+    }
+    interval, by_episode = {}, {}
+    for k, m in metrics:
+        b, o = per_seed(brows, m), per_seed(orows, m)
+        interval[k] = [100 * x for x in hierarchical_interval(b, o, clusters[cfg.by], cfg.bootstrap)[0]]
+        by_episode[k] = [
+            100 * x
+            for x in hierarchical_interval(b.mean(0, keepdims=True), o.mean(0, keepdims=True), clusters["episode"], cfg.bootstrap)[0]
+        ]
     paired = {"both": 0, "only_base": 0, "only_other": 0, "neither": 0}
     for s in sorted(set(base) & set(other)):
         b = np.array([brows[s][e]["success"] > 0 for e in ids])
@@ -249,6 +319,9 @@ def compare(cfg: Compare) -> dict:
     paired["seed_pairs"] = len(set(base) & set(other))
     paired["seeds"] = [len(base), len(other)]
     paired["sign_test_p"] = sign_test(paired["only_base"], paired["only_other"])
+    pairs = sorted(set(base) & set(other))
+    success_b = np.array([[brows[s][e]["success"] > 0 for e in ids] for s in pairs])
+    success_o = np.array([[orows[s][e]["success"] > 0 for e in ids] for s in pairs])
     return {
         "kind": "compare",
         "split": cfg.split,
@@ -258,9 +331,13 @@ def compare(cfg: Compare) -> dict:
         "other": cfg.other,
         "delta_SR": float(100 * gaps["SR"].mean()),
         "delta_SPL": float(100 * gaps["SPL"].mean()),
+        "interval_by": f"seeds, then {cfg.by}s",
         "delta_SR_95": interval["SR"],
         "delta_SPL_95": interval["SPL"],
+        "delta_SR_95_episodes": by_episode["SR"],
+        "delta_SPL_95_episodes": by_episode["SPL"],
         "paired": paired,
+        "paired_paths": paired_clusters(success_b, success_o, clusters["path"]),
         "seeds": {
             cfg.base: [_profile(base[s], brows[s], ids, trajectory_of) for s in sorted(base)],
             cfg.other: [_profile(other[s], orows[s], ids, trajectory_of) for s in sorted(other)],
@@ -308,25 +385,6 @@ def headings(cfg: Headings) -> dict:
         "paths_reached_at_some_heading": float(np.mean(np.bincount(path_of, success.max(0), len(paths)) > 0)),
         "files": [docs[k]["_path"] for k in turns],
     }
-
-
-_WORD = re.compile(r"[a-z]+")
-
-
-def mentioned_categories(text: str, names) -> set[int]:
-    """Indices of the categories an instruction names, longest name first ("dining table" is not also "table")."""
-    words = _WORD.findall(text.lower())
-    order = sorted(range(len(names)), key=lambda u: -len(names[u].split()))
-    used = np.zeros(len(words), dtype=bool)
-    found = set()
-    for u in order:
-        name = names[u].split()
-        n = len(name)
-        for i in range(len(words) - n + 1):
-            if not used[i : i + n].any() and words[i : i + n] == name:
-                used[i : i + n] = True
-                found.add(u)
-    return found
 
 
 class _Recorder:
@@ -419,6 +477,8 @@ def attention_shares(decisions, instruction_of: dict[int, str], names) -> dict:
         "named_share_text_keyed": float(np.mean(share["text"])) if uniform else float("nan"),
         "named_share_h_keyed": float(np.mean(share["h"])) if uniform else float("nan"),
         "named_share_if_uniform": float(np.mean(uniform)) if uniform else float("nan"),
+        "selectivity_text_keyed": float(np.mean(share["text"]) / np.mean(uniform)) if uniform else float("nan"),
+        "selectivity_h_keyed": float(np.mean(share["h"]) / np.mean(uniform)) if uniform else float("nan"),
         "mass_on_detected_text_keyed": float(np.mean(detected_mass)) if detected_mass else float("nan"),
         "detected_share_of_categories": float(np.mean(detected_share)) if detected_share else float("nan"),
         "entropy_text_keyed": float(np.mean(entropy)) if entropy else float("nan"),
@@ -497,6 +557,10 @@ def _fixed(x, digits: int) -> str:
     return "–" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 
+def _span(v) -> str:
+    return f"[{v[0]:+.1f}, {v[1]:+.1f}]" if v else "–"
+
+
 def render(folder: Path) -> str:
     """The Markdown of every analysis file under ``folder``."""
     docs = json_documents(folder, lambda doc: doc.get("kind") in ("compare", "attention"))
@@ -513,17 +577,23 @@ def render(folder: Path) -> str:
     comps = [(p, d) for p, d in docs if d["kind"] == "compare"]
     if comps:
         lines += [
-            "| comparison | ΔSR | 95 % (episodes) | ΔSPL | only base succeeds | only other | sign test p | file |",
-            "|---|---|---|---|---|---|---|---|",
+            "| comparison | ΔSR | 95 % | ΔSR 95 % (episodes only) | ΔSPL | SPL 95 % | episodes only base succeeds on | only other "
+            "| sign test p | paths won: base, other | p (paths) | file |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for p, d in comps:
             pr = d["paired"]
             after = f" after the first {d['skipped_first']}" if d.get("skipped_first") else ""
+            paths = d.get("paired_paths") or {}
+
             lines.append(
                 f"| {d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes{after}; seeds {pr['seeds'][1]} vs {pr['seeds'][0]}, "
                 f"{pr['seed_pairs']} paired) "
-                f"| {d['delta_SR']:+.1f} | [{d['delta_SR_95'][0]:+.1f}, {d['delta_SR_95'][1]:+.1f}] | {d['delta_SPL']:+.1f} "
-                f"| {pr['only_base']} | {pr['only_other']} | {pr['sign_test_p']:.2g} | `{p}` |"
+                f"| {d['delta_SR']:+.1f} | {_span(d.get('delta_SR_95'))} ({d.get('interval_by', 'episodes')}) "
+                f"| {_span(d.get('delta_SR_95_episodes'))} "
+                f"| {d['delta_SPL']:+.1f} | {_span(d.get('delta_SPL_95'))} "
+                f"| {pr['only_base']} | {pr['only_other']} | {pr['sign_test_p']:.2g} "
+                f"| {paths.get('only_base', '–')}, {paths.get('only_other', '–')} | {_fixed(paths.get('sign_test_p'), 3)} | `{p}` |"
             )
         lines += [
             "",
@@ -553,9 +623,9 @@ def render(folder: Path) -> str:
         lines += [
             "",
             "| agent | decisions (with a named object in view) | Ô on named objects | Ō on named objects | if uniform "
-            "| Ô on detected | detected share of U | Ô entropy / log U | Ô scores' spread | rows of O: detected, undetected "
-            "| E: diagonal, off-diagonal std | most attended | file |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+            "| Ô selectivity | Ô on detected | detected share of U | Ô entropy / log U | Ô scores' spread "
+            "| rows of O: detected, undetected | E: diagonal, off-diagonal std | most attended | file |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for p, d in atts:
             if not d["decisions"]:
@@ -563,6 +633,7 @@ def render(folder: Path) -> str:
             top = ", ".join(f"{c} ({n})" for c, n in d["most_attended"][:5])
             cells = [f"{d['decisions']} ({d['decisions_with_a_named_detected_category']})"]
             cells += [_pct(d[k]) for k in ("named_share_text_keyed", "named_share_h_keyed", "named_share_if_uniform")]
+            cells.append(_fixed(d["named_share_text_keyed"] / d["named_share_if_uniform"], 2) if d["named_share_if_uniform"] else "–")
             cells += [_pct(d["mass_on_detected_text_keyed"]), _pct(d["detected_share_of_categories"]), _fixed(d["entropy_text_keyed"], 3)]
             # Files written before these were measured have a dash.
             rows_of_o = f"{_fixed(d.get('o_norm_detected'), 2)}, {_fixed(d.get('o_norm_undetected'), 2)}"
@@ -658,7 +729,7 @@ def _emit(doc: dict, out: Path | None) -> dict:
     return doc
 
 
-def main(cmd: Compare | Attention | Curves | Headings | Readme):
+def main(cmd: Compare | Attention | Curves | Headings | Readme | Grounding):
     """Run one subcommand (its flags and output file are checked first)."""
     cli.check_flags(cmd)
     if getattr(cmd, "out", None) is not None:
@@ -669,6 +740,8 @@ def main(cmd: Compare | Attention | Curves | Headings | Readme):
         return _emit(attention(cmd), cmd.out)
     if isinstance(cmd, Headings):
         return _emit(headings(cmd), cmd.out)
+    if isinstance(cmd, Grounding):
+        return _emit(grounding(cmd), cmd.out)
     if isinstance(cmd, Curves):
         if cmd.readme is not None:
             cli.check_input_file(cmd.readme, "--readme")
@@ -690,6 +763,6 @@ def main(cmd: Compare | Attention | Curves | Headings | Readme):
 if __name__ == "__main__":
     cli.run(
         main,
-        {"compare": Compare, "attention": Attention, "curves": Curves, "headings": Headings, "readme": Readme},
+        {"compare": Compare, "attention": Attention, "curves": Curves, "headings": Headings, "readme": Readme, "grounding": Grounding},
         description="Why two agents differ: paired episode comparison, and how selective their word and object attention is.",
     )
