@@ -159,7 +159,8 @@ def snapshot(last: dict, position: np.ndarray, heading: float) -> dict[str, Any]
     Returns:
         ``waypoints`` ``(K', 3)`` world points of the valid candidates, ``chosen`` (index into
         them or None), ``stop`` (the decision was STOP), ``text`` ``(M,)`` token attention, and
-        ``erg`` ``(labels, beta)``, ``semmap`` ``(K, K)`` (SASRA's map); each only where the actor provides it.
+        ``erg`` ``(labels, text-keyed object weights, detected or None)``, ``semmap`` ``(K, K)`` (SASRA's map); each only
+        where the actor provides it.
     """
     out: dict[str, Any] = {}
     cands = last.get("candidates")
@@ -176,7 +177,10 @@ def snapshot(last: dict, position: np.ndarray, heading: float) -> dict[str, Any]
         out["text"] = _numpy(text).reshape(-1, _numpy(text).shape[-1])[0].astype(np.float64)
     erg = last.get("erg")
     if erg:
-        out["erg"] = (list(erg["labels"]), _numpy(erg["beta"]))
+        # The text-keyed Ô's weights (what the ERG issue's selectivity measures) and which categories were detected.
+        weights = erg.get("text_keyed", erg["beta"])
+        detected = None if erg.get("nodes") is None else _numpy(erg["nodes"])[0][:, 2] > 0
+        out["erg"] = (list(erg["labels"]), _numpy(weights), detected)
     if last.get("semmap") is not None:
         out["semmap"] = _numpy(last["semmap"])[0]
     return out
@@ -306,8 +310,8 @@ class EpisodeRenderer:
         panels = {"rgb": rgb, "depth": depth, "map": top}
         panels["text"] = self.texts[strip].draw(self._weights(dec.get("text")), status, final, color)
         if "erg" in dec:
-            labels, beta = dec["erg"]
-            panels["erg"] = erg_panel(*region_size(regions["erg"]), labels, beta, self.h)
+            labels, weights, detected = dec["erg"]
+            panels["erg"] = erg_panel(*region_size(regions["erg"]), labels, weights, self.h, detected)
         elif "semmap" in dec:
             panels["erg"] = semantic_map_panel(*region_size(regions["erg"]), dec["semmap"], self.h)
         return compose(self.w, self.h, panels, regions, {"rgb": "RGB", "depth": "depth", "map": "map"})

@@ -469,7 +469,12 @@ class WaypointRollout:
         """What the demo and the reports show of a decision."""
         out = {"candidates": decision.candidates, "choice": choice, "attention": decision.attention}
         if "objects" in decision.attention:
-            out["erg"] = {"labels": list(CATEGORY_NAMES), "beta": decision.attention["objects"].cpu().numpy(), "nodes": decision.nodes}
+            out["erg"] = {
+                "labels": list(CATEGORY_NAMES),
+                "beta": decision.attention["objects"].cpu().numpy(),
+                "text_keyed": decision.attention["objects_text"].cpu().numpy(),
+                "nodes": decision.nodes,
+            }
         return out
 
     @staticmethod

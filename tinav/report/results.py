@@ -93,7 +93,19 @@ def _cell(docs: list[dict], column: str) -> str:
 
 
 # The paper's Table 1 rows, in its order (the waypoint baselines and the expert bound it).
-TABLE1 = ("random", "forward", "cma", "law", "sasra", "waypoint-models", "bg-cma", "graph-cma", "expert")
+TABLE1 = (
+    "random",
+    "forward",
+    "cma",
+    "law",
+    "sasra",
+    "waypoint-models",
+    "bg-cma",
+    "graph-cma",
+    "graph-cma (fixed ERG)",
+    "graph-cma+",
+    "expert",
+)
 
 
 def table(results: list[dict], names=None, exclude=(), title: str = "") -> str:
@@ -122,6 +134,8 @@ def table(results: list[dict], names=None, exclude=(), title: str = "") -> str:
 
 
 ERG_PAIRS = tuple((spec.erg_of, name) for name, spec in MODELS.items() if spec.erg_of)  # Table 3: each model and its +ERG
+# Table 3's rows: the models' pairs, and Graph-CMA with the ERG's fixed design (a row name: the ERG issue's runs).
+TABLE3_PAIRS = ERG_PAIRS + (("bg-cma", "graph-cma (fixed ERG)"),)
 
 
 def erg_table(results: list[dict], split: str = "val_unseen") -> str:
@@ -129,7 +143,7 @@ def erg_table(results: list[dict], split: str = "val_unseen") -> str:
     groups = _groups(results, split)
     lines = ["| agent | SR | SPL | + ERG | SR | SPL | ΔSR | ΔSPL |", "|---|---|---|---|---|---|---|---|"]
     found = False
-    for base, erg in ERG_PAIRS:
+    for base, erg in TABLE3_PAIRS:
         if base not in groups or erg not in groups:
             continue
         found = True

@@ -283,18 +283,23 @@ class TextPanel:
         return img
 
 
-def erg_panel(width: int, height: int, labels: Sequence[str], beta, frame_height: int) -> np.ndarray:
-    """A bar strip of the most attended object categories of a Graph-CMA agent's ERG.
+def erg_panel(width: int, height: int, labels: Sequence[str], weights, frame_height: int, detected=None) -> np.ndarray:
+    """A bar strip of the most attended object categories of a Graph-CMA agent's ERG, on an absolute scale.
+
+    Each bar is its category's weight with the strip's full width at 1 (all the attention), and its percentage is
+    written beside it; a thin mark on every bar is the share each detected category would get under uniform
+    attention over the detected ones, so that a uniform attention looks uniform (every bar at the mark).
 
     Args:
         width: panel width.
         height: panel height.
         labels: one name per category.
-        beta: ``(C,)`` or ``(1, C)`` attention over the categories.
+        weights: ``(C,)`` or ``(1, C)`` attention over the categories (the text-keyed ``Ô``'s).
         frame_height: height of the whole frame (sets the font).
+        detected: ``(C,)`` bool, the detected categories (None: the uniform mark is over all ``C``).
     """
     img = np.full((height, width, 3), PANEL, np.uint8)
-    b = np.asarray(beta.detach().cpu().numpy() if hasattr(beta, "detach") else beta, np.float64)
+    b = np.asarray(weights.detach().cpu().numpy() if hasattr(weights, "detach") else weights, np.float64)
     b = b.reshape(-1, b.shape[-1])[0] if b.ndim > 1 else b.reshape(-1)
     n = min(len(b), len(labels))
     if n == 0:
@@ -302,16 +307,23 @@ def erg_panel(width: int, height: int, labels: Sequence[str], beta, frame_height
     s = font_scale(frame_height, 0.4)
     lh = int(cv2.getTextSize("Ag", FONT, s, 1)[0][1] * 1.8)
     pad = max(3, int(round(6 * frame_height / 720)))
-    put_text(img, "ERG objects", (pad, pad + lh // 2), s, (170, 175, 190))
+    det = np.ones(n, bool) if detected is None else np.asarray(detected, bool).reshape(-1)[:n]
+    uniform = 1.0 / max(int(det.sum()), 1)
+    put_text(img, f"ERG objects (by the instruction; | = uniform {100 * uniform:.0f}%)", (pad, pad + lh // 2), s, (170, 175, 190))
     rows = max(1, min(8, (height - 2 * pad - lh) // max(lh, 1)))
     top = np.argsort(-b[:n], kind="stable")[:rows]
     label_w = max(cv2.getTextSize(ascii_text(str(labels[k]))[:14], FONT, s, 1)[0][0] for k in top) + pad
-    bmax = max(float(b[top].max()), 1e-9)
+    pct_w = cv2.getTextSize("100%", FONT, s, 1)[0][0] + pad
+    full = max(width - 3 * pad - label_w - pct_w, 1)
     for r, k in enumerate(top):
         y0 = pad + lh + r * lh
+        x0 = pad + label_w
         put_text(img, ascii_text(str(labels[k]))[:14], (pad, y0 + int(lh * 0.7)), s)
-        bw = int((width - 3 * pad - label_w) * max(float(b[k]), 0.0) / bmax)
-        cv2.rectangle(img, (pad + label_w, y0 + lh // 5), (pad + label_w + max(bw, 1), y0 + lh - lh // 5), CHOSEN, -1)
+        bw = int(round(full * min(max(float(b[k]), 0.0), 1.0)))
+        cv2.rectangle(img, (x0, y0 + lh // 5), (x0 + max(bw, 1), y0 + lh - lh // 5), CHOSEN, -1)
+        xu = x0 + int(round(full * uniform))
+        cv2.line(img, (xu, y0 + lh // 8), (xu, y0 + lh - lh // 8), (235, 235, 235), 1)
+        put_text(img, f"{100 * float(b[k]):.0f}%", (x0 + full + pad, y0 + int(lh * 0.7)), s)
     return img
 
 
