@@ -563,7 +563,9 @@ def _span(v) -> str:
 
 def render(folder: Path) -> str:
     """The Markdown of every analysis file under ``folder``."""
-    docs = json_documents(folder, lambda doc: doc.get("kind") in ("compare", "attention"))
+    docs = json_documents(folder, lambda doc: doc.get("kind") in ("compare", "attention", "grounding"))
+    grounding_docs = [(p, d) for p, d in docs if d["kind"] == "grounding"]
+    docs = [(p, d) for p, d in docs if d["kind"] != "grounding"]
     for path, doc in docs:
         need = COMPARE_KEYS if doc["kind"] == "compare" else ATTENTION_KEYS
         missing = [k for k in need if k not in doc] + [f"paired.{k}" for k in PAIRED_KEYS if k not in doc.get("paired", PAIRED_KEYS)]
@@ -571,9 +573,9 @@ def render(folder: Path) -> str:
             raise SystemExit(
                 f"{path}: field {missing[0]!r} missing from this {doc['kind']} file (rewrite it with python -m tinav.analysis)"
             )
-    if not docs:
+    if not docs and not grounding_docs:
         raise SystemExit(f"{folder}: no analysis JSON files (write them with python -m tinav.analysis compare/attention --out)")
-    lines = []
+    lines = [line for p, d in grounding_docs for line in render_grounding(p, d)]
     comps = [(p, d) for p, d in docs if d["kind"] == "compare"]
     if comps:
         lines += [
@@ -642,6 +644,36 @@ def render(folder: Path) -> str:
             lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | {top} | `{p}` |")
         lines.append("")
     return "\n".join(lines)
+
+
+def render_grounding(path: Path, doc: dict) -> list[str]:
+    """The Markdown of one ``grounding`` probe file: each design's selectivity, then the headroom."""
+    lines = [
+        f"The ERG's grounding probe (`{path}`; {doc['train_decisions']} train decisions, {doc['eval_decisions']} "
+        f"{doc['eval_split']} decisions, {doc['detected_per_decision']:.1f} categories detected per decision, "
+        f"{doc['steps']} updates of {doc['batch']} decision pairs each):",
+        "",
+        "| design | selectivity at init | selectivity trained | named share trained | if uniform | decisions with a named object "
+        "| last loss |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, probe in doc["probes"].items():
+        b, a = probe["before_training"], probe["after_training"]
+        cells = [_fixed(b["selectivity"], 2), _fixed(a["selectivity"], 2), _pct(a["named_share"]), _pct(a["named_share_if_uniform"])]
+        cells += [str(a["decisions_with_a_named_detected_category"]), _fixed(probe["last_loss"], 3)]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    h = doc["headroom"]
+    lines += [
+        "",
+        f"Headroom on the expert's {h['moving_decisions']} moving {h['split']} decisions: a named category is in the expert's "
+        f"candidate view at {_pct(h['named_in_expert_view'])} %, in another candidate's view at {_pct(h['named_in_another_view'])} %, "
+        f"and singles out the expert's view (in it, in no other) at {_pct(h['named_singles_out_expert_view'])} %. A linear probe on the "
+        f"frozen RGB CNN's features of a view tells whether a category is in it with a mean ROC AUC of "
+        f"{_fixed(h['rgb_probe_mean_auc'], 3)} over {h['rgb_probe_categories']} categories ({_fixed(h['rgb_probe_mean_auc_named'], 3)} "
+        f"over those the instructions name; {h['rgb_probe_views']} views).",
+        "",
+    ]
+    return lines
 
 
 def curve_summary(rows: list[dict]) -> dict:
