@@ -151,7 +151,9 @@ def test_a_checkpoint_without_the_design_fields_loads_the_legacy_design_and_new_
     assert AgentConfig.from_dict({"model": "graph-cma"}).erg_design() == ERGDesign.legacy()
     assert AgentConfig(model="graph-cma").erg_design() == ERGDesign()
     shipped = json.loads(json.dumps({"model": "graph-cma", "erg_mask": True}))
-    assert AgentConfig.from_dict(shipped).erg_design() == ERGDesign(anchor=False, labels="sentence", mask=True, lg_on="hidden", scale="scaled")
+    assert AgentConfig.from_dict(shipped).erg_design() == ERGDesign(
+        anchor=False, labels="sentence", mask=True, lg_on="hidden", scale="scaled"
+    )
 
 
 def test_the_train_config_gives_graph_cma_the_fixed_design_and_refuses_design_flags_elsewhere(tmp_path):
@@ -181,3 +183,32 @@ def test_selectivity_by_hand():
     assert s["named_share"] == pytest.approx(0.85)
     assert s["named_share_if_uniform"] == pytest.approx(0.625)
     assert s["selectivity"] == pytest.approx(0.85 / 0.625)
+
+
+def test_the_grounding_probe_runs_small_and_the_fixed_design_learns_to_select_the_named_objects(tiny_dataset, predictor, rgb):
+    from tinav.report.grounding import Grounding, grounding
+
+    cfg = Grounding(
+        data=tiny_dataset,
+        predictor=predictor,
+        rgb_encoder=rgb,
+        train_episodes=12,
+        eval_episodes=6,
+        select_episodes=6,
+        steps=40,
+        batch=8,
+        variants=["legacy", "all fixes"],
+        num_envs=4,
+        threads=1,
+    )
+    doc = grounding(cfg)
+    assert set(doc["probes"]) == {"legacy", "all fixes"} and doc["train_decisions"] > 0 and doc["eval_decisions"] > 0
+    fixed = doc["probes"]["all fixes"]
+    assert fixed["design"] == ERGDesign().as_dict()
+    # At initialisation the attention is near uniform; trained on the instruction's own words it is selective.
+    assert 0.7 < fixed["before_training"]["selectivity"] < 1.3
+    assert fixed["after_training"]["selectivity"] > 1.5
+    h = doc["headroom"]
+    assert 0.0 <= h["named_singles_out_expert_view"] <= h["named_in_expert_view"] <= 1.0
+    with pytest.raises(SystemExit, match="--variants"):
+        grounding(Grounding(data=tiny_dataset, predictor=predictor, rgb_encoder=rgb, variants=["bogus"]))

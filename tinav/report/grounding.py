@@ -279,11 +279,11 @@ def train_probe(cfg: Grounding, design: ERGDesign, labels, train: Decisions, nam
         if cfg.lambda_g > 0 and keep:
             lg = batched_info_nce(g[: len(t)][keep], g[len(t) :][keep], [pairs[k] for k in keep], 0.1)
             loss = loss + cfg.lambda_g * lg
-            lgs.append(float(lg))
+            lgs.append(float(lg.detach()))
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     after = evaluate(probe)
     return {
         "design": design.as_dict(),
