@@ -111,9 +111,9 @@ train() {  # train RUN: one run, its progress in runs/RUN_r2r_v2.out
     --preset default --predictor $P --rgb-encoder $R $T $resume $(field "$1" 4) > "runs/${1}_r2r_v2.out" 2>&1
 }
 
-evaluate() {  # evaluate RUN: best.pt on all of val_seen and val_unseen, one split after the other
+evaluate() {  # evaluate RUN: best.pt on all of val_unseen and val_seen, one split after the other
   local split
-  for split in val_seen val_unseen; do
+  for split in val_unseen val_seen; do
     # shellcheck disable=SC2046
     $PY -m tinav.eval --data "$DATA" --split $split --checkpoint "runs/${1}_r2r_v2/best.pt" --name "$(field "$1" 3)" \
       --out "$(result "$1" $split)" $T $(field "$1" 5) || return 1

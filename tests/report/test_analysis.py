@@ -277,10 +277,8 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     (tmp_path / "t.json").write_text(json.dumps(att))
     md = render(tmp_path)
     # A file from before the path-level statistics: its interval is the episodes' and the path columns are dashes.
-    assert (
-        "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] (episodes) | – | +30.0 | [+5.0, +50.0] | 2 | 7 | 0.18 | –, – | – |"
-        in md
-    )
+    row = "| b − a (val_unseen, 6 episodes; seeds 3 vs 2, 2 paired) | +41.7 | [+10.0, +70.0] (episodes) | – | +30.0 | [+5.0, +50.0] "
+    assert row + "| 2 | 7 | 0.18 | –, – | – |" in md
     assert "| a (seed 0, val_unseen) | 30.0 | 50.0 | 20.0 | 9.00 | 10.0 (cap 20) | 50.0 |" in md
     assert "| 50.0 | 25.0 | 25.0 | 2.00 | 40.0 | 10.0 | 0.900 | – | –, – | –, – | sofa (3) |" in md  # a file before the scale was measured
     scaled = {**att, "name": "s", "score_std_text_keyed": 0.05, "o_norm_detected": 0.36, "o_norm_undetected": 0.09}
