@@ -5,7 +5,8 @@
 # into a worktree) and here, and its rows compared field by field; the verdicts go to $OUT/summary.json.
 # Usage: [BASE=0fbc981] [AGENTS="bg-cma-r2r graph-cma-r2r"] bash scripts/same_rows.sh
 set -euo pipefail
-PY=$(realpath "${PY:-.venv/bin/python}")
+PY=${PY:-.venv/bin/python}
+case $PY in /*) ;; *) PY=$PWD/$PY ;; esac  # an absolute path (the base commit runs from its worktree), not resolved: the venv is a link
 BASE=${BASE:-0fbc981}
 AGENTS=${AGENTS:-bg-cma-r2r graph-cma-r2r}
 SETS=${SETS:-/tmp/tinav_same_rows}
