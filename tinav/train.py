@@ -175,7 +175,7 @@ class TrainConfig:
             name = f"erg_{key}"
             if getattr(self, name) is None:
                 setattr(self, name, value)
-            elif not fixed:
+            elif not fixed and getattr(self, name) != value:  # (the legacy value itself: a config copied by replace)
                 raise SystemExit(f"--{name.replace('_', '-')}: only {' and '.join(ERG_DESIGN_MODELS)} take the ERG's design options")
 
     def agent_config(self) -> AgentConfig:

@@ -53,6 +53,7 @@ from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split
 from tinav.runtime import init_taichi
 from tinav.scene.categories import CATEGORY_NAMES, NUM_CATEGORIES
+from tinav.train import load_rgb_encoder
 
 # The designs the probe trains: the legacy one, each fix alone on it, and all of them (ERGDesign's defaults).
 _LEGACY = ERGDesign.legacy()
@@ -364,8 +365,6 @@ def grounding(cfg: Grounding) -> dict:
     cli.check_input_file(cfg.predictor, "--predictor")
     cli.check_input_file(cfg.rgb_encoder, "--rgb-encoder")
     torch.set_num_threads(init_taichi(cfg.threads))
-    from tinav.train import load_rgb_encoder
-
     spec = model_spec("graph-cma+")
     agent = spec.build(AgentConfig(model="graph-cma+", seed=cfg.seed, label_embedding=False), load_predictor(cfg.predictor)[0])
     load_rgb_encoder(agent, cfg.rgb_encoder, "cpu")
