@@ -8,7 +8,7 @@ import torch
 
 from tinav.agent.agents import AgentConfig
 from tinav.agent.detect import Detection
-from tinav.agent.erg import ERG, NODE_DIM, ERGDesign, candidate_columns, centred_labels
+from tinav.agent.erg import ERG, ERGDesign, candidate_columns, centred_labels, erg_nodes
 from tinav.agent.policy import Attention, GraphCMA, GraphCMAPlus
 from tinav.report.grounding import selectivity
 from tinav.scene import NUM_CATEGORIES
@@ -23,13 +23,15 @@ def _labels(seed=0, m=384):
 
 
 def _nodes(rng, batch=8, detected=13):
-    x = np.zeros((batch, NUM_CATEGORIES, NODE_DIM), np.float32)
-    for b in range(batch):
-        for u in rng.choice(NUM_CATEGORIES, detected, replace=False):
-            phi = rng.uniform(-np.pi, np.pi)
-            x[b, u, :3] = (np.sin(phi), np.cos(phi), rng.uniform(0.3, 1.0))
-            x[b, u, 3 + u] = 1.0
-    return torch.from_numpy(x)
+    """Algorithm 1's node matrices of ``batch`` steps, each with ``detected`` categories seen once at a random heading."""
+
+    def step():
+        cats = rng.choice(NUM_CATEGORIES, detected, replace=False)
+        return erg_nodes(
+            [Detection(int(u), float(rng.uniform(0.3, 1.0)), float(rng.uniform(-np.pi, np.pi)), (0, 0, 1, 1), 0) for u in cats]
+        )
+
+    return torch.from_numpy(np.stack([step() for _ in range(batch)]))
 
 
 def _own_label_top1(design, seed=0):
