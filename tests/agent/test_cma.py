@@ -6,7 +6,7 @@ import torch
 
 from tinav.agent.actors import LowLevelBaseline, rollout
 from tinav.agent.cma import CMAPolicy
-from tinav.agent.oracles import INFLECTION_WEIGHT, FollowerOracle, dagger_beta, inflection_weights
+from tinav.agent.oracles import INFLECTION_WEIGHT, FollowerOracle, dagger_beta, inflection_weights, schedule_beta
 from tinav.agent.policy import Attention, GraphCMA, WaypointCMA, scores_through
 from tinav.envs.vlnce import VLNCEVectorEnv
 from tinav.scene import NUM_CATEGORIES
@@ -16,6 +16,11 @@ def test_inflection_weights_by_hand():
     oracle = np.array([1, 1, 2, 0, 3])
     previous = np.array([1, 2, 2, -1, 1])  # -1: the first step of an episode
     np.testing.assert_array_equal(inflection_weights(oracle, previous), [1.0, INFLECTION_WEIGHT, 1.0, INFLECTION_WEIGHT, INFLECTION_WEIGHT])
+
+
+def test_bg_cma_schedule_sampling_beta_steps_down_every_five_epochs_from_three_quarters():
+    # BG-CMA's schedule: 0.75 ** (epoch // 5 + 1), so the oracle never acts alone, even at epoch 0.
+    assert [schedule_beta(e) for e in (0, 4, 5, 9, 10, 19)] == pytest.approx([0.75, 0.75, 0.5625, 0.5625, 0.421875, 0.31640625])
 
 
 def test_dagger_beta_starts_with_teacher_forcing_and_decays():
