@@ -103,6 +103,28 @@ MUTANTS = (
         "            depth = depth\n        state = state",
         ("tests/agent/test_cma.py",),
     ),
+    # The ERG issue: its anchor and its mask, and the trust issue's schedule-sampling beta.
+    Mutant(
+        "the ERG's anchor dropped",
+        "tinav/agent/erg.py",
+        "h = h + torch.diag_embed(x[..., 2])",
+        "h = h + 0.0 * torch.diag_embed(x[..., 2])",
+        ("tests/agent/test_erg_design.py",),
+    ),
+    Mutant(
+        "Graph-CMA's object mask dropped",
+        "tinav/agent/policy.py",
+        "object_mask = detected if self.object_mask else None",
+        "object_mask = None",
+        ("tests/agent/test_erg_design.py",),
+    ),
+    Mutant(
+        "BG-CMA's beta schedule one step late",
+        "tinav/agent/oracles.py",
+        "return 0.75 ** (epoch // 5 + 1)",
+        "return 0.75 ** (epoch // 5)",
+        ("tests/agent/test_cma.py",),
+    ),
 )
 
 
