@@ -95,6 +95,11 @@ def test_split_round_trip(tmp_path, episodes):
         (lambda e: e.pop("scene_id"), "scene_id"),
         (lambda e: e["instruction"].update(instruction_tokens=[1, 99999]), "instruction.instruction_tokens"),
         (lambda e: e.update(reference_path=[[0, 0, 0]]), "reference_path"),
+        # Issue 43: a scored split's episode without goals was scored 0 on every metric; an empty
+        # instruction crashed or ran depending on its batch. Both are refused at load.
+        (lambda e: e.pop("goals"), "goals"),
+        (lambda e: e["instruction"].update(instruction_text=""), "instruction.instruction_text"),
+        (lambda e: e["instruction"].update(instruction_text=" \t\n"), "instruction.instruction_text"),
     ],
 )
 def test_malformed_episode_names_file_episode_and_field(tmp_path, episodes, mutate, field):
@@ -133,3 +138,20 @@ def test_saving_without_gt_removes_a_stale_gt_file_and_names_must_end_json_gz(tm
     assert load_split(path)[0][0].gt_locations is None
     with pytest.raises(ValueError, match="json.gz"):
         save_split(tmp_path / "s.json", eps, vocab)
+
+
+def test_a_split_without_any_goals_or_ground_truth_loads_as_a_test_split(tmp_path, episodes):
+    # The rule behind the goals check: only a split with ground truth is scored. A test split (no
+    # goals anywhere, no _gt file) loads; the same split with a _gt file must have every goal.
+    eps = copy.deepcopy(episodes)
+    vocab = Vocabulary.build([e.instruction_text for e in eps])
+    for e in eps:
+        e.goal_position = None
+    path = tmp_path / "test" / "test.json.gz"
+    save_split(path, eps, vocab, with_gt=False)
+    assert all(e.goal_position is None for e in load_split(path)[0])
+    for e in eps:
+        e.gt_locations, e.gt_actions = np.stack([e.start_position, e.start_position]), [0]
+    save_split(path, eps, vocab, with_gt=True)
+    with pytest.raises(DatasetFormatError, match=f"episode {eps[0].episode_id}: field 'goals'"):
+        load_split(path)

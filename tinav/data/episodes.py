@@ -301,6 +301,8 @@ def load_split(
         ins = e.get("instruction")
         if not isinstance(ins, dict) or not isinstance(ins.get("instruction_text"), str):
             c.fail(ep, "instruction.instruction_text", "missing or not a string")
+        if not ins["instruction_text"].strip():
+            c.fail(ep, "instruction.instruction_text", "empty (an episode needs an instruction to follow)")
         toks = ins.get("instruction_tokens")
         if not (isinstance(toks, list) and all(isinstance(t, int) and 0 <= t < len(vocab) for t in toks)):
             c.fail(ep, "instruction.instruction_tokens", f"expected token ids in [0, {len(vocab)})")
@@ -332,6 +334,12 @@ def load_split(
     if gt_path is None:
         candidate = path.with_name(path.name.replace(".json.gz", "_gt.json.gz"))
         gt_path = candidate if candidate.exists() else None
+    # A split with ground truth (a _gt file, or goals on any episode) is scored: an episode of it
+    # without goals would be scored 0 on every metric and averaged in, so it is refused here.
+    if gt_path is not None or any(e.goal_position is not None for e in episodes):
+        lacking = next((e for e in episodes if e.goal_position is None), None)
+        if lacking is not None:
+            c.fail(lacking.episode_id, "goals", "missing, though the split has ground truth (every scored episode needs its goal)")
     if gt_path is not None:
         _attach_gt(Path(gt_path), episodes)
     return episodes, vocab
