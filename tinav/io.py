@@ -16,17 +16,48 @@ from pathlib import Path
 from typing import Any
 
 
+class WriteError(OSError):
+    """A file could not be written (disk full, file too large, read-only): one line naming it.
+
+    An ``OSError`` raised by a write often carries no file name (``[Errno 27] File too large``), and
+    ``torch.save`` reports a failed write as a ``RuntimeError``; both become this, naming the file
+    the caller meant to write. The earlier file at that path is left as it was.
+    """
+
+    def __init__(self, path: Path, cause: BaseException):
+        lines = str(cause).strip().splitlines() or [type(cause).__name__]
+        why = cause.strerror if isinstance(cause, OSError) and cause.strerror else lines[0]
+        super().__init__(f"{path}: could not be written ({why[:200]}); the earlier file, if any, is unchanged")
+        self.path = path
+
+
 def atomic_write(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename."""
+    """Write ``text`` to ``path`` through a temporary file and a rename.
+
+    Raises:
+        WriteError: naming ``path``, if the write fails (the earlier file stays as it was).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     try:
         tmp.write_text(text)
         os.replace(tmp, path)
-    except BaseException:
+    except OSError as e:
         tmp.unlink(missing_ok=True)  # never leave a stray temporary file
+        raise WriteError(path, e) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def append_line(path: Path, line: str) -> None:
+    """Append one line to a log file (``log.jsonl``); a :class:`WriteError` naming it if the disk refuses."""
+    try:
+        with Path(path).open("a") as f:
+            f.write(line + "\n")
+    except OSError as e:
+        raise WriteError(Path(path), e) from None
 
 
 def sha256_file(path: Path) -> str:
@@ -39,7 +70,7 @@ def sha256_file(path: Path) -> str:
 
 
 def atomic_torch_save(obj: Any, path: Path) -> None:
-    """``torch.save`` through a temporary file and a rename."""
+    """``torch.save`` through a temporary file and a rename; a :class:`WriteError` naming ``path`` if it fails."""
     import torch  # lazy: torch is heavy and most importers of io never save a tensor
 
     path = Path(path)
@@ -48,6 +79,9 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
     try:
         torch.save(obj, tmp)
         os.replace(tmp, path)
+    except (OSError, RuntimeError) as e:  # torch reports a failed write (disk full) as a RuntimeError
+        tmp.unlink(missing_ok=True)
+        raise WriteError(path, e) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -69,6 +103,8 @@ def torch_load(path: Path, what: str, device: str = "cpu") -> Any:
     try:
         return torch.load(path, map_location=device, weights_only=True)
     except Exception as e:  # torch.load raises many kinds on a bad file: all mean the same here
+        if "Weights only load failed" in str(e):  # torch's advice (load it with weights_only=False) is not ours to give
+            raise SystemExit(f"{path}: not {what} (it is not plain tensors and data, and tinav never unpickles code)") from None
         first = str(e).strip().splitlines()[0] if str(e).strip() else ""
         raise SystemExit(f"{path}: not {what} ({type(e).__name__}: {first[:200]})") from None
 

@@ -105,3 +105,79 @@ def test_non_finite_weights_are_refused_naming_the_file_and_the_tensor(tmp_path,
     torch.save({"model": state, "config": {}}, tmp_path / "p.pt")
     with pytest.raises(InputError, match=rf"p.pt: tensor 'model.{first}' holds"):
         load_predictor(tmp_path / "p.pt")
+
+
+def test_a_checkpoint_whose_tensors_changed_after_writing_is_refused(tmp_path):
+    # Issue 43: a file with flipped exponent bits loaded without a word and changed TL from 20.27 to
+    # 5.51. The checksum written with the tensors catches any change to them, finite or not.
+    agent = _agent("bg-cma")
+    path = tmp_path / "c.pt"
+    save_checkpoint(path, agent, torch.optim.AdamW(agent.params), 1, 0.0, {"model": "bg-cma", "label_embedding": False})
+    load_agent(path)  # as written, it loads
+    ck = torch.load(path, weights_only=True)
+    part = next(p for p, s in ck["agent"].items() if any(v.is_floating_point() and v.numel() > 100 for v in s.values()))
+    name = next(k for k, v in ck["agent"][part].items() if v.is_floating_point() and v.numel() > 100)
+    bits = ck["agent"][part][name].view(-1).view(torch.int32)
+    bits[:: max(bits.numel() // 50, 1)] ^= 1 << 24  # one exponent bit of every 50th weight: still finite, silently wrong
+    assert torch.isfinite(ck["agent"][part][name]).all()
+    torch.save(ck, path)
+    with pytest.raises(InputError) as e:
+        load_agent(path)
+    msg = str(e.value)
+    assert str(path) in msg and "checksum" in msg and "\n" not in msg
+
+
+def test_the_checksum_covers_every_tensor_and_not_the_order_of_keys():
+    from tinav.agent.checkpoint import tensor_checksum
+
+    a = {"x": torch.arange(4.0), "y": {"z": torch.ones(2, 2)}}
+    assert tensor_checksum(a) == tensor_checksum({"y": {"z": torch.ones(2, 2)}, "x": torch.arange(4.0)})
+    assert tensor_checksum(a) != tensor_checksum({**a, "x": torch.tensor([0.0, 1.0, 2.0, 3.0000002])})
+    assert tensor_checksum(a) != tensor_checksum({**a, "x": torch.arange(4.0).reshape(2, 2)})  # shape counts
+    assert tensor_checksum(a) != tensor_checksum({**a, "x": torch.arange(4.0).double()})  # dtype counts
+    assert tensor_checksum(a, None) != tensor_checksum(a, {"s": torch.zeros(1)})
+
+
+WRITE_UNDER_A_SIZE_LIMIT = """
+import sys, torch
+from pathlib import Path
+from tinav.agent.agents import AgentConfig
+from tinav.agent.checkpoint import save_checkpoint
+from tinav.agent.encoders import WaypointPredictor
+from tinav.agent.registry import model_spec
+from tinav.cli import boundary
+from tinav.io import atomic_write
+agent = model_spec("cma").build(AgentConfig(model="cma", label_embedding=False), WaypointPredictor())
+with boundary():
+    if sys.argv[1] == "checkpoint":
+        save_checkpoint(Path(sys.argv[2]), agent, torch.optim.Adam(agent.params), 1, 0.0, {"model": "cma"})
+    else:
+        atomic_write(Path(sys.argv[2]), "x" * 200_000)
+"""
+
+
+@pytest.mark.parametrize("what", ["checkpoint", "text"])
+def test_a_failed_write_is_one_line_naming_the_file_and_the_earlier_file_stays(tmp_path, what):
+    # A real fault: the process may write at most 64 KB per file (RLIMIT_FSIZE; Python ignores
+    # SIGXFSZ, so the write fails with "File too large", an OSError without a file name, or, inside
+    # torch.save, a RuntimeError). The earlier file must stay as it was, with no temporary file left.
+    import resource
+    import subprocess
+    import sys
+
+    path = tmp_path / "out.pt"
+    path.write_bytes(b"the earlier file")
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (64_000, 64_000))
+
+    r = subprocess.run(
+        [sys.executable, "-c", WRITE_UNDER_A_SIZE_LIMIT, what, str(path)], capture_output=True, text=True, preexec_fn=limit, timeout=300
+    )
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert lines[0].startswith(f"error: {path}: could not be written (") and "earlier file" in lines[0], lines[0]
+    if what == "text":  # torch's own wording of a failed write is its stream writer's, not the OS's
+        assert "File too large" in lines[0], lines[0]
+    assert path.read_bytes() == b"the earlier file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.pt"]

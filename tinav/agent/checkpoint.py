@@ -3,14 +3,19 @@
 A training checkpoint is plain data, read with ``weights_only=True``::
 
     {"agent": {module name: state dict}, "optimizer": state dict, "epoch": int, "best_spl": float,
-     "config": the run's options as JSON-able values, "world_size": int}
+     "config": the run's options as JSON-able values, "world_size": int, "checksum": str}
 
-Checkpoints written before the agent package was reorganised have the same layout and load.
+``checksum`` is the SHA-256 of every tensor under ``agent`` and ``optimizer`` (:func:`tensor_checksum`),
+checked at load: a file whose weights changed after it was written (flipped bits, a bad copy) is
+refused with one line naming it, where it would otherwise evaluate silently to nonsense.
+Checkpoints written before the agent package was reorganised, or before the checksum, have the
+same layout and load (without the check).
 A predictor file is ``{"model": state dict, "config": {...}}`` (``python -m tinav.agent.pretrain``).
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import torch
@@ -39,13 +44,40 @@ def check_finite(path: Path, state, prefix: str) -> None:
         raise InputError(f"{path}: tensor '{prefix}' holds {what} values (a diverged run?); refusing these weights")
 
 
+def tensor_checksum(*states) -> str:
+    """The hex SHA-256 of every tensor in ``states`` (nested dicts, lists and tuples): its place, dtype, shape and bytes.
+
+    Dict keys are visited in sorted order, so the sum does not depend on insertion order; the
+    tensors are hashed as stored (on the CPU, contiguous), so it is exact, not approximate.
+    """
+    h = hashlib.sha256()
+
+    def visit(x, where: str) -> None:
+        if isinstance(x, dict):
+            for k in sorted(x, key=str):
+                visit(x[k], f"{where}.{k}")
+        elif isinstance(x, list | tuple):
+            for i, v in enumerate(x):
+                visit(v, f"{where}[{i}]")
+        elif isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous()
+            h.update(f"{where}|{t.dtype}|{tuple(t.shape)}|".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+
+    for i, s in enumerate(states):
+        visit(s, str(i))
+    return h.hexdigest()
+
+
 def read_checkpoint(path: Path, device: str = "cpu") -> dict:
-    """The checkpoint's dict, checked for its entries and for finite weights; a one-line error naming ``path`` otherwise."""
+    """The checkpoint's dict, checked for its entries, its checksum and finite weights; a one-line error naming ``path`` otherwise."""
     ck = torch_load(path, CHECKPOINT, device)
     if not isinstance(ck, dict) or not isinstance(ck.get("agent"), dict) or not isinstance(ck.get("config"), dict):
         raise SystemExit(f"{path}: not {CHECKPOINT} (no 'agent' and 'config' entries)")
     if "model" not in ck["config"]:
         raise SystemExit(f"{path}: not {CHECKPOINT} (field 'config.model' is missing)")
+    if "checksum" in ck and ck["checksum"] != tensor_checksum(ck["agent"], ck.get("optimizer")):
+        raise InputError(f"{path}: its tensors do not match the checksum written with them (a corrupted file?); refusing these weights")
     check_finite(path, ck["agent"], "agent")
     return ck
 
@@ -65,15 +97,17 @@ def load_agent(path: Path, device: str = "cpu"):
 
 
 def save_checkpoint(path: Path, agent, optimizer, epoch: int, best_spl: float, config: dict, world_size: int = 1) -> None:
-    """Write a training checkpoint atomically."""
+    """Write a training checkpoint atomically, with the checksum of its tensors."""
+    state, opt = agent.state_dict(), optimizer.state_dict()
     atomic_torch_save(
         {
-            "agent": agent.state_dict(),
-            "optimizer": optimizer.state_dict(),
+            "agent": state,
+            "optimizer": opt,
             "epoch": epoch,
             "best_spl": best_spl,
             "config": config,
             "world_size": world_size,
+            "checksum": tensor_checksum(state, opt),
         },
         path,
     )

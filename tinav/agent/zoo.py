@@ -92,7 +92,7 @@ def ship(name: str, checkpoint: Path, evals: list[Path], folder: Path = WEIGHTS)
     Returns:
         The manifest record.
     """
-    from tinav.agent.checkpoint import read_checkpoint  # lazy: torch
+    from tinav.agent.checkpoint import read_checkpoint, tensor_checksum  # lazy: torch
 
     ck = read_checkpoint(checkpoint)
     model = ck["config"]["model"]
@@ -103,6 +103,7 @@ def ship(name: str, checkpoint: Path, evals: list[Path], folder: Path = WEIGHTS)
     out = Path(folder) / f"{name}.pt"
     staged = out.with_name(f".{out.name}.staged")  # the shipped file is replaced only once the new one passes
     slim = {k: ck[k] for k in ("agent", "epoch", "best_spl", "config", "world_size") if k in ck}
+    slim["checksum"] = tensor_checksum(ck["agent"], None)  # of what it keeps: the optimizer stays behind
     try:
         atomic_torch_save(slim, staged)
         size = staged.stat().st_size
