@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import shutil
+import sys
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -59,7 +61,7 @@ from tinav.agent.store import FeatureStore, StoreData, StoreReplay, collect
 from tinav.agent.text import MiniLM
 from tinav.data import SceneStore, check_episodes, read_split, split_path
 from tinav.distributed import Dist
-from tinav.io import atomic_write, sha256_file, strict_json, torch_load
+from tinav.io import append_line, atomic_write, sha256_file, strict_json, torch_load
 from tinav.metrics import aggregate
 from tinav.runtime import init_taichi
 from tinav.scene.categories import NUM_CATEGORIES
@@ -236,9 +238,17 @@ def _rgb_encoder(cfg: TrainConfig, dist: Dist | None = None) -> Path | None:
     return path
 
 
+def read_rgb_encoder(path: Path, device: str = "cpu") -> dict:
+    """The file of an RGB encoder (``python -m tinav.agent.pretrain_rgb``); one line naming ``path`` if it is not one."""
+    state = torch_load(path, "an RGB encoder checkpoint (python -m tinav.agent.pretrain_rgb)", device)
+    if not isinstance(state, dict) or not isinstance(state.get("model"), dict):
+        raise SystemExit(f"{path}: not an RGB encoder checkpoint (no 'model' entry)")
+    return state
+
+
 def load_rgb_encoder(agent, path: Path, device: str) -> None:
     """Load ``path``'s encoder (``python -m tinav.agent.pretrain_rgb``) into the agent's RGB CNN; one line if it is not one."""
-    state = torch_load(path, "an RGB encoder checkpoint (python -m tinav.agent.pretrain_rgb)", device)
+    state = read_rgb_encoder(path, device)
     try:
         agent.rgb.load_state_dict(state["model"])
     except Exception as e:
@@ -598,6 +608,10 @@ def train(cfg: TrainConfig) -> dict:
     # are checked here: a refused episode fails now, not after pretraining or a whole epoch.
     env = spec.make_env(cfg.data, "train", cfg.sizes.num_envs, cfg.view_size, cfg.threads)
     check_episodes(val_eps[: cfg.sizes.eval_episodes], SceneStore(Path(cfg.data) / "scenes"), str(split_path(cfg.data, select)))
+    if cfg.predictor is not None:
+        load_predictor(cfg.predictor)  # a refused --predictor or --rgb-encoder, too, fails before the run folder exists
+    if cfg.rgb_encoder is not None:
+        read_rgb_encoder(cfg.rgb_encoder, cfg.device)
     cfg.out.mkdir(parents=True, exist_ok=True)  # only now: a refused dataset leaves no empty run folder
     if cfg.loop == "store" and dist.world > 1:
         raise SystemExit("--loop store: runs in one process (use --loop online under torchrun)")
@@ -639,8 +653,7 @@ def train(cfg: TrainConfig) -> dict:
             val = evaluate(cfg, agent, select, cfg.sizes.eval_episodes, val_feats, cfg.sizes.num_envs)
             row = {"epoch": epoch + 1, **stats, "select_split": select, **{f"{select}_{k}": v for k, v in val.items()}}
             row["seconds"] = round(time.time() - t0, 1)
-            with log_path.open("a") as f:
-                f.write(strict_json(row) + "\n")
+            append_line(log_path, strict_json(row))
             if val.get("spl", -1.0) > best:
                 best = val["spl"]
                 save_checkpoint(cfg.out / "best.pt", agent, opt, epoch + 1, best, _config_dict(cfg), dist.world)
@@ -656,9 +669,30 @@ def _config_dict(cfg: TrainConfig) -> dict:
     return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}
 
 
+def resume_command(argv: list[str]) -> str:
+    """The command line that continues the run ``argv`` (this process's arguments) from its ``last.pt``."""
+    args = [a for a in argv if a != "--resume"]
+    return shlex.join([Path(sys.executable).name, "-m", "tinav.train", *args, "--resume"])
+
+
 def main(cfg: TrainConfig) -> dict:
-    """Train and print the last log row (on rank 0; the other ranks of a torchrun job print nothing)."""
-    last_row = train(cfg)
+    """Train and print the last log row (on rank 0; the other ranks of a torchrun job print nothing).
+
+    Ctrl-C ends the run with one line on stderr naming its ``last.pt`` and the command that resumes
+    it (exit status 130, as a shell reports an interrupted command); nothing half-written is left.
+    """
+    try:
+        last_row = train(cfg)
+    except KeyboardInterrupt:
+        tqdm = sys.modules.get("tqdm")
+        for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ())):
+            bar.close()
+        last = cfg.out / "last.pt"
+        if last.exists():
+            print(f"interrupted: {last} holds the last finished epoch; resume with: {resume_command(sys.argv[1:])}", file=sys.stderr)
+        else:
+            print(f"interrupted before the first epoch ended: no checkpoint in {cfg.out} to resume from", file=sys.stderr)
+        raise SystemExit(130) from None
     if last_row:
         print(strict_json(last_row))
     return last_row

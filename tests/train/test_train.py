@@ -126,29 +126,41 @@ def test_store_flags_that_cannot_work_are_one_line_errors(tiny_dataset, tmp_path
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
 
 
-def test_bad_checkpoint_is_a_one_line_error(tiny_dataset, tmp_path):
+@pytest.mark.parametrize("flag", ["--predictor", "--rgb-encoder"])
+def test_bad_checkpoint_is_a_one_line_error_and_leaves_no_run_folder(tiny_dataset, tmp_path, flag):
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "tinav.train",
-            "--data",
-            str(tiny_dataset),
-            "--out",
-            str(tmp_path / "r"),
-            "--preset",
-            "quick",
-            "--predictor",
-            str(bad),
-        ],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode != 0
-    last = r.stderr.strip().splitlines()[-1]
-    assert "bad.pt" in last and "Traceback" not in r.stderr
+    out = tmp_path / "r"
+    argv = ["--data", str(tiny_dataset), "--out", str(out), "--preset", "quick", flag, str(bad)]
+    r = subprocess.run([sys.executable, "-m", "tinav.train", *argv], capture_output=True, text=True)
+    lines = [x for x in r.stderr.strip().splitlines() if not x.startswith("[Taichi]")]
+    assert r.returncode == 2 and len(lines) == 1 and "bad.pt" in lines[0] and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert not out.exists()  # refused before the run folder is made (issue 43: it was left behind empty)
+
+
+def test_ctrl_c_ends_training_with_one_line_that_resumes_it(tiny_dataset, predictor, rgb, tmp_path):
+    import shlex
+    import signal
+    import time
+
+    out = tmp_path / "r"
+    argv = ["--data", str(tiny_dataset), "--out", str(out), "--preset", "quick", "--epochs", "3"]
+    argv += ["--predictor", str(predictor), "--rgb-encoder", str(rgb), "--threads", "1"]
+    proc = subprocess.Popen([sys.executable, "-m", "tinav.train", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.time()
+    while not (out / "last.pt").exists() and proc.poll() is None and time.time() - t0 < 300:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)  # during epoch 2, after epoch 1's checkpoint
+    _, err = proc.communicate(timeout=300)
+    lines = [x for x in err.replace("\r", "\n").splitlines() if x.startswith(("interrupted", "error", "Traceback", "KeyboardInterrupt"))]
+    assert proc.returncode == 130 and len(lines) == 1 and "Traceback" not in err, err[-2000:]
+    assert lines[0].startswith(f"interrupted: {out / 'last.pt'} holds the last finished epoch; resume with: "), lines[0]
+    command = shlex.split(lines[0].split("resume with: ", 1)[1])
+    assert command[1:4] == ["-m", "tinav.train", *argv[:1]] and command[-1] == "--resume" and command[3:-1] == argv
+    assert not list(out.glob(".*tmp*"))
+    r = subprocess.run([sys.executable, *command[1:]], capture_output=True, text=True)  # the printed command does resume it
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert [json.loads(x)["epoch"] for x in (out / "log.jsonl").read_text().splitlines()] == [1, 2, 3]
 
 
 @pytest.fixture(scope="module")
