@@ -1,4 +1,4 @@
-"""Mutation check for issue 19: each mutant below must make its test file(s) fail.
+"""Mutation check (issues 19, 40 and 43): each mutant below must make its test file(s) fail.
 
 For each mutant the checkout (tinav/, kernels/, envs/, tests/ and pyproject.toml) is copied to a temporary folder, one
 exact piece of text is replaced there, and pytest runs the named test files with ``-x -q`` under this interpreter
@@ -42,7 +42,7 @@ class Mutant:
     new: str
     """Its replacement."""
     tests: tuple[str, ...]
-    """Test files (relative to the checkout) that must catch the mutant."""
+    """Test files or test ids (relative to the checkout) that must catch the mutant."""
 
 
 MUTANTS = (
@@ -99,8 +99,8 @@ MUTANTS = (
     Mutant(
         "CMA's ablate_depth keeps the depth",
         "tinav/agent/cma.py",
-        "            depth = torch.zeros_like(depth)\n        state = state",
-        "            depth = depth\n        state = state",
+        "flags = (policy.ablate_instruction, policy.ablate_rgb, policy.ablate_depth)",
+        "flags = (policy.ablate_instruction, policy.ablate_rgb, False)",
         ("tests/agent/test_cma.py",),
     ),
     # The ERG issue: its anchor and its mask, and the trust issue's schedule-sampling beta.
@@ -124,6 +124,42 @@ MUTANTS = (
         "return 0.75 ** (epoch // 5 + 1)",
         "return 0.75 ** (epoch // 5)",
         ("tests/agent/test_cma.py",),
+    ),
+    # The trust issue's other five: each caught by the test named for its property.
+    Mutant(
+        "the instructions' left and right swapped",
+        "tinav/data/generate.py",
+        'side = "left" if delta > 0 else "right"',
+        'side = "left" if delta < 0 else "right"',
+        ("tests/data/test_grammar.py",),
+    ),
+    Mutant(
+        "the twin ordinal off by one",
+        "tinav/data/generate.py",
+        "order = twins_passed + 1",
+        "order = twins_passed",
+        ("tests/data/test_grammar.py",),
+    ),
+    Mutant(
+        "HFOV taken in degrees in the free-space cut",
+        "tinav/agent/candidates.py",
+        "tan_h = math.tan(math.radians(camera.hfov) / 2)",
+        "tan_h = math.tan(camera.hfov / 2)",
+        ("tests/agent/test_decision.py::test_observed_reach_of_a_narrow_post_blocks_only_the_headings_near_its_bearing",),
+    ),
+    Mutant(
+        "an idle env overwrites a finished episode's row",
+        "tinav/agent/actors.py",
+        "for i in np.flatnonzero(ended & queued):",
+        "for i in np.flatnonzero(ended):",
+        ("tests/agent/test_actors.py",),
+    ),
+    Mutant(
+        "the camera 1.5 m high",
+        "envs/core.py",
+        "    sensor_height: float = 1.25",
+        "    sensor_height: float = 1.5",
+        ("tests/envs/test_envs.py::test_the_camera_is_1_25_m_above_the_floor_it_sees",),
     ),
 )
 

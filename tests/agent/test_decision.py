@@ -148,6 +148,30 @@ def test_observed_reach_of_a_flat_wall_and_of_open_floor():
     assert np.isinf(reach[3])  # the floor blocks nothing
 
 
+def test_observed_reach_of_a_narrow_post_blocks_only_the_headings_near_its_bearing():
+    # A post 5 cm wide, 2 m away at 20 degrees to the left of view 0 (issue 43: with the HFOV taken in degrees the
+    # lifted points turn by about 10 degrees, and the post blocks the wrong headings). The post's centre in the agent's
+    # frame is 2 (sin 20, cos 20) (left, forward); a heading theta passes it at 2 |sin(20 - theta)|.
+    from tinav.agent.candidates import CLEARANCE, Camera, observed_reach
+
+    cam = Camera(normalized=False)
+    h = w = 256
+    bearing, dist, half_width = math.radians(20.0), 2.0, 0.025
+    depth = np.full((1, 12, h, w, 1), cam.max_depth, np.float32)
+    ray = -np.arctan(((np.arange(w) + 0.5) / w * 2 - 1) * math.tan(math.radians(cam.hfov) / 2))  # column bearings, left +
+    cols = np.abs(dist * np.sin(ray - bearing)) < half_width
+    depth[0, 0, :, cols] = dist * np.cos(bearing)  # z-depth of the post's face (a thin post: one depth)
+    thetas = np.radians(np.arange(-40.0, 41.0, 1.0))
+    reach = observed_reach(depth, np.zeros((1, len(thetas)), np.int64), thetas[None], cam)[0]
+    miss = dist * np.abs(np.sin(bearing - thetas))  # how far each heading's line passes from the post's centre
+    blocked = miss < cam.radius - half_width  # surely inside the footprint
+    free = miss > cam.radius + half_width + 0.01  # surely clear of it
+    assert blocked.sum() >= 3 and free.sum() >= 60, (blocked.sum(), free.sum())
+    assert np.isfinite(reach[blocked]).all() and np.isinf(reach[free]).all(), np.degrees(thetas[np.isfinite(reach)])
+    want = dist * np.cos(bearing - thetas[blocked]) - cam.radius - CLEARANCE
+    np.testing.assert_allclose(reach[blocked], want, atol=0.12)  # the footprint touches the post's edge first
+
+
 def test_candidates_are_cut_to_the_observed_reach():
     from tinav.agent.candidates import Camera, observed_reach
 

@@ -359,3 +359,20 @@ def test_a_refused_episode_leaves_the_row_as_it_was(episodes, store):
         env.core.begin(0, bad)
     assert env.core.episode[0] is before[0] and env.core.distance[0] == before[2]
     np.testing.assert_array_equal(env.core.position[0], before[1])
+
+
+def test_the_camera_is_1_25_m_above_the_floor_it_sees(episodes, store):
+    # VLN-CE's camera height, read back from the depth of the floor (issue 43, bug 6): the bottom-centre pixel of a
+    # pinhole camera looks down at tan(vfov / 2) (h - 1) / h, so where it sees the floor, z-depth times that slope is
+    # the height. An obstacle in front of the floor is nearer; the highest value over 24 headings is the floor's.
+    h = w = 64
+    env = gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=w, height=h)
+    obs, _ = env.reset(seed=0)
+    slope = math.tan(math.radians(90.0) / 2) * (h - 1) / h
+    seen = []
+    for _ in range(24):
+        seen.append(float(obs["depth"][h - 1, w // 2 - 1 : w // 2 + 1, 0].mean()) * 10.0 * slope)  # depth is normalised by 10 m
+        obs, *_ = env.step(2)  # TURN_LEFT, 15 degrees
+    seen = np.array(seen)
+    assert abs(seen.max() - 1.25) < 0.005, seen
+    assert (np.abs(seen - 1.25) < 0.005).sum() >= 6, seen  # the floor, seen from several headings

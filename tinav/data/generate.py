@@ -101,6 +101,9 @@ PRESETS: dict[str, Preset] = {
     "r2r": Preset(
         61, 11, 18, {"train": 3606, "val_seen": 259, "val_unseen": 613, "val_select": 170, "test": 1136}, 8, dict(BUILDING_OPTIONS)
     ),
+    # Test data that reaches every branch of the instruction grammar (twins and their ordinals, left, right, slight
+    # and around turns) in about 20 s: benchmark v2's buildings, few paths.
+    "grammar": Preset(1, 2, 1, {"train": 4, "val_seen": 2, "val_unseen": 8, "val_select": 2, "test": 2}, 1, dict(BUILDING_OPTIONS)),
 }
 
 
@@ -254,7 +257,7 @@ class _TrajectoryMaker:
         # Look-alike rooms on the way: "the second bedroom" tells the goal room from the twin passed.
         twins = twin_doors_passed(scene, nodes)
         goal_kind = scene.rooms[scene.room_at(goal[0], goal[2])].type
-        goal_phrase = f"{ORDINALS[len(twins) + 1]} {goal_kind}" if twins and len(twins) + 1 in ORDINALS else None
+        goal_phrase = goal_room_phrase(goal_kind, len(twins))
         route, stop_id = self._route(nodes, heading, goal, rooms, goal_phrase)
         if stop_id is None:
             return None  # the stop must be tied to a landmark seen from the goal
@@ -536,6 +539,16 @@ _COLOURFUL = {"sofa", "couch", "armchair", "rug", "bed", "painting", "curtain", 
 
 def _volume(b) -> float:
     return 8 * b.hx * b.hz * (b.y1 - b.y0) / 2
+
+
+def goal_room_phrase(kind: str, twins_passed: int) -> str | None:
+    """How the instruction names the goal room when the path passes ``twins_passed`` rooms of its type first.
+
+    "the second bedroom" after one look-alike, "the third" after two; None when there is no twin (the room
+    type alone names it) or more twins than :data:`ORDINALS` counts.
+    """
+    order = twins_passed + 1
+    return f"{ORDINALS[order]} {kind}" if twins_passed and order in ORDINALS else None
 
 
 def _turn_name(delta: float) -> str | None:
