@@ -8,8 +8,8 @@ instruction's words (for the demo's shading and the reports).
 
 A trap this module steps around: ``transformers`` imports the Hugging Face ``kernels`` package,
 and when the repository root is on ``sys.path`` (``python -m ...`` from the checkout) tinav's own
-top-level ``kernels/`` folder would shadow it. The import below hides the checkout while
-``transformers`` loads, so ``sys.modules["kernels"]`` is the Hugging Face package.
+top-level ``kernels/`` folder would shadow it. :func:`_bind_huggingface_kernels` loads the Hugging
+Face package under its name first, from the other ``sys.path`` entries, without editing ``sys.path``.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ import bisect
 import functools
 import hashlib
 import importlib
+import importlib.machinery
+import importlib.util
 import os
 import re
 import sys
@@ -29,21 +31,39 @@ FEATURE_DIM = 384
 DEFAULT_CACHE = Path(os.environ.get("TINAV_CACHE", Path.home() / ".cache" / "tinav")) / "minilm"
 
 
-def _import_transformers():
-    repo = Path(__file__).resolve().parents[2]
-    hidden = {"", ".", os.getcwd(), str(repo)}
-    saved = sys.path[:]
-    sys.path[:] = [p for p in sys.path if p not in hidden and Path(p or ".").resolve() != repo]
-    try:
-        os.environ.setdefault("HF_HUB_OFFLINE", "1")
-        os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
-        from transformers import AutoModel, AutoTokenizer
+def _bind_huggingface_kernels() -> None:
+    """Make ``import kernels`` give the Hugging Face package where this checkout's ``kernels/`` folder would shadow it.
 
-        # transformers loads its model code lazily: bind the Hugging Face ``kernels`` package (a
-        # transformers dependency, not tinav's kernels/) into sys.modules while the checkout is hidden.
-        importlib.import_module("kernels")
-    finally:
-        sys.path[:] = saved
+    Run from a checkout (``python -m ...`` puts its root on ``sys.path``), ``import kernels`` finds
+    tinav's Taichi kernels folder, which is ``tinav.kernels`` under its real name. The Hugging Face
+    package is then loaded from the other ``sys.path`` entries and bound in ``sys.modules``;
+    ``sys.path`` itself is never changed, so an installed copy (whose package sits in
+    ``site-packages``, next to every other one) is left as it is.
+    """
+    ours = Path(importlib.util.find_spec("tinav.kernels").origin).resolve()
+    bound = sys.modules.get("kernels")
+    if bound is not None and Path(getattr(bound, "__file__", None) or "/").resolve() != ours:
+        return  # the Hugging Face package is bound already
+    spec = importlib.util.find_spec("kernels") if bound is None else None
+    if bound is None and (spec is None or spec.origin is None or Path(spec.origin).resolve() != ours):
+        return  # nothing shadows it
+    shadowing = ours.parent.parent  # the folder that holds kernels/, which sys.path names
+    elsewhere = [p for p in sys.path if Path(p or ".").resolve() != shadowing]
+    real = importlib.machinery.PathFinder.find_spec("kernels", elsewhere)
+    if real is None:
+        sys.modules.pop("kernels", None)
+        return  # not installed: transformers finds no distribution named kernels either, and does without it
+    module = importlib.util.module_from_spec(real)
+    sys.modules["kernels"] = module
+    real.loader.exec_module(module)
+
+
+def _import_transformers():
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+    os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+    _bind_huggingface_kernels()
+    from transformers import AutoModel, AutoTokenizer
+
     return AutoModel, AutoTokenizer
 
 
