@@ -36,10 +36,17 @@ def tripwires(monkeypatch):
     def trip(*args, **kwargs):
         raise WorkStarted("the command started working before checking its input")
 
+    # Every module that binds these names at import is imported first, so that a later test (a session fixture's
+    # pretraining, say) never finds a tripwire left bound in a module first imported under this one.
     import tinav.agent.pretrain
+    import tinav.agent.pretrain_rgb
     import tinav.data.generate
+    import tinav.demo
+    import tinav.eval
+    import tinav.render
     import tinav.runtime
     import tinav.scene
+    import tinav.sim  # noqa: F401
 
     monkeypatch.setattr(tinav.runtime, "init_taichi", trip)
     monkeypatch.setattr(tinav.data.generate, "generate_dataset", trip)
@@ -296,6 +303,7 @@ def test_stats_of_an_empty_split_and_of_a_split_without_goals(tiny_dataset, tmp_
 
     empty = _dataset_copy(tiny_dataset, tmp_path / "empty", lambda doc: doc.update(episodes=[]))
     goalless = _dataset_copy(tiny_dataset, tmp_path / "goalless", no_goals)
+    (goalless / "val_unseen" / "val_unseen_gt.json.gz").unlink()  # no ground truth at all, as a test split
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # numpy's "mean of empty slice" included
         row = split_stats(empty, "val_unseen", check_visibility=False)

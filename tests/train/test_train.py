@@ -146,7 +146,11 @@ def test_ctrl_c_ends_training_with_one_line_that_resumes_it(tiny_dataset, predic
     out = tmp_path / "r"
     argv = ["--data", str(tiny_dataset), "--out", str(out), "--preset", "quick", "--epochs", "3"]
     argv += ["--predictor", str(predictor), "--rgb-encoder", str(rgb), "--threads", "1"]
-    proc = subprocess.Popen([sys.executable, "-m", "tinav.train", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell starts a background job with SIGINT ignored, and Python then keeps ignoring it: restore the default first.
+    restore = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)  # noqa: E731
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tinav.train", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=restore
+    )
     t0 = time.time()
     while not (out / "last.pt").exists() and proc.poll() is None and time.time() - t0 < 300:
         time.sleep(0.05)
