@@ -26,7 +26,12 @@ class WriteError(OSError):
 
     def __init__(self, path: Path, cause: BaseException):
         lines = str(cause).strip().splitlines() or [type(cause).__name__]
-        why = cause.strerror if isinstance(cause, OSError) and cause.strerror else lines[0]
+        if isinstance(cause, OSError) and cause.strerror:
+            why = cause.strerror
+        elif isinstance(cause, RuntimeError):  # torch.save's writer stopped part-way, without an errno
+            why = "the write stopped part-way: disk full, or a file-size limit?"
+        else:
+            why = lines[0]
         super().__init__(f"{path}: could not be written ({why[:200]}); the earlier file, if any, is unchanged")
         self.path = path
 
