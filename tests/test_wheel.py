@@ -56,6 +56,9 @@ def test_the_installed_package_is_the_wheel_in_site_packages(installed):
     ).stdout.split()
     assert all(Path(w).is_relative_to(site / "tinav") for w in where), where
     assert run("-m", "tinav.agent.zoo", "list").stdout.count("-r2r") >= 2
+    script = site.parents[2] / "bin" / "tinav"  # the console script, with its subcommands
+    r = subprocess.run([str(script), "eval", "--help"], cwd=site.parents[3], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.startswith("usage: tinav eval"), r.stdout[:300] + r.stderr[-2000:]
 
 
 @pytest.mark.parametrize("agent", ["graph-cma-r2r", "bg-cma-r2r"])

@@ -78,6 +78,20 @@ def _fail(message: str) -> typing.NoReturn:
     raise SystemExit(EXIT_INPUT) from None
 
 
+PROG: str | None = None
+"""The command's name in ``--help``, set by the ``tinav`` console script (``tinav eval``)."""
+
+
+def prog() -> str | None:
+    """The command as the user typed it: ``tinav eval`` or ``python -m tinav.eval`` (not the module's file path)."""
+    if PROG:
+        return PROG
+    argv = getattr(sys, "orig_argv", [])
+    if "-m" in argv[:-1]:
+        return f"python -m {argv[argv.index('-m') + 1]}"
+    return None
+
+
 def run(main: Callable[[Any], Any], config: type | dict[str, type], argv: Sequence[str] | None = None, description: str | None = None):
     """Parse ``argv`` (default: the command line) into ``config``, check its flags, and call ``main`` with it, in the boundary.
 
@@ -95,9 +109,9 @@ def run(main: Callable[[Any], Any], config: type | dict[str, type], argv: Sequen
     args = None if argv is None else list(argv)
     with boundary():
         if isinstance(config, dict):
-            cfg = tyro.extras.subcommand_cli_from_dict(config, args=args, description=description)
+            cfg = tyro.extras.subcommand_cli_from_dict(config, args=args, description=description, prog=prog())
         else:
-            cfg = tyro.cli(config, args=args, description=description)
+            cfg = tyro.cli(config, args=args, description=description, prog=prog())
         check_flags(cfg)
         return main(cfg)
 
