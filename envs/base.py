@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import abc
 import collections
+import multiprocessing
+import sys
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from tinav.data import Episode, SceneStore
@@ -29,12 +31,31 @@ def configure(name: str, config: VLNCEConfig | None, overrides: dict[str, Any], 
     cfg = config or VLNCEConfig()
     for k, v in overrides.items():
         if not hasattr(cfg, k):
-            raise TypeError(f"{name}: unknown option {k!r}")
+            # Python's own wording, which wrappers that retry without an option (TorchRL's frameskip) look for.
+            raise TypeError(f"{name}.__init__() got an unexpected keyword argument {k!r} (not a VLNCEConfig field)")
         setattr(cfg, k, v)
     if render_mode not in (None, "rgb_array"):
         raise InputError(f"{name}: render_mode must be None or 'rgb_array', got {render_mode!r}")
     cfg.check(name)
     return cfg
+
+
+def refuse_fork_workers(name: str) -> None:
+    """A one-line error where gymnasium's ``AsyncVectorEnv`` is about to fork workers for this env.
+
+    Taichi does not survive ``fork``: forked workers hang on their first render, silently. The check
+    runs while ``AsyncVectorEnv`` builds its dummy env in the parent, before any worker starts.
+    """
+    frame = sys._getframe(1)
+    while frame is not None:
+        owner = frame.f_locals.get("self")
+        if isinstance(owner, AsyncVectorEnv) and multiprocessing.get_context(owner.context).get_start_method() == "fork":
+            raise InputError(
+                f"{name}: AsyncVectorEnv with the 'fork' start method would hang (Taichi does not survive fork); pass "
+                "vector_kwargs={'context': 'spawn'} (or 'forkserver') to gymnasium.make_vec, or use tinav.envs.make_vec's "
+                "native batched env"
+            )
+        frame = frame.f_back
 
 
 def row_outcome(core: BatchCore, row: int, before: float, terminated: bool, truncated: bool, success_reward: float) -> tuple[float, dict]:
@@ -43,7 +64,7 @@ def row_outcome(core: BatchCore, row: int, before: float, terminated: bool, trun
     reward = float(before - core.distance[row]) if np.isfinite(before) and np.isfinite(core.distance[row]) else 0.0
     info = core.info(row)
     if terminated or truncated:
-        metrics = core.finish(row, called_stop=terminated)
+        metrics = core.measures(row, called_stop=terminated)
         info.update(metrics)
         if metrics.get("success", 0.0) > 0:
             reward += success_reward
@@ -92,6 +113,7 @@ class EpisodeEnv(_Episodes, gym.Env):
         render_mode: str | None = None,
         **overrides: Any,
     ):
+        refuse_fork_workers(type(self).__name__)
         self.cfg = configure(type(self).__name__, config, overrides, render_mode)
         self.render_mode = render_mode
         self.source = EpisodeSource(self.cfg, episodes, scenes)
@@ -110,7 +132,8 @@ class EpisodeEnv(_Episodes, gym.Env):
         self.core.begin(0, self.source.pick(self.np_random, options))
         self._done = False
         self._obs = self._observations(np.array([0]))[0]
-        return self._obs, self.core.info(0)
+        info = self.core.info(0)
+        return self._obs, info | self.core.measures(0) if self.cfg.step_measures is not False else info
 
     def step(self, action):
         parsed = self._parse(action, f"{type(self).__name__}.step")
@@ -118,8 +141,10 @@ class EpisodeEnv(_Episodes, gym.Env):
             raise RuntimeError(f"{type(self).__name__}.step: the episode has ended; call reset()")
         before = self.core.distance[0]
         terminated = bool(self._apply(np.array([0]), [parsed])[0])
-        truncated = not terminated and self.core.steps[0] >= self._max_steps
+        truncated = bool(not terminated and self.core.steps[0] >= self._max_steps)  # a Python bool, as SB3 checks
         reward, info = row_outcome(self.core, 0, before, terminated, truncated, self.cfg.success_reward)
+        if not (terminated or truncated) and self.cfg.step_measures is not False:
+            info.update(self.core.measures(0))  # Habitat's measures on every step, so an outer TimeLimit loses none
         self._done = terminated or truncated
         self._obs = self._observations(np.array([0]))[0]
         return self._obs, reward, terminated, truncated, info
@@ -146,6 +171,8 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
+    autoreset_mode = AutoresetMode.NEXT_STEP
+    """Gymnasium's autoreset mode, as an attribute too (TorchRL reads it there)."""
 
     def __init__(
         self,
@@ -203,7 +230,8 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         infos: dict = {}
         for i in range(self.num_envs):
             self._begin(i, options)
-            infos = self._add_info(infos, self.core.info(i), i)
+            info = self.core.info(i) | (self.core.measures(i) if self.cfg.step_measures else {})
+            infos = self._add_info(infos, info, i)
         self._autoreset[:] = False
         return self._stack(np.arange(self.num_envs)), infos
 
@@ -227,12 +255,48 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         infos: dict = {}
         for i in range(n):
             if self._autoreset[i]:
-                info = core.info(i)
+                info = core.info(i) | (core.measures(i) if self.cfg.step_measures else {})
             else:
                 rewards[i], info = row_outcome(core, i, before[i], bool(terminated[i]), bool(truncated[i]), self.cfg.success_reward)
+                if self.cfg.step_measures and not (terminated[i] or truncated[i]):
+                    info.update(core.measures(i))
             infos = self._add_info(infos, info, i)
         self._autoreset = terminated | truncated
         return self._stack(np.arange(n)), rewards, terminated, truncated, infos
+
+    # SyncVectorEnv's interface to its sub-environments. The native env has one batched core, not N envs: a name
+    # is looked up on this env and holds for every row, except the per-row state below (one value per row).
+    _PER_ROW = ("episode", "position", "heading", "steps", "collided", "collisions", "distance")
+
+    def get_attr(self, name: str) -> tuple:
+        """``name`` of every sub-environment: one value per row."""
+        if name in self._PER_ROW:
+            return tuple(getattr(self.core, name))
+        if not hasattr(self, name):
+            raise AttributeError(f"{type(self).__name__}.get_attr: no attribute {name!r}")
+        return (getattr(self, name),) * self.num_envs
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple:
+        """Call ``name`` (or read it, if it is not callable) for every sub-environment: one result per row."""
+        if name in self._PER_ROW:
+            return self.get_attr(name)
+        attr = getattr(self, name, None)
+        if attr is None:
+            raise AttributeError(f"{type(self).__name__}.call: no attribute {name!r}")
+        value = attr(*args, **kwargs) if callable(attr) else attr
+        return (value,) * self.num_envs
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set ``name`` on every sub-environment; here one value for all of them (a list must hold equal values)."""
+        if name in self._PER_ROW:
+            raise AttributeError(f"{type(self).__name__}.set_attr: {name!r} is simulator state; reset() or step() change it")
+        if isinstance(values, (list, tuple)):
+            if len(values) != self.num_envs:
+                raise InputError(f"{type(self).__name__}.set_attr: got {len(values)} values for {self.num_envs} envs")
+            if any(v != values[0] for v in values):
+                raise InputError(f"{type(self).__name__}.set_attr: the native env shares {name!r} across rows; got different values")
+            values = values[0]
+        setattr(self, name, values)
 
     def _begin(self, row: int, options: dict | None) -> None:
         """Start row ``row``'s next episode: the next queued one, else as ``options`` say."""

@@ -56,6 +56,10 @@ class VLNCEConfig:
         allow_sliding: slide along obstacles.
         success_distance: success radius for SR/SPL/OSR, metres.
         success_reward: added to the reward on a successful STOP.
+        step_measures: Habitat's measures (the VLN-CE metrics, ``path_length``, ``steps_taken``,
+            ``collisions``) in ``info`` on every step, so that an outer ``TimeLimit`` loses none;
+            ``None``: on for the single env, off for the native vector env (tinav's batched trainer
+            and eval read them at an episode's end, where every env kind reports them).
         waypoint_follower: in ``tinav/VLNCE-Waypoint-v0``, execute each move with the point-goal
             follower in ``tinav/VLNCE-v0``'s actions (turns of ``turn_angle``, MOVE_FORWARD, re-aimed at
             the waypoint before each step) instead of turning straight to its heading.
@@ -85,6 +89,7 @@ class VLNCEConfig:
     allow_sliding: bool = True
     success_distance: float = 3.0
     success_reward: float = 2.5
+    step_measures: bool | None = None
     waypoint_follower: bool = False
     threads: int | None = None
 
@@ -176,6 +181,7 @@ class BatchCore:
         self.start_heading = np.zeros(num_rows)
         self.steps = np.zeros(num_rows, dtype=np.int64)
         self.collided = np.zeros(num_rows, dtype=bool)
+        self.collisions = np.zeros(num_rows, dtype=np.int64)  # forward moves that hit something, this episode
         self.metrics = [None] * num_rows
         self.fields = [None] * num_rows
         self.distance = np.zeros(num_rows)
@@ -209,6 +215,7 @@ class BatchCore:
         self.heading[row] = self.start_heading[row] = episode.start_heading
         self.steps[row] = 0
         self.collided[row] = False
+        self.collisions[row] = 0
         self.path[row] = [start.copy()]
         if field is not None:
             self.fields[row] = field
@@ -230,6 +237,7 @@ class BatchCore:
                 new, hit = self.mover.forward([self.scene[r] for r in fwd], self.position[fwd], self.heading[fwd])
             self.position[fwd] = new
             self.collided[fwd] = hit
+            self.collisions[fwd] += np.asarray(hit, dtype=bool)
         turn = np.where(actions == TURN_LEFT, 1.0, np.where(actions == TURN_RIGHT, -1.0, 0.0))
         turning = turn != 0
         if turning.any():
@@ -272,6 +280,20 @@ class BatchCore:
             return {}
         return {k: v for k, v in self.metrics[row].compute(called_stop).items() if not np.isnan(v)}
 
+    def measures(self, row: int, called_stop: bool = False) -> dict:
+        """Habitat's measures of ``row`` as they stand now.
+
+        The VLN-CE metrics (:meth:`finish`; ``success`` and ``spl`` count only a STOP), ``path_length``
+        (``trajectory_length`` under Habitat's name), ``steps_taken`` and ``collisions``
+        (``{"count", "is_collision"}``).
+        """
+        m: dict = dict(self.finish(row, called_stop))
+        if "trajectory_length" in m:
+            m["path_length"] = m["trajectory_length"]
+        m["steps_taken"] = int(self.steps[row])
+        m["collisions"] = {"count": int(self.collisions[row]), "is_collision": bool(self.collided[row])}
+        return m
+
     # -----------------------------------------------------------------------------------------
     def sensors(self, rows: np.ndarray, heading_offsets: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Render ``rows`` (each repeated for every offset in ``heading_offsets``) in one launch."""
@@ -312,6 +334,7 @@ class BatchCore:
             "heading": float(self.heading[row]),
             "collided": bool(self.collided[row]),
             "distance_to_goal": float(self.distance[row]),
+            "instruction_text": e.instruction_text,
         }
 
     def topdown(self, row: int, pixels_per_meter: float = 40.0) -> np.ndarray:

@@ -96,6 +96,7 @@ class _Waypoints:
                     new, hit = core.mover.forward([core.scene[r] for r in go], core.position[go], core.heading[go])
                 core.position[go] = new
                 core.collided[go] |= hit
+                core.collisions[go] += np.asarray(hit, dtype=bool)
                 for r, p in zip(go, new):
                     moved[int(r)].append(p.copy())
             for r, positions in moved.items():  # the whole move's steps at once: one distance query per row
@@ -152,6 +153,7 @@ def follow(core: BatchCore, rows: np.ndarray, offsets: np.ndarray, distances: np
             blocked = np.linalg.norm(new - core.position[g], axis=1) < 0.01
             core.position[g] = new
             core.collided[g] |= hit
+            core.collisions[g] += np.asarray(hit, dtype=bool)
             for row, p in zip(g, new):
                 actions[int(row)].append(MOVE_FORWARD)
                 moved[int(row)].append(p.copy())

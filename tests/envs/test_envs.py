@@ -58,7 +58,7 @@ def test_same_seed_same_rollout_for_100_steps(episodes, store):
 @pytest.mark.parametrize("env_id", tinav.envs.ENV_IDS)
 def test_native_vector_env_matches_sync_vector_env(env_id, episodes, store):
     n = 3
-    kw = dict(episodes=episodes, scenes=store, width=40, height=40)
+    kw = dict(episodes=episodes, scenes=store, width=40, height=40, step_measures=True)  # the same info keys on every step
     native = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kw)
     sync = SyncVectorEnv([lambda: gym.make(env_id, **kw) for _ in range(n)])
     assert native.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"]
@@ -71,7 +71,9 @@ def test_native_vector_env_matches_sync_vector_env(env_id, episodes, store):
         for k in on:
             np.testing.assert_array_equal(on[k], os_[k])
         for k in ins:
-            np.testing.assert_array_equal(inn[k], ins[k])
+            for kk in ins[k] if isinstance(ins[k], dict) else [None]:  # collisions: {count, is_collision}
+                a, b = (inn[k], ins[k]) if kk is None else (inn[k][kk], ins[k][kk])
+                np.testing.assert_array_equal(a, b)
         act = sync.action_space.sample()
         if env_id == "tinav/VLNCE-v0":
             act = np.where(np.random.default_rng(len(str(act))).random(n) < 0.04, 0, act)  # a few STOPs

@@ -1,0 +1,72 @@
+"""tinav's envs as gymnasium's wrappers and the RL libraries expect them (issue 41): Habitat's measures on every
+step, Python bools, the vector env's attribute interface, Python's wording for an unknown option, and a one-line
+refusal of fork-based async workers."""
+
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.wrappers import TimeLimit
+
+import tinav.envs
+from tinav.errors import InputError
+
+MEASURES = ("success", "spl", "ndtw", "path_length", "steps_taken", "collisions", "distance_to_goal", "instruction_text")
+
+
+@pytest.mark.parametrize("env_id", tinav.envs.ENV_IDS)
+def test_an_outer_time_limit_ends_with_every_measure_in_info(env_id, tiny_dataset):
+    env = TimeLimit(gym.make(env_id, data=tiny_dataset, split="val_unseen", width=32, height=32), 5)
+    obs, info = env.reset(seed=0)
+    assert set(MEASURES) <= info.keys() and info["steps_taken"] == 0
+    action = 1 if env_id == "tinav/VLNCE-v0" else {"stop": 0, "heading": np.float32(0.5), "distance": np.float32(0.25)}
+    for step in range(1, 6):
+        obs, reward, terminated, truncated, info = env.step(2 if env_id == "tinav/VLNCE-v0" and step % 2 else action)
+        assert type(terminated) is bool and type(truncated) is bool  # SB3's check_env wants Python bools
+        assert set(MEASURES) <= info.keys(), sorted(info)
+        if terminated:
+            break
+    assert truncated or terminated
+    assert info["steps_taken"] == step and info["path_length"] == info["trajectory_length"]
+    assert info["success"] == 0.0 and 0.0 <= info["ndtw"] <= 1.0 and set(info["collisions"]) == {"count", "is_collision"}
+    assert info["instruction_text"] == env.unwrapped.episode.instruction_text
+
+
+def test_collisions_count_the_forward_moves_that_hit(episodes, store):
+    env = gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, width=16, height=16)
+    env.reset(seed=0)
+    hits = 0
+    for _ in range(60):  # straight ahead until walls stop it
+        _, _, terminated, truncated, info = env.step(1)
+        hits += info["collided"]
+        assert info["collisions"] == {"count": hits, "is_collision": info["collided"]}
+    assert hits > 0
+
+
+def test_an_unknown_option_is_refused_in_python_s_own_words(episodes, store):
+    # TorchRL's GymEnv retries without an option (frameskip) when the error says "unexpected keyword argument".
+    with pytest.raises(TypeError, match="got an unexpected keyword argument 'frameskip'"):
+        gym.make("tinav/VLNCE-v0", episodes=episodes, scenes=store, frameskip=2)
+
+
+def test_the_native_vector_env_answers_get_attr_call_and_set_attr(episodes, store):
+    env = tinav.envs.make_vec("tinav/VLNCE-v0", 3, episodes=episodes, scenes=store, width=16, height=16)
+    env.reset(seed=0)
+    assert env.autoreset_mode == gym.vector.AutoresetMode.NEXT_STEP
+    assert [e.episode_id for e in env.get_attr("episode")] == [e.episode_id for e in env.core.episode]
+    assert env.get_attr("render_mode") == (None, None, None)
+    assert env.call("render") == (None, None, None)
+    env.set_attr("render_mode", "rgb_array")
+    assert env.render_mode == "rgb_array"
+    with pytest.raises(InputError, match="different values"):
+        env.set_attr("render_mode", [None, "rgb_array", None])
+    with pytest.raises(AttributeError, match="simulator state"):
+        env.set_attr("position", [0, 0, 0])
+
+
+def test_async_workers_forked_are_one_line_refused_in_seconds(episodes, store):
+    t = time.time()
+    with pytest.raises(InputError, match="'fork' start method would hang") as e:
+        gym.make_vec("tinav/VLNCE-v0", num_envs=2, vectorization_mode="async", vector_kwargs={"context": "fork"}, episodes=episodes)
+    assert time.time() - t < 5 and "\n" not in str(e.value)
