@@ -95,6 +95,18 @@ class _Episodes(abc.ABC):
         """One observation dict per row."""
 
 
+def numpy_info(info: dict) -> dict:
+    """``info`` with numpy scalars for Python numbers and bools (nested dicts too), as TorchRL's info readers expect."""
+    out = {}
+    for k, v in info.items():
+        if isinstance(v, dict):
+            v = numpy_info(v)
+        elif isinstance(v, (bool, int, float)) and not isinstance(v, np.generic):
+            v = np.bool_(v) if isinstance(v, bool) else np.int64(v) if isinstance(v, int) else np.float64(v)
+        out[k] = v
+    return out
+
+
 class EpisodeEnv(_Episodes, gym.Env):
     """A single environment: one agent following one instruction at a time.
 
@@ -133,7 +145,7 @@ class EpisodeEnv(_Episodes, gym.Env):
         self._done = False
         self._obs = self._observations(np.array([0]))[0]
         info = self.core.info(0)
-        return self._obs, info | self.core.measures(0) if self.cfg.step_measures is not False else info
+        return self._obs, numpy_info(info | self.core.measures(0) if self.cfg.step_measures is not False else info)
 
     def step(self, action):
         parsed = self._parse(action, f"{type(self).__name__}.step")
@@ -147,7 +159,7 @@ class EpisodeEnv(_Episodes, gym.Env):
             info.update(self.core.measures(0))  # Habitat's measures on every step, so an outer TimeLimit loses none
         self._done = terminated or truncated
         self._obs = self._observations(np.array([0]))[0]
-        return self._obs, reward, terminated, truncated, info
+        return self._obs, reward, terminated, truncated, numpy_info(info)
 
     def topdown(self, pixels_per_meter: float = 40.0) -> np.ndarray:
         """Top-down map with the house, reference path, goal radius and the trajectory so far."""
@@ -159,6 +171,8 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
 
     Autoreset is ``NEXT_STEP`` (gymnasium's default): the step after an episode ends resets that
     sub-environment and returns its first observation, with reward 0 and no termination.
+    ``autoreset_mode="same_step"`` starts the next episode in the step that ends one, with the last
+    observation and info in ``info["final_obs"]`` and ``info["final_info"]`` (TorchRL's and SB3's way).
     Sub-environment ``i`` is seeded ``seed + i`` by ``reset(seed=seed)``, as ``SyncVectorEnv``.
 
     ``reset(options={"episode_queue": ids})`` plays the listed episodes first, in order: the
@@ -172,7 +186,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
     autoreset_mode = AutoresetMode.NEXT_STEP
-    """Gymnasium's autoreset mode, as an attribute too (TorchRL reads it there)."""
+    """Gymnasium's autoreset mode, as an attribute too (TorchRL reads it there); see the class docstring."""
 
     def __init__(
         self,
@@ -181,11 +195,18 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         episodes: list[Episode] | None = None,
         scenes: SceneStore | None = None,
         render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **overrides: Any,
     ):
         name = type(self).__name__
         if num_envs < 1:
             raise InputError(f"{name}: num_envs must be >= 1, got {num_envs}")
+        modes = {m.value.lower(): m for m in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)}  # "nextstep", "samestep"
+        mode = modes.get(str(getattr(autoreset_mode, "value", autoreset_mode)).replace("_", "").lower())
+        if mode is None:
+            raise InputError(f"{name}: autoreset_mode must be 'next_step' or 'same_step', got {autoreset_mode!r}")
+        self.autoreset_mode = mode
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         self.cfg = configure(name, config, overrides, render_mode)
         self.num_envs = num_envs
         self.render_mode = render_mode
@@ -252,7 +273,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         terminated[active] = stopped
         moving = active[~stopped]
         truncated[moving] = core.steps[moving] >= self._max_steps
-        infos: dict = {}
+        row_infos = []
         for i in range(n):
             if self._autoreset[i]:
                 info = core.info(i) | (core.measures(i) if self.cfg.step_measures else {})
@@ -260,9 +281,26 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
                 rewards[i], info = row_outcome(core, i, before[i], bool(terminated[i]), bool(truncated[i]), self.cfg.success_reward)
                 if self.cfg.step_measures and not (terminated[i] or truncated[i]):
                     info.update(core.measures(i))
-            infos = self._add_info(infos, info, i)
-        self._autoreset = terminated | truncated
-        return self._stack(np.arange(n)), rewards, terminated, truncated, infos
+            row_infos.append(info)
+        obs = self._stack(np.arange(n))
+        infos: dict = {}
+        ended = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            # gymnasium's SAME_STEP: an ended row starts its next episode now; its last observation and info go
+            # into final_obs and final_info, and its row holds the new episode's first observation and info.
+            rows = np.flatnonzero(ended)
+            for i in rows:
+                infos = self._add_info(infos, {"final_obs": {k: v[i].copy() for k, v in obs.items()}, "final_info": row_infos[i]}, i)
+                self._begin(i, None)
+                row_infos[i] = core.info(i) | (core.measures(i) if self.cfg.step_measures else {})
+            for i, fresh in zip(rows, self._observations(rows) if len(rows) else []):
+                for k in obs:
+                    obs[k][i] = fresh[k]
+        else:
+            self._autoreset = ended
+        for i in range(n):
+            infos = self._add_info(infos, row_infos[i], i)
+        return obs, rewards, terminated, truncated, infos
 
     # SyncVectorEnv's interface to its sub-environments. The native env has one batched core, not N envs: a name
     # is looked up on this env and holds for every row, except the per-row state below (one value per row).

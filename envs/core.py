@@ -284,7 +284,8 @@ class BatchCore:
         """Habitat's measures of ``row`` as they stand now.
 
         The VLN-CE metrics (:meth:`finish`; ``success`` and ``spl`` count only a STOP), ``path_length``
-        (``trajectory_length`` under Habitat's name), ``steps_taken`` and ``collisions``
+        (``trajectory_length`` under Habitat's name), ``steps_taken`` (the moves and turns; a STOP is not
+        counted, as the step limit does not count it) and ``collisions``
         (``{"count", "is_collision"}``).
         """
         m: dict = dict(self.finish(row, called_stop))

@@ -50,7 +50,10 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "tinav.demo",
             "tinav.report",
             "tinav.data.__main__",
-            # thin CLI aliases kept for their `python -m` names
+            # the `tinav` console script, and thin CLI aliases kept for their `python -m` names
+            "tinav.__main__",
+            # adapters to the RL libraries (optional extras): over the envs and the agents
+            "tinav.integrations",
             "tinav.bench",
             "tinav.results",
             "tinav.analysis",

@@ -9,6 +9,8 @@ from __future__ import annotations
 import runpy
 import sys
 
+from tinav import cli
+
 COMMANDS = {
     "train": ("tinav.train", "train an agent"),
     "eval": ("tinav.eval", "evaluate an agent on a split (VLN-CE's metrics, JSON)"),
@@ -39,8 +41,6 @@ def main(argv: list[str] | None = None) -> None:
     if args[0] not in COMMANDS:
         print(f"error: tinav: unknown command {args[0]!r}; choose from {', '.join(COMMANDS)}", file=sys.stderr)
         raise SystemExit(2)
-    from tinav import cli
-
     module = COMMANDS[args[0]][0]
     cli.PROG = f"tinav {args[0]}"
     sys.argv = [cli.PROG, *args[1:]]
