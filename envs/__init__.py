@@ -15,6 +15,7 @@ import gymnasium as gym
 
 from tinav.actions import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from tinav.envs.core import VLNCEConfig
+from tinav.envs.waypoint import MAX_DECISIONS
 
 ENV_IDS = ("tinav/VLNCE-v0", "tinav/VLNCE-Waypoint-v0")
 
@@ -26,6 +27,7 @@ def register() -> None:
             id="tinav/VLNCE-v0",
             entry_point="tinav.envs.vlnce:VLNCEEnv",
             vector_entry_point="tinav.envs.vlnce:VLNCEVectorEnv",
+            max_episode_steps=VLNCEConfig.max_steps,  # the env's own cap (500); a larger max_steps needs a larger one
             disable_env_checker=True,
         )
     if "tinav/VLNCE-Waypoint-v0" not in gym.registry:
@@ -33,6 +35,7 @@ def register() -> None:
             id="tinav/VLNCE-Waypoint-v0",
             entry_point="tinav.envs.waypoint:WaypointEnv",
             vector_entry_point="tinav.envs.waypoint:WaypointVectorEnv",
+            max_episode_steps=MAX_DECISIONS,
             disable_env_checker=True,
         )
 

@@ -207,7 +207,11 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
             raise InputError(f"{name}: autoreset_mode must be 'next_step' or 'same_step', got {autoreset_mode!r}")
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        # The registered spec's step limit, which gymnasium.make_vec passes on; an explicit max_steps wins over it.
+        spec_limit = overrides.pop("max_episode_steps", None)
+        explicit = "max_steps" in overrides or config is not None
         self.cfg = configure(name, config, overrides, render_mode)
+        self._spec_limit = None if explicit or spec_limit is None else int(spec_limit)
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.source = EpisodeSource(self.cfg, episodes, scenes)
@@ -272,7 +276,8 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         stopped = self._apply(active, [parsed[i] for i in active])
         terminated[active] = stopped
         moving = active[~stopped]
-        truncated[moving] = core.steps[moving] >= self._max_steps
+        limit = self._max_steps if self._spec_limit is None else min(self._max_steps, self._spec_limit)
+        truncated[moving] = core.steps[moving] >= limit
         row_infos = []
         for i in range(n):
             if self._autoreset[i]:

@@ -70,3 +70,17 @@ def test_async_workers_forked_are_one_line_refused_in_seconds(episodes, store):
     with pytest.raises(InputError, match="'fork' start method would hang") as e:
         gym.make_vec("tinav/VLNCE-v0", num_envs=2, vectorization_mode="async", vector_kwargs={"context": "fork"}, episodes=episodes)
     assert time.time() - t < 5 and "\n" not in str(e.value)
+
+
+def test_the_registered_step_limit_is_the_env_s_own_and_an_explicit_max_steps_wins(episodes, store):
+    assert gym.spec("tinav/VLNCE-v0").max_episode_steps == tinav.envs.VLNCEConfig.max_steps
+    assert gym.spec("tinav/VLNCE-Waypoint-v0").max_episode_steps == 20  # its decision cap
+    for max_steps, ends_at in ((None, 500), (520, 520)):
+        extra = {} if max_steps is None else {"max_steps": max_steps}
+        env = tinav.envs.make_vec("tinav/VLNCE-v0", 1, episodes=episodes, scenes=store, width=8, height=8, **extra)
+        env.reset(seed=0)
+        steps, truncated = 0, [False]
+        while not truncated[0] and steps < 600:
+            _, _, terminated, truncated, _ = env.step(np.array([2]))  # turning in place never ends an episode
+            steps += 1
+        assert steps == ends_at and not terminated[0]
