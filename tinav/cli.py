@@ -92,7 +92,13 @@ def prog() -> str | None:
     return None
 
 
-def run(main: Callable[[Any], Any], config: type | dict[str, type], argv: Sequence[str] | None = None, description: str | None = None):
+def run(
+    main: Callable[[Any], Any],
+    config: type | dict[str, type],
+    argv: Sequence[str] | None = None,
+    description: str | None = None,
+    defaults: Callable[[list[str]], tuple[Any, list[str]]] | None = None,
+):
     """Parse ``argv`` (default: the command line) into ``config``, check its flags, and call ``main`` with it, in the boundary.
 
     Args:
@@ -100,6 +106,8 @@ def run(main: Callable[[Any], Any], config: type | dict[str, type], argv: Sequen
         config: a tyro dataclass, or ``{subcommand name: dataclass}``.
         argv: the arguments (default: ``sys.argv[1:]``).
         description: the ``--help`` text of a subcommand CLI.
+        defaults: reads a config file's flag (``--config FILE``) out of the arguments: the config it gives,
+            whose values the other flags override, and the remaining arguments.
 
     Returns:
         What ``main`` returns.
@@ -111,7 +119,10 @@ def run(main: Callable[[Any], Any], config: type | dict[str, type], argv: Sequen
         if isinstance(config, dict):
             cfg = tyro.extras.subcommand_cli_from_dict(config, args=args, description=description, prog=prog())
         else:
-            cfg = tyro.cli(config, args=args, description=description, prog=prog())
+            default = None
+            if defaults is not None:
+                default, args = defaults(list(sys.argv[1:] if args is None else args))
+            cfg = tyro.cli(config, args=args, description=description, prog=prog(), default=default)
         check_flags(cfg)
         return main(cfg)
 

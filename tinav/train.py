@@ -40,7 +40,7 @@ import shlex
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -61,6 +61,7 @@ from tinav.agent.store import FeatureStore, StoreData, StoreReplay, collect
 from tinav.agent.text import MiniLM
 from tinav.data import SceneStore, check_episodes, read_split, split_path
 from tinav.distributed import Dist
+from tinav.errors import InputError
 from tinav.io import append_line, atomic_write, sha256_file, strict_json, torch_load
 from tinav.metrics import aggregate
 from tinav.runtime import init_taichi
@@ -70,12 +71,15 @@ from tinav.viz.plots import learning_curve
 
 @dataclass
 class TrainConfig:
-    """Imitation learning of a VLN-CE agent in tinav."""
+    """Imitation learning of a VLN-CE agent in tinav.
+
+    ``--config FILE`` (a run folder's ``config.yaml``) sets every option; flags given beside it override them.
+    """
 
     data: Path
     """Dataset folder (``python -m tinav.data generate``)."""
     out: Path
-    """Run folder: checkpoints, ``log.jsonl``, ``curve.png``."""
+    """Run folder: checkpoints, ``log.jsonl``, ``curve.png``, ``config.yaml``, ``tensorboard/``."""
     model: ModelName = "bg-cma"
     """Which agent: VLN-CE's low-level CMA, LAW (CMA with a reference-path oracle), either with the ERG,
     BG-CMA over predicted waypoints, or Graph-CMA (BG-CMA with the ERG)."""
@@ -146,6 +150,9 @@ class TrainConfig:
     """Override the preset's number of epochs."""
     threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads (default: every core)."""
+    tensorboard: bool = True
+    """Mirror the log's scalars to TensorBoard event files in ``out/tensorboard`` (with the ``tensorboard`` extra;
+    without it, one note and no events)."""
     sizes: Preset = field(init=False)
     store_sizes: StorePreset | None = field(init=False)
 
@@ -613,6 +620,9 @@ def train(cfg: TrainConfig) -> dict:
     if cfg.rgb_encoder is not None:
         read_rgb_encoder(cfg.rgb_encoder, cfg.device)
     cfg.out.mkdir(parents=True, exist_ok=True)  # only now: a refused dataset leaves no empty run folder
+    if dist.main and not (cfg.resume and (cfg.out / "config.yaml").exists()):
+        atomic_write(cfg.out / "config.yaml", config_yaml(cfg))
+    board = tensorboard_writer(cfg) if dist.main else None
     if cfg.loop == "store" and dist.world > 1:
         raise SystemExit("--loop store: runs in one process (use --loop online under torchrun)")
     predictor_path = _predictor(cfg, dist)
@@ -654,6 +664,11 @@ def train(cfg: TrainConfig) -> dict:
             row = {"epoch": epoch + 1, **stats, "select_split": select, **{f"{select}_{k}": v for k, v in val.items()}}
             row["seconds"] = round(time.time() - t0, 1)
             append_line(log_path, strict_json(row))
+            if board is not None:
+                for key, value in row.items():
+                    if isinstance(value, (int, float)) and not isinstance(value, bool) and key != "epoch":
+                        board.add_scalar(key, value, row["epoch"])
+                board.flush()
             if val.get("spl", -1.0) > best:
                 best = val["spl"]
                 save_checkpoint(cfg.out / "best.pt", agent, opt, epoch + 1, best, _config_dict(cfg), dist.world)
@@ -661,7 +676,66 @@ def train(cfg: TrainConfig) -> dict:
             learning_curve(log_path, cfg.out / "curve.png")
         dist.barrier()
     dist.close()
+    if board is not None:
+        board.close()
     return row
+
+
+def _options() -> list[str]:
+    """The options a config file holds: every flag but ``--resume`` (a file starts a run; ``--resume`` continues one)."""
+    return [f.name for f in fields(TrainConfig) if f.init and f.name != "resume"]
+
+
+def config_yaml(cfg: TrainConfig) -> str:
+    """The run's options as YAML: ``python -m tinav.train --config out/config.yaml`` starts the same run again."""
+    import yaml  # lazy: only training runs and --config read YAML
+
+    values = {k: (str(v) if isinstance(v, Path) else v) for k, v in ((k, getattr(cfg, k)) for k in _options())}
+    return "# tinav.train options; python -m tinav.train --config THIS_FILE [--flag value ...] starts the run again\n" + yaml.safe_dump(
+        values, sort_keys=False
+    )
+
+
+def config_defaults(argv: list[str]) -> tuple[TrainConfig | None, list[str]]:
+    """``--config FILE`` in ``argv``: the options it holds as defaults (the other flags override them), and the rest of argv."""
+    if "--config" not in argv:
+        return None, argv
+    k = argv.index("--config")
+    if k + 1 >= len(argv) or argv[k + 1].startswith("--"):
+        raise InputError("--config: expected a YAML file (a run folder's config.yaml)")
+    path, rest = Path(argv[k + 1]), argv[:k] + argv[k + 2 :]
+    import yaml  # lazy: only training runs and --config read YAML
+
+    try:
+        values = yaml.safe_load(path.read_text())
+    except OSError as e:
+        raise InputError(f"--config {path}: {e.strerror or e}") from None
+    except yaml.YAMLError as e:
+        raise InputError(f"--config {path}: not YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(values, dict):
+        raise InputError(f"--config {path}: expected a mapping of train options, got {type(values).__name__}")
+    known = _options()
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise InputError(f"--config {path}: field {unknown[0]!r} is not a train option")
+    paths = {"data", "out", "predictor", "rgb_encoder", "store"}
+    values = {k: (Path(v) if k in paths and isinstance(v, str) else v) for k, v in values.items()}
+    try:
+        return TrainConfig(**values), rest
+    except (TypeError, ValueError, KeyError) as e:
+        raise InputError(f"--config {path}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+
+
+def tensorboard_writer(cfg: TrainConfig):
+    """A TensorBoard ``SummaryWriter`` on ``out/tensorboard``, or None (``--no-tensorboard``, or no tensorboard package)."""
+    if not cfg.tensorboard:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter  # lazy: the optional tensorboard extra
+    except ImportError:
+        print("note: TensorBoard events not written (pip install 'tinav[tensorboard]'); log.jsonl has every row", file=sys.stderr)
+        return None
+    return SummaryWriter(str(cfg.out / "tensorboard"))
 
 
 def _config_dict(cfg: TrainConfig) -> dict:
@@ -699,4 +773,4 @@ def main(cfg: TrainConfig) -> dict:
 
 
 if __name__ == "__main__":
-    cli.run(main, TrainConfig)
+    cli.run(main, TrainConfig, defaults=config_defaults)

@@ -421,3 +421,22 @@ def test_selection_is_on_val_select_and_a_resumed_run_keeps_its_logs_split(tiny_
     log.write_text(json.dumps({"epoch": 1, "select_split": "val_select", "val_select_spl": 0.1}) + "\n")
     assert selection_split(tiny_dataset, log) == "val_select"
     assert selection_split(tiny_dataset, tmp_path / "none.jsonl") == "val_select"
+
+
+def test_a_run_writes_tensorboard_events_and_a_config_that_starts_it_again(tiny_dataset, predictor, rgb, tmp_path):
+    pytest.importorskip("tensorboard")
+    argv = ["--data", str(tiny_dataset), "--preset", "quick", "--epochs", "1", "--threads", "1"]
+    argv += ["--predictor", str(predictor), "--rgb-encoder", str(rgb)]
+    first = subprocess.run([sys.executable, "-m", "tinav.train", *argv, "--out", str(tmp_path / "a")], capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert list((tmp_path / "a" / "tensorboard").glob("events.out.tfevents.*"))
+    again = [sys.executable, "-m", "tinav.train", "--config", str(tmp_path / "a" / "config.yaml"), "--out", str(tmp_path / "b")]
+    second = subprocess.run(again, capture_output=True, text=True)
+    assert second.returncode == 0, second.stderr[-2000:]
+    loss = [json.loads((tmp_path / r / "log.jsonl").read_text().splitlines()[0])["loss"] for r in ("a", "b")]
+    assert loss[0] == loss[1]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model: bg-cma\nlearning_rate: 3\n")
+    r = subprocess.run([sys.executable, "-m", "tinav.train", "--config", str(bad)], capture_output=True, text=True)
+    lines = [x for x in r.stderr.strip().splitlines() if not x.startswith("[Taichi]")]
+    assert r.returncode == 2 and lines == [f"error: --config {bad}: field 'learning_rate' is not a train option"], r.stderr
