@@ -15,6 +15,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tinav import cli
@@ -333,3 +334,32 @@ def test_a_bad_thread_count_in_the_environment_is_one_line(monkeypatch):
         monkeypatch.setenv("TINAV_THREADS", value)
         with pytest.raises(InputError, match="TINAV_THREADS: must be an integer >= 1"):
             runtime.init_taichi()
+
+
+def test_eval_writes_vlnce_s_leaderboard_predictions_and_its_long_metric_names(tiny_dataset, tmp_path):
+    from tinav.data import read_split
+    from tinav.eval import EvalConfig, main
+
+    # The test split writes the predictions beside --out by default: every episode, its start and each step.
+    main(EvalConfig(data=tiny_dataset, out=tmp_path / "test.json", agent="bg-cma-r2r", split="test"))
+    rows = json.loads((tmp_path / "test.json").read_text())["episodes"]
+    pred = json.loads((tmp_path / "test_predictions.json").read_text())
+    assert set(pred) == {str(r["episode_id"]) for r in rows}
+    for r in rows:
+        states = pred[str(r["episode_id"])]
+        assert len(states) == r["steps"] + 1 and not states[0]["stop"] and not any(s["stop"] for s in states[:-1])
+        assert all(set(s) == {"position", "heading", "stop"} and len(s["position"]) == 3 for s in states)
+    # On a split with goals: the replayed expert's last state is its stop, within its navigation error of the goal.
+    out = tmp_path / "val.json"
+    main(
+        EvalConfig(
+            data=tiny_dataset, out=out, agent="replay", split="val_unseen", predictions=tmp_path / "p.json", vlnce_stats=tmp_path / "s.json"
+        )
+    )
+    goals = {e.episode_id: e.goal_position for e in read_split(tiny_dataset, "val_unseen")[0]}
+    pred = json.loads((tmp_path / "p.json").read_text())
+    for r in json.loads(out.read_text())["episodes"]:
+        last = pred[str(r["episode_id"])][-1]
+        assert last["stop"] and np.linalg.norm(np.array(last["position"]) - goals[r["episode_id"]]) <= r["navigation_error"] + 1e-6
+    stats = json.loads((tmp_path / "s.json").read_text())
+    assert stats["num_episodes"] == 6 and stats["success"] == 1.0 and {"distance_to_goal", "path_length", "steps_taken"} <= set(stats)

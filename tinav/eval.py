@@ -81,6 +81,44 @@ class EvalConfig:
     which is uniform at random on tinav's splits, as VLN-CE's hand-crafted agent's random heading; 0-23 sweep it)."""
     threads: Annotated[int | None, cli.at_least(1)] = None
     """Taichi and torch threads."""
+    predictions: Path | None = None
+    """Also write VLN-CE's leaderboard predictions file here: per episode id, the agent's position, heading and
+    stop at its start and after each step (a waypoint agent's step is one decision). The ``test`` split writes it
+    by default, beside ``--out`` as ``<out>_predictions.json``."""
+    vlnce_stats: Path | None = None
+    """Also write VLN-CE's eval stats file here (``stats_ckpt_{i}_{split}.json``'s long metric names: the means
+    of ``distance_to_goal``, ``success``, ``spl``, ``ndtw``, ``sdtw``, ``oracle_success``, ``path_length``,
+    ``steps_taken``, with ``num_episodes``)."""
+
+
+# VLN-CE's eval stats names of tinav's metrics (its measures' names, habitat-lab's nav measures).
+VLNCE_NAMES = {
+    "navigation_error": "distance_to_goal",
+    "success": "success",
+    "spl": "spl",
+    "ndtw": "ndtw",
+    "sdtw": "sdtw",
+    "oracle_success": "oracle_success",
+    "trajectory_length": "path_length",
+}
+
+
+def vlnce_stats(rows: list[dict]) -> dict:
+    """VLN-CE's eval stats of the episode ``rows``: the mean of each measure under its long name, and ``num_episodes``."""
+    summary = aggregate(rows)
+    stats = {long: summary[short] for short, long in VLNCE_NAMES.items() if short in summary}
+    stats["steps_taken"] = float(np.mean([r["steps"] for r in rows])) if rows else 0.0
+    stats["num_episodes"] = len(rows)
+    return stats
+
+
+def predictions_path(cfg: EvalConfig) -> Path | None:
+    """Where the leaderboard predictions go: ``--predictions``, or beside ``--out`` on the test split."""
+    if cfg.predictions is not None:
+        return cfg.predictions
+    if cfg.split == "test" and str(cfg.out) != "-":
+        return cfg.out.with_name(f"{cfg.out.stem}_predictions.json")
+    return None
 
 
 def train_action_statistics(data: Path) -> tuple[np.ndarray, int]:
@@ -153,6 +191,9 @@ def check(cfg: EvalConfig) -> None:
     """Check the flags, the named files and the output before any work (one-line errors)."""
     cli.check_flags(cfg)
     cli.check_output_file(cfg.out, "--out")
+    for flag, path in (("--predictions", predictions_path(cfg)), ("--vlnce-stats", cfg.vlnce_stats)):
+        if path is not None:
+            cli.check_output_file(path, flag)
     kept = complete_episodes(cfg.out)
     if kept is not None and cfg.episodes is not None and cfg.episodes < kept:
         raise SystemExit(
@@ -200,14 +241,18 @@ def evaluate(cfg: EvalConfig, progress: bool = True, on_partial=None) -> dict:
     desc = f"{cfg.agent} on {cfg.split}"
     ids = [e.episode_id for e in episodes]
     finished: dict[int, dict] = {}
+    trace: dict[int, list] | None = {} if predictions_path(cfg) is not None else None
     try:
-        rows = actors.rollout(env, ids, actor, seed=cfg.seed, progress=progress, desc=desc, finished=finished)
+        rows = actors.rollout(env, ids, actor, seed=cfg.seed, progress=progress, desc=desc, finished=finished, trace=trace)
     except Exception as e:
         if on_partial is not None and finished:
             rows = [finished[i] for i in ids if i in finished]
             on_partial({**_document(cfg, actor, rows), "partial": True, "error": cli.one_line(e) or type(e).__name__})
         raise
-    return _document(cfg, actor, rows)
+    doc = _document(cfg, actor, rows)
+    if trace is not None:
+        doc["predictions"] = {str(i): trace[i] for i in ids}
+    return doc
 
 
 def _document(cfg: EvalConfig, actor, rows: list[dict]) -> dict:
@@ -271,7 +316,12 @@ def main(cfg: EvalConfig) -> dict:
         if beside:
             raise InputError(f"{e} (the finished episodes are in {beside[0]}; {cfg.out} is kept)") from None
         raise
+    predictions = result.pop("predictions", None)
     write(result)
+    if predictions is not None:
+        atomic_write(predictions_path(cfg), json.dumps(predictions) + "\n")
+    if cfg.vlnce_stats is not None:
+        atomic_write(cfg.vlnce_stats, strict_json(vlnce_stats(result["episodes"]), indent=1) + "\n")
     print(strict_json({"name": result["name"], "split": cfg.split, **result["metrics"]}))
     return result
 

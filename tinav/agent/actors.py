@@ -168,17 +168,29 @@ class ReplayActor:
 
 
 def rollout(
-    env, episode_ids: list[int], actor, seed: int = 0, progress: bool = False, desc: str = "eval", finished: dict[int, dict] | None = None
+    env,
+    episode_ids: list[int],
+    actor,
+    seed: int = 0,
+    progress: bool = False,
+    desc: str = "eval",
+    finished: dict[int, dict] | None = None,
+    trace: dict[int, list] | None = None,
 ) -> list[dict]:
     """Play ``episode_ids`` with ``actor`` in the vector ``env``; one metrics row per episode, in the given order.
 
     ``finished`` (if given) receives each episode's row as soon as it ends, so a caller still has
-    the finished episodes when a later one fails.
+    the finished episodes when a later one fails. ``trace`` (if given) receives, per episode id,
+    the agent's state at its start and after each of its steps: ``{"position", "heading", "stop"}``,
+    as VLN-CE's leaderboard predictions file holds them.
     """
     n = env.num_envs
     if len(set(episode_ids)) != len(episode_ids):
         raise ValueError("rollout: episode_ids holds duplicates")
     obs, info = env.reset(seed=seed, options={"episode_queue": list(episode_ids)})
+    if trace is not None:
+        for i in np.flatnonzero(env.from_queue):
+            trace.setdefault(int(info["episode_id"][i]), []).append(_state(info, i, False))
     fresh = np.ones(n, dtype=bool)
     pending = np.zeros(n, dtype=bool)
     done_rows: dict[int, dict] = {} if finished is None else finished
@@ -192,6 +204,12 @@ def rollout(
         obs, _, term, trunc, info = env.step(actions)
         steps += ~pending
         ended = term | trunc
+        if trace is not None:
+            for i in range(n):
+                if pending[i] and env.from_queue[i]:  # this step reset the row: its next episode's first state
+                    trace.setdefault(int(info["episode_id"][i]), []).append(_state(info, i, False))
+                elif queued[i] and not pending[i]:
+                    trace[int(ids[i])].append(_state(info, i, bool(term[i])))
         for i in np.flatnonzero(ended & queued):
             row = {"episode_id": int(ids[i]), "steps": int(steps[i])}
             row.update({m: float(info[m][i]) for m in METRIC_KEYS if m in info})
@@ -201,3 +219,8 @@ def rollout(
         fresh, pending = pending, ended
     bar.close()
     return [done_rows[int(e)] for e in episode_ids]
+
+
+def _state(info: dict, row: int, stop: bool) -> dict:
+    """Row ``row``'s state in a vector env's ``info``, as VLN-CE's predictions file holds it."""
+    return {"position": [float(x) for x in info["position"][row]], "heading": float(info["heading"][row]), "stop": stop}
