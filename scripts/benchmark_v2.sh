@@ -16,9 +16,9 @@ step_data() {  # the whole preset; its JSON line (with the wall seconds) goes to
 }
 
 step_stats() {  # the README data tables: val_unseen and val_select whole (visibility, blind bound); every split's paths
-  $PY -m tinav.data stats "$DATA" --splits val_unseen val_select --json --readme README.md > "$OUT/stats.json.tmp"
+  $PY -m tinav.data stats "$DATA" --splits val_unseen val_select --json --readme docs/dataset.md > "$OUT/stats.json.tmp"
   mv "$OUT/stats.json.tmp" "$OUT/stats.json"
-  $PY -m tinav.data stats "$DATA" --no-visibility --blind-starts 0 --json --readme README.md --section data-splits \
+  $PY -m tinav.data stats "$DATA" --no-visibility --blind-starts 0 --json --readme docs/dataset.md --section data-splits \
     > "$OUT/stats_splits.json.tmp"
   mv "$OUT/stats_splits.json.tmp" "$OUT/stats_splits.json"
 }
@@ -62,7 +62,7 @@ step_headings() {  # the low-level forward from every start turned by 0, 15, ...
 step_size() { $PY scripts/blind_bound_by_size.py --houses 4 --starts 8; }
 
 step_tables() {  # the README tables of the expert's replays and of the blind baselines
-  $PY scripts/replay_table.py "$OUT" --readme README.md --section replay-v2
+  $PY scripts/replay_table.py "$OUT" --readme docs/dataset.md --section replay-v2
   $PY -m tinav.results "$OUT/val_unseen" --readme README.md --section blind-v2
 }
 

@@ -64,7 +64,7 @@ if __name__ == "__main__":
     ap.add_argument("--starts", type=int, default=8)
     ap.add_argument("--seed", type=int, default=5000)
     ap.add_argument("--out", type=Path, default=Path("results/bench/blind_bound_by_size.json"))
-    ap.add_argument("--readme", type=Path, default=Path("README.md"))
+    ap.add_argument("--readme", type=Path, default=Path("docs/dataset.md"))
     args = ap.parse_args()
     rows = [{"houses_kind": k, **measure(o, f, args.houses, args.starts, args.seed)} for k, (o, f) in KINDS.items()]
     atomic_write(args.out, json.dumps({"rows": rows, "seed": args.seed}, indent=1) + "\n")

@@ -156,10 +156,10 @@ tables() {  # the comparison's README tables, from the committed JSON
     if [ -e "results/training/${r}_r2r_v2_log.jsonl" ]; then curves+=("results/training/${r}_r2r_v2_log.jsonl"); fi
   done
   $PY -m tinav.results results/$BENCH/val_unseen --readme README.md --section blind-v2 > /dev/null
-  $PY -m tinav.results results/$BENCH/val_seen --readme README.md --section results-v2-seen > /dev/null
-  $PY -m tinav.analysis curves "${curves[@]}" --out results/analysis_v2/curves.json --readme README.md > /dev/null
-  $PY -m tinav.analysis readme results/analysis_v2 --readme README.md --section analysis-v2 > /dev/null
-  echo "README.md: sections blind-v2, results-v2-seen, curves and analysis-v2 rewritten"
+  $PY -m tinav.results results/$BENCH/val_seen --readme docs/results.md --section results-v2-seen > /dev/null
+  $PY -m tinav.analysis curves "${curves[@]}" --out results/analysis_v2/curves.json --readme docs/training.md > /dev/null
+  $PY -m tinav.analysis readme results/analysis_v2 --readme docs/results.md --section analysis-v2 > /dev/null
+  echo "README.md (blind-v2), docs/results.md (results-v2-seen, analysis-v2) and docs/training.md (curves) rewritten"
 }
 
 cmd=${1:-list}

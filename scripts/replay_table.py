@@ -2,7 +2,7 @@
 
 Usage::
 
-    python scripts/replay_table.py results/r2r_v2 [--readme README.md] [--section replay-v2]
+    python scripts/replay_table.py results/r2r_v2 [--readme docs/dataset.md] [--section replay-v2]
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ COLUMNS = ("episodes", "trajectory_length", "navigation_error", "success", "spl"
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", type=Path)
-    ap.add_argument("--readme", type=Path, default=Path("README.md"))
+    ap.add_argument("--readme", type=Path, default=Path("docs/dataset.md"))
     ap.add_argument("--section", default="replay-v2")
     args = ap.parse_args()
     section_bounds(args.readme, args.section)

@@ -1,4 +1,4 @@
-"""The README's Python examples run as written, each on its own, in a fresh interpreter (issue 41)."""
+"""The Python examples of the README and of docs/api.md run as written, each on its own, in a fresh interpreter (issue 41)."""
 
 import re
 import subprocess
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
-BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+ROOT = Path(__file__).resolve().parents[1]
+BLOCKS = [b for f in ("README.md", "docs/api.md") for b in re.findall(r"```python\n(.*?)```", (ROOT / f).read_text(), flags=re.S)]
 
 
 def test_the_readme_has_python_examples():

@@ -151,8 +151,8 @@ class Readme:
 
     folder: Annotated[Path, tyro.conf.Positional]
     """Folder of ``compare`` and ``attention`` JSON files."""
-    readme: Path = Path("README.md")
-    """README to rewrite."""
+    readme: Path = Path("docs/results.md")
+    """The Markdown file to rewrite (the README's tables now live in ``docs/``)."""
     section: str = "analysis"
     """Which section (between ``<!-- NAME:start -->`` and ``<!-- NAME:end -->``)."""
 

@@ -172,7 +172,7 @@ class Readme:
         Path("results/bench/back_to_back/train_graph-cma_after.json"),
     )
     """Benchmark JSON files written with --out."""
-    readme: Path = Path("README.md")
+    readme: Path = Path("docs/benchmarks.md")
     """The file whose section between the bench markers is replaced."""
 
 
