@@ -24,7 +24,7 @@ from tinav.render import Renderer
 from tinav.scene import AGENT_RADIUS
 from tinav.sim import Mover
 from tinav.viz.colors import GOAL_RING, GREEN, RED
-from tinav.viz.topdown import topdown_map  # lazy: cv2, which only drawing needs
+from tinav.viz.topdown import topdown_map
 
 
 @dataclass

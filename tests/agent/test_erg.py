@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from tinav.agent.detect import Detection, Detector, DetectorConfig
-from tinav.agent.erg import ERG, GCN, NODE_DIM, detected_pairs, edge_features, erg_nodes, info_nce
+from tinav.agent.erg import ERG, GCN, NODE_DIM, batched_info_nce, detected_pairs, erg_nodes
 from tinav.agent.policy import GraphCMA
 from tinav.scene import NUM_CATEGORIES
 from tinav.scene.categories import CATEGORY_INDEX, look_alikes
@@ -107,23 +107,32 @@ def _numpy_info_nce(a, b, tau):
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_l_g_matches_a_direct_numpy_computation(seed):
+def test_l_g_of_one_graph_matches_a_direct_numpy_computation(seed):
     rng = np.random.default_rng(seed)
-    p, h = int(rng.integers(2, 30)), int(rng.integers(2, 64))
-    a, b = rng.normal(size=(p, h)), rng.normal(size=(p, h))
+    u, h = 12, int(rng.integers(2, 64))
+    iu, iv = np.triu_indices(u, k=1)
+    keep = np.sort(rng.choice(len(iu), int(rng.integers(2, 30)), replace=False))
+    pairs = np.stack([iu[keep], iv[keep]], axis=1)
+    now, nxt = rng.normal(size=(1, u, h)), rng.normal(size=(1, u, h))
     tau = float(rng.uniform(0.05, 1.0))
-    got = info_nce(torch.from_numpy(a), torch.from_numpy(b), tau)
-    assert float(got) == pytest.approx(_numpy_info_nce(a, b, tau), rel=1e-9, abs=1e-9)
-    # Positives identical to their anchors and far from the rest: the loss goes to 0.
-    eye = np.eye(p, h) * 10 if p <= h else None
-    if eye is not None:
-        assert float(info_nce(torch.from_numpy(eye), torch.from_numpy(eye), 0.01)) < 1e-6
+    edges = [x[0][pairs[:, 0]] * x[0][pairs[:, 1]] for x in (now, nxt)]  # e_uv = H[u] * H[v], at t and t+1
+    got = batched_info_nce(torch.from_numpy(now), torch.from_numpy(nxt), [pairs], tau)
+    assert float(got) == pytest.approx(_numpy_info_nce(*edges, tau), rel=1e-9, abs=1e-9)
+
+
+def test_l_g_vanishes_when_each_pair_keeps_its_own_direction():
+    # Pairs (0, 1), (2, 3), ... whose states are 10 e_k: each edge is 100 e_k, its positive the same, all others orthogonal.
+    k = 6
+    hidden = np.zeros((1, 2 * k, k))
+    for j in range(k):
+        hidden[0, 2 * j, j] = hidden[0, 2 * j + 1, j] = 10.0
+    pairs = np.stack([np.arange(0, 2 * k, 2), np.arange(1, 2 * k, 2)], axis=1)
+    h = torch.from_numpy(hidden)
+    assert float(batched_info_nce(h, h, [pairs], 0.01)) < 1e-6
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_batched_l_g_is_the_mean_of_each_graphs_own_numpy_l_g(seed):
-    from tinav.agent.erg import batched_info_nce
-
     rng = np.random.default_rng(seed)
     t, u, h = int(rng.integers(1, 7)), 12, int(rng.integers(2, 40))
     now, nxt = rng.normal(size=(t, u, h)), rng.normal(size=(t, u, h))
@@ -146,15 +155,12 @@ def test_batched_l_g_is_the_mean_of_each_graphs_own_numpy_l_g(seed):
     assert (a.grad.abs().sum(-1).numpy() > 0)[used].all() and (a.grad.abs().sum(-1).numpy()[~used] == 0).all()
 
 
-def test_edge_features_and_pairs_detected_at_both_steps():
+def test_pairs_are_the_categories_detected_at_both_steps():
     now, nxt = np.zeros((NUM_CATEGORIES, NODE_DIM)), np.zeros((NUM_CATEGORIES, NODE_DIM))
     now[[2, 5, 9], 2] = 0.5
     nxt[[5, 9, 11, 2], 2] = 0.7
     pairs = detected_pairs(now, nxt)
     assert pairs.tolist() == [[2, 5], [2, 9], [5, 9]]
-    hidden = torch.randn(NUM_CATEGORIES, 4)
-    e = edge_features(hidden, torch.from_numpy(pairs))
-    torch.testing.assert_close(e[1], hidden[2] * hidden[9])
     assert len(detected_pairs(now, np.zeros_like(nxt))) == 0
 
 

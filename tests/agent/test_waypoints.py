@@ -216,11 +216,29 @@ def test_waypoint_cma_shapes_masks_and_ablation():
     torch.testing.assert_close(la, lb)
 
 
+def _ground_truth_candidates(core, rows: np.ndarray, k: int):
+    """Candidates from the ground-truth waypoints, to check the oracle alone (the agents propose their own)."""
+    import math
+
+    from tinav.agent.candidates import Candidates
+    from tinav.agent.waypoints import ground_truth_waypoints, nms, target_heatmap
+    from tinav.envs.waypoint import NUM_VIEWS
+
+    n = len(rows)
+    heading, distance = np.zeros((n, k)), np.zeros((n, k))
+    mask = np.zeros((n, k), dtype=bool)
+    for i, r in enumerate(rows):
+        c = nms(target_heatmap(ground_truth_waypoints(core.scene[r], core.position[r], float(core.heading[r]))), k)
+        heading[i, : len(c)], distance[i, : len(c)], mask[i, : len(c)] = c[:, 0], c[:, 1], True
+    view = np.rint(heading / (2 * math.pi / NUM_VIEWS)).astype(np.int64) % NUM_VIEWS
+    return Candidates(heading, distance, view, mask)
+
+
 def test_oracle_over_ground_truth_candidates_reaches_goals(tiny_dataset, tmp_path):
     import gymnasium as gym
 
     import tinav.envs  # noqa: F401
-    from tinav.agent.candidates import propose_ground_truth, to_env_actions
+    from tinav.agent.candidates import to_env_actions
     from tinav.agent.oracles import waypoint_oracle as oracle
 
     # Over the trajectories of three splits (eight of them in the tiny preset), not one split's
@@ -241,7 +259,7 @@ def test_oracle_over_ground_truth_candidates_reaches_goals(tiny_dataset, tmp_pat
         env.reset(seed=0)
         core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
         for _ in range(60):
-            cands = propose_ground_truth(core, rows, 5)
+            cands = _ground_truth_candidates(core, rows, 5)
             _, _, term, trunc, info = env.step(to_env_actions(cands, oracle(core, rows, cands)))
             for i in np.flatnonzero(term | trunc):
                 results.setdefault((split, int(info["episode_id"][i])), float(info["success"][i]))

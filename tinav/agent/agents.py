@@ -41,7 +41,7 @@ from tinav.agent.oracles import ORACLE_STOP_DISTANCE, FollowerOracle, dagger_bet
 from tinav.agent.policy import GraphCMA, GraphCMAPlus, WaypointCMA
 from tinav.agent.sasra import SASRAPolicy
 from tinav.agent.semmap import SemanticMapper, pixel_labels
-from tinav.agent.text import MiniLM
+from tinav.agent.text import FEATURE_DIM, MiniLM
 from tinav.agent.wpn import DISTANCES, OFFSET_LIMIT, PANO_ANGLE, WaypointPredictionNet, from_bins, to_bins
 from tinav.agent.wpn import STOP as STOP_CHOICE
 from tinav.scene.categories import CATEGORY_NAMES
@@ -177,7 +177,7 @@ def batch_text(feats: dict[int, np.ndarray], ids) -> tuple[torch.Tensor, torch.T
     An episode missing from ``feats`` (a row idling after the queue ran out) gets one zero token.
     """
     arrs = [feats.get(int(i)) for i in ids]
-    dim = next((a.shape[1] for a in arrs if a is not None), 384)
+    dim = next((a.shape[1] for a in arrs if a is not None), FEATURE_DIM)
     arrs = [a if a is not None else np.zeros((1, dim), np.float32) for a in arrs]
     m = max(len(a) for a in arrs)
     out = np.zeros((len(arrs), m, dim), np.float32)

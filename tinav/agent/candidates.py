@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from tinav.actions import wrap_angles
-from tinav.agent.waypoints import DISTANCE_STEP, ground_truth_waypoints, nms, nms_batch, target_heatmap
+from tinav.agent.waypoints import DISTANCE_STEP, nms_batch
 from tinav.envs.waypoint import NUM_VIEWS
 
 
@@ -120,18 +120,6 @@ def propose(predictor: torch.nn.Module, depth: np.ndarray, k: int, camera: Camer
     if camera is not None:
         distance = np.where(mask, np.clip(np.minimum(distance, observed_reach(depth, view, heading, camera)), DISTANCE_STEP, None), 0.0)
     return Candidates(heading, distance, view, mask, feats)
-
-
-def propose_ground_truth(core, rows: np.ndarray, k: int) -> Candidates:
-    """Candidates from the ground-truth waypoints (for checks of the oracle and the env)."""
-    n = len(rows)
-    heading, distance = np.zeros((n, k)), np.zeros((n, k))
-    mask = np.zeros((n, k), dtype=bool)
-    for i, r in enumerate(rows):
-        c = nms(target_heatmap(ground_truth_waypoints(core.scene[r], core.position[r], float(core.heading[r]))), k)
-        heading[i, : len(c)], distance[i, : len(c)], mask[i, : len(c)] = c[:, 0], c[:, 1], True
-    view = np.rint(heading / (2 * math.pi / NUM_VIEWS)).astype(np.int64) % NUM_VIEWS
-    return Candidates(heading, distance, view, mask)
 
 
 def to_env_actions(cands: Candidates, choice: np.ndarray) -> dict[str, np.ndarray]:

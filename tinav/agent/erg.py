@@ -202,11 +202,6 @@ def label_embeddings(minilm) -> np.ndarray:
     return np.stack([minilm.sentence(name) for name in CATEGORY_NAMES]).astype(np.float32)
 
 
-def edge_features(hidden: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
-    """``e_uv = H[u] ⊙ H[v]`` for ``pairs`` ``(P, 2)`` of one graph's hidden states ``(U, h)``."""
-    return hidden[pairs[:, 0]] * hidden[pairs[:, 1]]
-
-
 def detected_pairs(x_now: np.ndarray, x_next: np.ndarray, max_pairs: int = 64, rng: np.random.Generator | None = None) -> np.ndarray:
     """Pairs ``(u, v)``, ``u < v``, of categories detected in both node matrices (at most ``max_pairs``)."""
     both = np.flatnonzero((x_now[:, 2] > 0) & (x_next[:, 2] > 0))
@@ -220,22 +215,11 @@ def detected_pairs(x_now: np.ndarray, x_next: np.ndarray, max_pairs: int = 64, r
     return pairs
 
 
-def info_nce(anchor: torch.Tensor, positive: torch.Tensor, tau: float = 0.1) -> torch.Tensor:
-    """L_G for one pair set: ``(P, h)`` anchors at ``t`` and ``(P, h)`` the same pairs at ``t+1``.
-
-    Row ``p``'s positive is ``positive[p]``; every other row of ``positive`` is a negative.
-    Returns the mean over ``p`` (0 with fewer than 2 pairs: no negative).
-    """
-    if len(anchor) < 2:
-        return anchor.sum() * 0.0
-    a = nn.functional.normalize(anchor, dim=-1, eps=1e-8)
-    b = nn.functional.normalize(positive, dim=-1, eps=1e-8)
-    logits = a @ b.T / tau
-    return nn.functional.cross_entropy(logits, torch.arange(len(a), device=a.device))
-
-
 def batched_info_nce(hidden_now: torch.Tensor, hidden_next: torch.Tensor, pairs: list[np.ndarray], tau: float) -> torch.Tensor:
-    """The mean over graphs of :func:`info_nce` of each graph's pairs, in one batched pass.
+    """L_G: the mean over graphs of each graph's InfoNCE over its pairs, in one batched pass.
+
+    A graph's edge feature of pair ``(u, v)`` is ``e_uv = H[u] ⊙ H[v]``; the anchor of pair ``p`` is its edge at
+    ``t``, its positive the same pair's edge at ``t+1``, and every other pair of the graph at ``t+1`` a negative.
 
     Args:
         hidden_now: ``(T, U, h)`` the graphs' hidden states at ``t`` (the anchors' side).
@@ -244,8 +228,8 @@ def batched_info_nce(hidden_now: torch.Tensor, hidden_next: torch.Tensor, pairs:
         tau: the temperature.
 
     The pairs are padded to the longest ``P``; a padded pair is no negative of any anchor (its
-    logit is ``-inf``) and no anchor of the loss, so each graph's term is its own
-    :func:`info_nce`, up to float rounding.
+    logit is ``-inf``) and no anchor of the loss, so each graph's term is its own InfoNCE, up to float
+    rounding.
     """
     t, p_max = len(pairs), max(len(p) for p in pairs)
     idx = np.zeros((t, p_max, 2), np.int64)

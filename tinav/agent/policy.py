@@ -24,6 +24,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from tinav.agent.text import FEATURE_DIM
+
 
 def scores_through(query: torch.Tensor, linear: nn.Linear, keys: torch.Tensor) -> torch.Tensor:
     """``query · linear(keys[:, k])`` for every key, ``(B, K)``, without projecting the keys.
@@ -86,7 +88,7 @@ class InstructionEncoder(nn.Module):
         hidden: LSTM hidden size per direction.
     """
 
-    def __init__(self, in_dim: int = 384, hidden: int = 128):
+    def __init__(self, in_dim: int = FEATURE_DIM, hidden: int = 128):
         super().__init__()
         self.lstm = nn.LSTM(in_dim, hidden, batch_first=True, bidirectional=True)
         self.out_dim = 2 * hidden
@@ -235,7 +237,7 @@ class GraphCMA(WaypointCMA):
         **kwargs: :class:`WaypointCMA`'s.
     """
 
-    def __init__(self, object_dim: int = 384, object_mask: bool = False, object_scaled: bool = True, **kwargs):
+    def __init__(self, object_dim: int = FEATURE_DIM, object_mask: bool = False, object_scaled: bool = True, **kwargs):
         super().__init__(**kwargs)
         hidden, c_dim = self.hidden, self.text.out_dim
         self.attn_o_hist = Attention(hidden, object_dim, scaled=object_scaled)

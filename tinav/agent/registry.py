@@ -257,7 +257,7 @@ MODELS: dict[str, ModelSpec] = {
         ModelSpec("waypoint-models", "Waypoint Models: WPN predicts its own waypoint", with_erg=False, factory=WPNAgent, **_WAYPOINT),
     )
 }
-ModelName = Literal["cma", "law", "cma+erg", "law+erg", "sasra", "bg-cma", "graph-cma", "graph-cma+", "waypoint-models"]
+ModelName = Literal[tuple(MODELS)]  # --model's choices: the registry's names, spelled once above
 ERG_DESIGN_MODELS = ("graph-cma", "graph-cma+")
 """The models whose ERG takes :class:`tinav.agent.erg.ERGDesign`'s options (the low-level +ERG models keep the legacy one)."""
 

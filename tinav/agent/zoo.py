@@ -25,11 +25,10 @@ from typing import Literal
 from tinav import cli
 from tinav.io import atomic_torch_save, atomic_write, commit_id, replace_section, sha256_file, strict_json
 
-ShippedName = Literal["graph-cma-r2r", "bg-cma-r2r"]
-SHIPPED: tuple[str, ...] = ("graph-cma-r2r", "bg-cma-r2r")
-"""The shipped agents' names, in the order ``list`` shows them."""
 MODELS = {"graph-cma-r2r": "graph-cma", "bg-cma-r2r": "bg-cma"}
-"""The model each name must hold."""
+"""The shipped agents, in the order ``list`` shows them, and the model each name must hold: the one place they are named."""
+SHIPPED: tuple[str, ...] = tuple(MODELS)
+ShippedName = Literal[SHIPPED]  # the flag's choices, from the same names
 WEIGHTS = Path(__file__).resolve().parent / "weights"
 MANIFEST = "agents.json"
 MAX_BYTES = 20_000_000
