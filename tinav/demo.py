@@ -420,8 +420,12 @@ def render_demo(cfg: DemoConfig, progress: bool | None = None) -> dict:
     torch.set_num_threads(threads)
     torch.manual_seed(cfg.seed)
     actor, env_id, view, waypoint, tokenizer, semantic = make_actor(cfg, episodes)
-    kwargs = {"semantic": True} if semantic else {}
-    env = tinav.envs.make_vec(env_id, 1, data=cfg.data, split=cfg.split, width=view, height=view, **kwargs)
+    spec = getattr(getattr(actor, "agent", None), "spec", None)  # a trained agent (PolicyActor) has a model
+    if spec is not None:  # its env is its model's (ModelSpec.make_env)
+        env = spec.make_env(cfg.data, cfg.split, 1, view)
+    else:
+        kwargs = {"semantic": True} if semantic else {}
+        env = tinav.envs.make_vec(env_id, 1, data=cfg.data, split=cfg.split, width=view, height=view, **kwargs)
     progress = sys.stderr.isatty() if progress is None else progress
     episode, tried, found = episodes[0], 1, None
     if cfg.first_success:

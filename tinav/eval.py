@@ -235,9 +235,11 @@ def evaluate(cfg: EvalConfig, progress: bool = True, on_partial=None) -> dict:
     torch.set_num_threads(init_taichi(cfg.threads))
     actor, env_id, env_options = make_actor(cfg, episodes, progress)
     n = max(1, min(cfg.num_envs, len(episodes)))
-    if cfg.waypoint_follower:  # the agent's level is checked where it is made
-        env_options = {**env_options, "waypoint_follower": True}
-    env = make_vec(env_id, n, data=cfg.data, split=cfg.split, **env_options)
+    follower = {"waypoint_follower": True} if cfg.waypoint_follower else {}  # the agent's level is checked where it is made
+    if isinstance(actor, actors.PolicyActor):  # a trained agent's env is its model's (ModelSpec.make_env)
+        env = actor.agent.spec.make_env(cfg.data, cfg.split, n, env_options["width"], **follower)
+    else:
+        env = make_vec(env_id, n, data=cfg.data, split=cfg.split, **env_options, **follower)
     desc = f"{cfg.agent} on {cfg.split}"
     ids = [e.episode_id for e in episodes]
     finished: dict[int, dict] = {}

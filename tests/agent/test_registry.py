@@ -65,3 +65,21 @@ def test_the_quick_selection_cuts_a_low_level_episode_at_its_step_cap(tiny_datas
         assert not term[0] and bool(trunc[0]) == (step == 7), step
     with pytest.raises(ValueError, match="max_steps: bg-cma"):
         model_spec("bg-cma").make_env(tiny_dataset, "val_unseen", 1, 16, max_steps=7)
+
+
+def test_eval_and_demo_build_a_trained_agent_s_env_through_its_model_spec(tiny_dataset, tmp_path, monkeypatch):
+    from tinav.agent.registry import ModelSpec
+    from tinav.demo import DemoConfig, render_demo
+    from tinav.eval import EvalConfig, evaluate
+
+    built = []
+    real = ModelSpec.make_env
+
+    def counted(self, *args, **kwargs):
+        built.append(self.name)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(ModelSpec, "make_env", counted)
+    evaluate(EvalConfig(data=tiny_dataset, out=tmp_path / "e.json", agent="bg-cma-r2r", episodes=2), progress=False)
+    render_demo(DemoConfig(data=tiny_dataset, out=tmp_path / "d.mp4", agent="graph-cma-r2r", max_frames=3), progress=False)
+    assert built == ["bg-cma", "graph-cma"]

@@ -193,16 +193,35 @@ class ModelSpec:
         """The most actions of one episode: 20 waypoint decisions, or 500 low-level steps."""
         return MAX_DECISIONS if self.level == "waypoint" else MAX_LOW_LEVEL_STEPS
 
-    def make_env(self, data: Path, split: str, num_envs: int, view_size: int, threads: int | None = None, max_steps: int | None = None):
+    def make_env(
+        self,
+        data: Path,
+        split: str,
+        num_envs: int,
+        view_size: int,
+        threads: int | None = None,
+        max_steps: int | None = None,
+        **options,
+    ):
         """The native vector env this model acts in, with the semantic sensor for the models that detect objects.
 
-        ``max_steps`` (low-level models only) replaces the env's 500-step episode cap.
+        The one way an agent's env is built (train, eval, demo). ``max_steps`` (low-level models only)
+        replaces the env's 500-step episode cap; ``options`` are further env options (``waypoint_follower``).
         """
         if max_steps is not None and self.level != "low":
             raise ValueError(f"max_steps: {self.name} acts in {self.env_id}, whose cap is its {MAX_DECISIONS} decisions")
         cap = {} if max_steps is None else {"max_steps": max_steps}
         return make_vec(
-            self.env_id, num_envs, data=data, split=split, width=view_size, height=view_size, threads=threads, semantic=self.semantic, **cap
+            self.env_id,
+            num_envs,
+            data=data,
+            split=split,
+            width=view_size,
+            height=view_size,
+            threads=threads,
+            semantic=self.semantic,
+            **cap,
+            **options,
         )
 
     def build(self, cfg: AgentConfig, predictor):
