@@ -41,7 +41,7 @@ step_analysis() {  # WPN's follower against its straight moves, and WPN against 
     --out $A/sasra_vs_2_iterations.json
   $PY -m tinav.analysis compare results --base "sasra (2 DAgger iterations)" --other sasra --data "$DATA" \
     --skip-first 100 --out $A/sasra_vs_2_iterations_held_out.json  # the episodes the selection did not see
-  $PY scripts/store_rounds.py runs/sasra_store/store results/diagnostics/r2r_store_iterations/sasra_store_rounds.json
+  $PY scripts/diagnostics/store_rounds.py runs/sasra_store/store results/diagnostics/r2r_store_iterations/sasra_store_rounds.json
   $PY -m tinav.analysis readme $A --readme docs/benchmark_v1.md
   $PY -m tinav.results results/r2r --readme docs/benchmark_v1.md
 }

@@ -54,7 +54,7 @@ step_probe() {  # underfitting or generalisation: each run's best.pt on the firs
   done
   wait
   for m in cma law; do  # the probe's success on the episodes each store holds, against the others
-    $PY scripts/store_membership.py "runs/${m}_store/store" "results/diagnostics/r2r_train/$m, store_s0.json" \
+    $PY scripts/diagnostics/store_membership.py "runs/${m}_store/store" "results/diagnostics/r2r_train/$m, store_s0.json" \
       "results/diagnostics/r2r_train/${m}_store_membership.json"
   done
 }
@@ -92,23 +92,23 @@ step_collapse() {  # a diagnostic: cma's last epoch (10, after the sixth DAgger 
 
 step_probe_prev() {  # a diagnostic: epochs 9 and 10 of cma with the previous-action input held at "none"
   local D=results/diagnostics/r2r_store_iterations
-  $PY scripts/prev_action_probe.py runs/cma_store/last.pt "$DATA" "$D/cma, store, epoch 10, no previous action_s0.json" \
+  $PY scripts/diagnostics/prev_action_probe.py runs/cma_store/last.pt "$DATA" "$D/cma, store, epoch 10, no previous action_s0.json" \
     "cma (store), epoch 10, no previous action" &
-  $PY scripts/prev_action_probe.py runs/cma_store/best.pt "$DATA" "$D/cma, store, epoch 9, no previous action_s0.json" \
+  $PY scripts/diagnostics/prev_action_probe.py runs/cma_store/best.pt "$DATA" "$D/cma, store, epoch 9, no previous action_s0.json" \
     "cma (store), epoch 9, no previous action" &
   wait
 }
 
 step_margins() {  # a diagnostic: epochs 9 and 10 of cma on each other's states (close choices, the oracle's labels there)
   local D=results/diagnostics/r2r_store_iterations
-  $PY scripts/action_margin_probe.py runs/cma_store/best.pt runs/cma_store/last.pt "$DATA" "$D/cma_action_margins_epoch9_vs_10.json" 30
-  $PY scripts/action_margin_probe.py runs/cma_store/last.pt runs/cma_store/best.pt "$DATA" "$D/cma_action_margins_epoch10_vs_9.json" 30
+  $PY scripts/diagnostics/action_margin_probe.py runs/cma_store/best.pt runs/cma_store/last.pt "$DATA" "$D/cma_action_margins_epoch9_vs_10.json" 30
+  $PY scripts/diagnostics/action_margin_probe.py runs/cma_store/last.pt runs/cma_store/best.pt "$DATA" "$D/cma_action_margins_epoch10_vs_9.json" 30
 }
 
 step_rounds() {  # per collection round of each store: episode length, step-cap share, STOP and TURN labels
   local m
   for m in cma law; do
-    $PY scripts/store_rounds.py "runs/${m}_store/store" "results/diagnostics/r2r_store_iterations/${m}_store_rounds.json"
+    $PY scripts/diagnostics/store_rounds.py "runs/${m}_store/store" "results/diagnostics/r2r_store_iterations/${m}_store_rounds.json"
   done
 }
 

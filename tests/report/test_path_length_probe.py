@@ -1,4 +1,4 @@
-"""``scripts/path_length_probe.py``: its partial correlation against residuals of least-squares fits."""
+"""``scripts/diagnostics/path_length_probe.py``: its partial correlation against residuals of least-squares fits."""
 
 import importlib.util
 from pathlib import Path
@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-_SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "path_length_probe.py"
+_SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "diagnostics" / "path_length_probe.py"
 _SPEC = importlib.util.spec_from_file_location("path_length_probe", _SCRIPT)
 probe = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(probe)

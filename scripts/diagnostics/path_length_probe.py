@@ -1,6 +1,6 @@
 """What sets how far a trained agent walks: the goal's distance, or the instruction's length?
 
-``python scripts/path_length_probe.py DATA SPLIT OUT.json EVAL.json...``: for each eval file (``tinav.eval``'s rows),
+``python scripts/diagnostics/path_length_probe.py DATA SPLIT OUT.json EVAL.json...``: for each eval file (``tinav.eval``'s rows),
 over the split's episodes, the Pearson correlations of the agent's path length (TL) with the goal's geodesic distance
 from the start and with the instruction's word count, each also partial on the other (a word count says how long the
 route is only through the route, so an agent that follows the route has little left to take from the count once the
@@ -61,7 +61,7 @@ def probe(data: Path, split: str, evals: list[Path]) -> dict:
 
 def main(argv: list[str]) -> None:
     if len(argv) < 4:
-        raise SystemExit("usage: python scripts/path_length_probe.py DATA SPLIT OUT.json EVAL.json...")
+        raise SystemExit("usage: python scripts/diagnostics/path_length_probe.py DATA SPLIT OUT.json EVAL.json...")
     data, split, out, evals = Path(argv[0]), argv[1], Path(argv[2]), [Path(p) for p in argv[3:]]
     if not data.is_dir():
         raise SystemExit(f"{data}: no such dataset folder")

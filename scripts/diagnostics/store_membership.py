@@ -1,6 +1,6 @@
 """Success of an eval's episodes, split by whether a run's feature store holds them.
 
-The low-level training issue's underfitting probe: ``python scripts/store_membership.py STORE EVAL.json OUT.json``.
+The low-level training issue's underfitting probe: ``python scripts/diagnostics/store_membership.py STORE EVAL.json OUT.json``.
 An agent that memorised its store would succeed far more often on the episodes it trained on than on the others of
 the same (seen) houses.
 """
@@ -44,5 +44,5 @@ def main(store: Path, eval_json: Path, out: Path) -> None:
 
 if __name__ == "__main__":
     if len(sys.argv) != 4:
-        raise SystemExit("usage: python scripts/store_membership.py STORE EVAL.json OUT.json")
+        raise SystemExit("usage: python scripts/diagnostics/store_membership.py STORE EVAL.json OUT.json")
     main(*(Path(a) for a in sys.argv[1:]))

@@ -1,6 +1,6 @@
 """Where a waypoint agent and its teacher part: how close the teacher's candidates are, and what a disagreement costs.
 
-``python scripts/oracle_margin_probe.py CHECKPOINT DATA OUT.json [EPISODES] [SPLIT]``: the ``bg-cma`` or ``graph-cma``
+``python scripts/diagnostics/oracle_margin_probe.py CHECKPOINT DATA OUT.json [EPISODES] [SPLIT]``: the ``bg-cma`` or ``graph-cma``
 CHECKPOINT plays the first EPISODES (default 200) episodes of SPLIT (default ``train``: the houses it was taught on)
 greedily, as ``tinav.eval`` does. At every decision, before it moves, each candidate's end point (the straight move cut
 by the collision kernel, as the oracle sees it) gets its geodesic distance to the goal, and BG-CMA's oracle

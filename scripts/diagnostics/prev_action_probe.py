@@ -1,6 +1,6 @@
 """Does a low-level checkpoint lean on its previous-action input? Evaluate it with that input held at "none".
 
-``python scripts/prev_action_probe.py CKPT DATA OUT.json NAME [EPISODES]``: the checkpoint's policy sees index 0
+``python scripts/diagnostics/prev_action_probe.py CKPT DATA OUT.json NAME [EPISODES]``: the checkpoint's policy sees index 0
 (an episode's first step: no previous action) at every step, and is evaluated as ``tinav.eval`` does on the first
 EPISODES (default 100) val_unseen episodes. A policy that turns in place because it just turned (a copycat
 shortcut) stops doing so here; one that turns for what it sees does not.
@@ -34,5 +34,5 @@ def main(ckpt: Path, data: Path, out: Path, name: str, episodes: int = 100) -> N
 
 if __name__ == "__main__":
     if len(sys.argv) not in (5, 6):
-        raise SystemExit("usage: python scripts/prev_action_probe.py CKPT DATA OUT.json NAME [EPISODES]")
+        raise SystemExit("usage: python scripts/diagnostics/prev_action_probe.py CKPT DATA OUT.json NAME [EPISODES]")
     main(Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4], *map(int, sys.argv[5:]))

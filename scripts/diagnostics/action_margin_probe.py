@@ -1,6 +1,6 @@
 """How close are a low-level checkpoint's greedy choices? Its action probabilities along its own episodes and a second's.
 
-``python scripts/action_margin_probe.py MAIN SHADOW DATA OUT.json [EPISODES]``: MAIN is evaluated greedily as
+``python scripts/diagnostics/action_margin_probe.py MAIN SHADOW DATA OUT.json [EPISODES]``: MAIN is evaluated greedily as
 ``tinav.eval`` does on the first EPISODES (default 30) val_unseen episodes; at every step SHADOW (another checkpoint
 of the same model) scores the same observations, its memory fed MAIN's executed actions, so the two are compared on
 the same states. OUT gives, for each, the share of each action chosen, the mean probabilities, the mean top
@@ -129,5 +129,5 @@ def main(main_ckpt: Path, shadow_ckpt: Path, data: Path, out: Path, episodes: in
 
 if __name__ == "__main__":
     if len(sys.argv) not in (5, 6):
-        raise SystemExit("usage: python scripts/action_margin_probe.py MAIN SHADOW DATA OUT.json [EPISODES]")
+        raise SystemExit("usage: python scripts/diagnostics/action_margin_probe.py MAIN SHADOW DATA OUT.json [EPISODES]")
     main(Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4]), *map(int, sys.argv[5:]))

@@ -7,7 +7,7 @@ joint counts, the accuracy of reading the word (left → left, right → right, 
 class among the none episodes), the accuracy of the best guess without it (the most frequent class), and the mutual
 information in bits. No rendering: the dataset files alone.
 
-Usage: python scripts/first_turn_probe.py DATA OUT.json [--splits train val_unseen]
+Usage: python scripts/diagnostics/first_turn_probe.py DATA OUT.json [--splits train val_unseen]
 """
 
 from __future__ import annotations

@@ -4,12 +4,12 @@ A diagnostic of the waypoint agents' training on benchmark v2. One decision, in 
 (:class:`tinav.agent.policy.WaypointCMA`, untrained, its BiLSTM over the frozen MiniLM token features) reads a
 real train instruction and scores four candidates at 0°, +90°, -90° and 180° (jittered by 0.2 rad, in a random
 order, with random RGB and depth features that carry nothing); the label is the candidate of the reference path's
-first leg (``scripts/first_turn_probe.py``'s classes). Reading the first turn word gives about 0.69 on these
+first leg (``scripts/diagnostics/first_turn_probe.py``'s classes). Reading the first turn word gives about 0.69 on these
 episodes, not reading it about 0.30. Batches of 160 decisions (the online loop's 16 envs × 10 steps), AdamW at each
 ``--lrs``, gradient norm clipped at 5 as in ``tinav.train``; the accuracy on 500 held-out instructions every
 ``--every`` updates goes to the JSON.
 
-Usage: python scripts/turn_word_probe.py DATA OUT.json [--lrs 1e-4 1e-3] [--updates 600 300] [--every 50]
+Usage: python scripts/diagnostics/turn_word_probe.py DATA OUT.json [--lrs 1e-4 1e-3] [--updates 600 300] [--every 50]
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Per collection round of a feature store: episode length, step-cap share and the oracle's STOP labels.
 
-``python scripts/store_rounds.py STORE OUT.json``. A DAgger round whose rollouts wander shows long episodes, many
+``python scripts/diagnostics/store_rounds.py STORE OUT.json``. A DAgger round whose rollouts wander shows long episodes, many
 STOP labels before an episode's last frame (the policy passed the goal without stopping) and, once the policy
 never stops, every episode at the 500-step cap. The label shares show a drift toward turning: the share of
 TURN labels, and how often the oracle says "turn" (the same way, or back) right after an executed turn.
@@ -58,5 +58,5 @@ def main(store: Path, out: Path) -> None:
 
 if __name__ == "__main__":
     if len(sys.argv) != 3:
-        raise SystemExit("usage: python scripts/store_rounds.py STORE OUT.json")
+        raise SystemExit("usage: python scripts/diagnostics/store_rounds.py STORE OUT.json")
     main(Path(sys.argv[1]), Path(sys.argv[2]))
