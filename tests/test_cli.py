@@ -278,20 +278,18 @@ def test_eval_with_the_waypoint_follower_acts_in_low_level_steps(tiny_dataset, p
     assert [r["trajectory_length"] for r in runs[True]["episodes"]] != [r["trajectory_length"] for r in runs[False]["episodes"]]
 
 
-def test_data_replay_prints_strict_json(tiny_dataset, monkeypatch, capsys):
-    import tinav.agent.actors
-    import tinav.envs
+def test_data_replay_is_eval_s_replay_and_prints_strict_json(tiny_dataset, monkeypatch, capsys, tmp_path):
     import tinav.metrics
 
-    monkeypatch.setattr(tinav.envs, "make_vec", lambda *a, **k: None)
-    monkeypatch.setattr(tinav.agent.actors, "rollout", lambda env, ids, *a, **k: [{"episode_id": i} for i in ids])
-    monkeypatch.setattr(tinav.metrics, "aggregate", lambda rows: {"navigation_error": math.inf, "success": 0.5})
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(tinav.metrics, "aggregate", lambda rows: {"navigation_error": math.inf, "success": 0.5})  # eval runs afresh
     monkeypatch.setattr(sys, "argv", ["tinav.data", "replay", str(tiny_dataset)])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         runpy.run_module("tinav.data", run_name="__main__", alter_sys=True)
-    doc = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"{c} is not JSON"))
-    assert doc["navigation_error"] is None and doc["success"] == 0.5
+    doc = json.loads(capsys.readouterr().out.strip().splitlines()[-1], parse_constant=lambda c: pytest.fail(f"{c} is not JSON"))
+    assert doc["name"] == "replay" and doc["split"] == "val_unseen" and doc["NE"] is None and doc["SR"] == 0.5
+    assert not list(tmp_path.iterdir())  # it writes no file
 
 
 def test_stats_of_an_empty_split_and_of_a_split_without_goals(tiny_dataset, tmp_path):

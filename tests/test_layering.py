@@ -31,7 +31,8 @@ from pathlib import Path
 # The architecture, lowest layer first: a module may import its own layer and the layers below. The longest matching
 # prefix places a module ("tinav.viz.colors" sits below "tinav.viz"); "tinav" itself matches the package __init__ only.
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
-    ("base", ("tinav", "tinav.actions", "tinav.cli", "tinav.errors", "tinav.io", "tinav.runtime", "tinav.timing")),
+    # tinav.__main__ (the `tinav` console script) runs the tools by name, as the aliases do: it sits in its package's layer.
+    ("base", ("tinav", "tinav.__main__", "tinav.actions", "tinav.cli", "tinav.errors", "tinav.io", "tinav.runtime", "tinav.timing")),
     ("kernels", ("tinav.kernels",)),
     ("scene", ("tinav.scene",)),
     # Pictures that depend on nothing above the scene: the envs draw their map with them, training its curve.
@@ -49,9 +50,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "tinav.viz",
             "tinav.demo",
             "tinav.report",
-            "tinav.data.__main__",
-            # the `tinav` console script, and thin CLI aliases kept for their `python -m` names
-            "tinav.__main__",
+            # thin CLI aliases kept for their `python -m` names
             # adapters to the RL libraries (optional extras): over the envs and the agents
             "tinav.integrations",
             "tinav.bench",

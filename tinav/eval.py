@@ -53,7 +53,7 @@ class EvalConfig:
     data: Path
     """Dataset folder."""
     out: Path
-    """Result JSON to write (atomically)."""
+    """Result JSON to write (atomically); ``-`` writes no file, and prints the summary line only."""
     agent: Literal["checkpoint", "random", "forward", "expert", "replay", ShippedName] = "checkpoint"
     """Which agent (``replay``: the split's ground-truth actions, low level; a shipped agent's name: its packaged
     weights, ``python -m tinav.agent.zoo list``)."""
@@ -187,14 +187,19 @@ def partial_path(out: Path) -> Path:
     return out.with_name(f"{out.stem}.partial{out.suffix}")
 
 
+def _no_file(cfg: EvalConfig) -> bool:
+    return str(cfg.out) == "-"
+
+
 def check(cfg: EvalConfig) -> None:
     """Check the flags, the named files and the output before any work (one-line errors)."""
     cli.check_flags(cfg)
-    cli.check_output_file(cfg.out, "--out")
+    if not _no_file(cfg):
+        cli.check_output_file(cfg.out, "--out")
     for flag, path in (("--predictions", predictions_path(cfg)), ("--vlnce-stats", cfg.vlnce_stats)):
         if path is not None:
             cli.check_output_file(path, flag)
-    kept = complete_episodes(cfg.out)
+    kept = None if _no_file(cfg) else complete_episodes(cfg.out)
     if kept is not None and cfg.episodes is not None and cfg.episodes < kept:
         raise SystemExit(
             f"--out {cfg.out}: holds a complete eval of {kept} episodes, and --episodes {cfg.episodes} would replace it "
@@ -302,11 +307,14 @@ def main(cfg: EvalConfig) -> dict:
     check(cfg)
 
     def write(result: dict) -> None:
-        atomic_write(cfg.out, strict_json(result, indent=1) + "\n")
+        if not _no_file(cfg):
+            atomic_write(cfg.out, strict_json(result, indent=1) + "\n")
 
     beside: list[Path] = []
 
     def write_partial(doc: dict) -> None:  # a complete eval at --out is kept, and the partial one goes beside it
+        if _no_file(cfg):
+            return
         if complete_episodes(cfg.out) is None:
             return write(doc)
         beside.append(partial_path(cfg.out))

@@ -9,6 +9,7 @@ Usage::
 
 from __future__ import annotations
 
+import runpy
 import shlex
 import sys
 import time
@@ -19,13 +20,11 @@ from typing import Annotated
 import tyro
 
 from tinav import cli
-from tinav.data.episodes import read_split, split_path
+from tinav.data.episodes import split_path
 from tinav.data.generate import PRESETS, SPLITS, generate_dataset
 from tinav.data.stats import BLIND_STARTS, split_stats
-from tinav.envs import make_vec
 from tinav.errors import InputError
 from tinav.io import replace_section, section_bounds, strict_json
-from tinav.metrics import aggregate
 
 
 @dataclass
@@ -66,7 +65,7 @@ class Stats:
 
 @dataclass
 class Replay:
-    """Replay the expert's ground-truth actions in tinav/VLNCE-v0 and print the VLN-CE metrics."""
+    """Replay the expert's ground-truth actions in tinav/VLNCE-v0 and print the VLN-CE metrics (``tinav.eval --agent replay``)."""
 
     data: Annotated[Path, tyro.conf.Positional]
     """Dataset folder."""
@@ -117,15 +116,11 @@ def main(cmd: Generate | Stats | Replay) -> None:
             command = shlex.join(["python", "-m", "tinav.data", *(a for a in sys.argv[1:] if a != "--json")])
             replace_section(cmd.readme, cmd.section, f"`{command}`:\n\n{table}")
     else:
-        # The short form of ``python -m tinav.eval --agent replay``: the same actor, printed rather than written.
-        from tinav.agent.actors import ReplayActor, rollout  # lazy: pulls torch, which generate and stats never need
-
-        episodes = ReplayActor.playable(read_split(cmd.data, cmd.split)[0])
-        if not episodes:
-            raise SystemExit(f"{split_path(cmd.data, cmd.split)}: no ground-truth actions to replay ({cmd.split}_gt.json.gz)")
-        env = make_vec("tinav/VLNCE-v0", min(cmd.num_envs, len(episodes)), data=cmd.data, split=cmd.split, **ReplayActor.ENV)
-        rows = rollout(env, [e.episode_id for e in episodes], ReplayActor(episodes), progress=True, desc=f"replay {cmd.split}")
-        print(strict_json({"split": cmd.split, **aggregate(rows)}, indent=1))
+        # A thin alias of ``python -m tinav.eval --agent replay`` (the same actor and rows), printing the summary
+        # and writing no file; run by name, as the other aliases, so the data layer imports nothing above it.
+        argv = ["--agent", "replay", "--data", str(cmd.data), "--split", cmd.split, "--num-envs", str(cmd.num_envs), "--out", "-"]
+        sys.argv = ["python -m tinav.eval", *argv]
+        runpy.run_module("tinav.eval", run_name="__main__", alter_sys=True)
 
 
 COMMANDS = {"generate": Generate, "stats": Stats, "replay": Replay}
