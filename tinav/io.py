@@ -12,6 +12,7 @@ import json
 import math
 import os
 import subprocess
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -143,6 +144,15 @@ def section_bounds(path: Path, name: str) -> tuple[str, str]:
     if start not in text or end not in text:
         raise SystemExit(f"{path}: no {start} ... {end} section to replace")
     return start, end
+
+
+def markdown_table(header: Sequence[object], rows: Iterable[Sequence[object]]) -> list[str]:
+    """The lines of a Markdown table: the header, its rule, and one line per row (each cell as ``str``).
+
+    Every table tinav writes into its docs is made here.
+    """
+    line = lambda cells: "| " + " | ".join(str(c) for c in cells) + " |"  # noqa: E731
+    return [line(header), "|" + "---|" * len(header), *(line(r) for r in rows)]
 
 
 def replace_section(path: Path, name: str, body: str) -> None:

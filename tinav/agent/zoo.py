@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Literal
 
 from tinav import cli
-from tinav.io import atomic_torch_save, atomic_write, commit_id, replace_section, sha256_file, strict_json
+from tinav.io import atomic_torch_save, atomic_write, commit_id, markdown_table, replace_section, sha256_file, strict_json
 
 MODELS = {"graph-cma-r2r": "graph-cma", "bg-cma-r2r": "bg-cma"}
 """The shipped agents, in the order ``list`` shows them, and the model each name must hold: the one place they are named."""
@@ -149,17 +149,13 @@ class List:
 
 def readme_table(doc: dict[str, dict]) -> str:
     """The Markdown table of the shipped agents (``list --readme``)."""
-    rows = [
-        "`python -m tinav.agent.zoo list --readme README.md`:",
-        "",
-        "| agent | model | MB | source run | epoch | val_unseen SR | val_unseen SPL | val_seen SR | val_seen SPL |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+    header = ["agent", "model", "MB", "source run", "epoch", "val_unseen SR", "val_unseen SPL", "val_seen SR", "val_seen SPL"]
+    rows = []
     for name, r in doc.items():
         s = summary(r)
         cells = [f"{100 * s.get(sp, {}).get(k, float('nan')):.1f}" for sp in ("val_unseen", "val_seen") for k in ("SR", "SPL")]
-        rows.append(f"| `{name}` | {s['model']} | {s['MB']} | `{s['source']}` | {r.get('epoch')} | {' | '.join(cells)} |")
-    return "\n".join(rows) + "\n"
+        rows.append([f"`{name}`", s["model"], s["MB"], f"`{s['source']}`", r.get("epoch"), *cells])
+    return "\n".join(["`python -m tinav.agent.zoo list --readme README.md`:", "", *markdown_table(header, rows)]) + "\n"
 
 
 @dataclass

@@ -24,7 +24,7 @@ from tinav.data.episodes import split_path
 from tinav.data.generate import PRESETS, SPLITS, generate_dataset
 from tinav.data.stats import BLIND_STARTS, split_stats
 from tinav.errors import InputError
-from tinav.io import replace_section, section_bounds, strict_json
+from tinav.io import markdown_table, replace_section, section_bounds, strict_json
 
 
 @dataclass
@@ -108,9 +108,7 @@ def main(cmd: Generate | Stats | Replay) -> None:
         rows = [split_stats(cmd.data, s, not cmd.no_visibility, cmd.blind_starts) for s in found]
         rows = [r for r in rows if r["episodes"]] or rows  # a subset of a preset leaves some splits empty
         keys = list(dict.fromkeys(k for r in rows for k in r))
-        lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-        lines += ["| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
-        table = "\n".join(lines)
+        table = "\n".join(markdown_table(keys, ([_fmt(r.get(k, "")) for k in keys] for r in rows)))
         print(strict_json(rows, indent=1) if cmd.json else table)
         if cmd.readme is not None:
             command = shlex.join(["python", "-m", "tinav.data", *(a for a in sys.argv[1:] if a != "--json")])

@@ -62,7 +62,7 @@ from tinav.agent.agents import text_features
 from tinav.agent.registry import MAX_LOW_LEVEL_STEPS, MODELS
 from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split, split_path
-from tinav.io import atomic_write, replace_section, strict_json
+from tinav.io import atomic_write, markdown_table, replace_section, strict_json
 from tinav.report.explain import waypoint_session
 from tinav.report.grounding import Grounding, grounding, mentioned_categories
 from tinav.report.results import json_documents, load_results
@@ -578,57 +578,60 @@ def render(folder: Path) -> str:
     lines = [line for p, d in grounding_docs for line in render_grounding(p, d)]
     comps = [(p, d) for p, d in docs if d["kind"] == "compare"]
     if comps:
-        lines += [
-            "| comparison | ΔSR | 95 % | ΔSR 95 % (episodes only) | ΔSPL | SPL 95 % | episodes only base succeeds on | only other "
-            "| sign test p | paths won: base, other | p (paths) | file |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
+        header = ["comparison", "ΔSR", "95 %", "ΔSR 95 % (episodes only)", "ΔSPL", "SPL 95 %", "episodes only base succeeds on"]
+        header += ["only other", "sign test p", "paths won: base, other", "p (paths)", "file"]
+        rows = []
         for p, d in comps:
             pr = d["paired"]
             after = f" after the first {d['skipped_first']}" if d.get("skipped_first") else ""
             paths = d.get("paired_paths") or {}
-
-            lines.append(
-                f"| {d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes{after}; seeds {pr['seeds'][1]} vs {pr['seeds'][0]}, "
-                f"{pr['seed_pairs']} paired) "
-                f"| {d['delta_SR']:+.1f} | {_span(d.get('delta_SR_95'))} ({d.get('interval_by', 'episodes')}) "
-                f"| {_span(d.get('delta_SR_95_episodes'))} "
-                f"| {d['delta_SPL']:+.1f} | {_span(d.get('delta_SPL_95'))} "
-                f"| {pr['only_base']} | {pr['only_other']} | {pr['sign_test_p']:.2g} "
-                f"| {paths.get('only_base', '–')}, {paths.get('only_other', '–')} | {_fixed(paths.get('sign_test_p'), 3)} | `{p}` |"
+            name = (
+                f"{d['other']} − {d['base']} ({d['split']}, {d['episodes']} episodes{after}; seeds {pr['seeds'][1]} vs {pr['seeds'][0]}, "
+                f"{pr['seed_pairs']} paired)"
             )
-        lines += [
-            "",
-            "| agent (seed) | SR | OSR | near goal, failed | TL | hit the step cap | same trajectory for all instructions |",
-            "|---|---|---|---|---|---|---|",
-        ]
+            rows.append(
+                [
+                    name,
+                    f"{d['delta_SR']:+.1f}",
+                    f"{_span(d.get('delta_SR_95'))} ({d.get('interval_by', 'episodes')})",
+                    _span(d.get("delta_SR_95_episodes")),
+                    f"{d['delta_SPL']:+.1f}",
+                    _span(d.get("delta_SPL_95")),
+                    pr["only_base"],
+                    pr["only_other"],
+                    f"{pr['sign_test_p']:.2g}",
+                    f"{paths.get('only_base', '–')}, {paths.get('only_other', '–')}",
+                    _fixed(paths.get("sign_test_p"), 3),
+                    f"`{p}`",
+                ]
+            )
+        lines += markdown_table(header, rows)
+        lines.append("")
         # One row per eval file, grouped by split, then by agent and seed.
-        rows = {}
+        per_seed = {}
         for _, d in comps:
             for name, profiles in d["seeds"].items():
                 for s in profiles:
                     cells = [_pct(s["SR"]), _pct(s["OSR"]), _pct(s["near_goal_but_failed"]), f"{s['TL']:.2f}"]
                     cells += [f"{_pct(s['hit_cap'])} (cap {s['step_cap']})", _pct(s["same_trajectory_for_all_instructions"])]
-                    label = f"| {name} (seed {s['train_seed']}, {d['split']}) | "
-                    rows.setdefault(s["file"], ((d["split"], name, s["train_seed"]), label + " | ".join(cells) + " |"))
-        lines += [row for _, row in sorted(rows.values(), key=lambda kv: tuple(str(k) for k in kv[0]))]
+                    label = f"{name} (seed {s['train_seed']}, {d['split']})"
+                    per_seed.setdefault(s["file"], ((d["split"], name, s["train_seed"]), [label, *cells]))
+        header = ["agent (seed)", "SR", "OSR", "near goal, failed", "TL", "hit the step cap", "same trajectory for all instructions"]
+        lines += markdown_table(header, [row for _, row in sorted(per_seed.values(), key=lambda kv: tuple(str(k) for k in kv[0]))])
         lines.append("")
     atts = [(p, d) for p, d in docs if d["kind"] == "attention"]
     if atts:
-        lines += [
-            "| agent | SR (these episodes) | decisions | words: entropy / log L | words: peak (× uniform) | file |",
-            "|---|---|---|---|---|---|",
-        ]
+        header = ["agent", "SR (these episodes)", "decisions", "words: entropy / log L", "words: peak (× uniform)", "file"]
+        rows = []
         for p, d in atts:
             cells = [_pct(d.get("SR")), str(d["word_decisions"]), _fixed(d["word_entropy"], 3), _fixed(d["word_peak"], 2)]
-            lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | `{p}` |")
-        lines += [
-            "",
-            "| agent | decisions (with a named object in view) | Ô on named objects | Ō on named objects | if uniform "
-            "| Ô selectivity | Ô on detected | detected share of U | Ô entropy / log U | Ô scores' spread "
-            "| rows of O: detected, undetected | E: diagonal, off-diagonal std | most attended | file |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
+            rows.append([f"{d['name']} ({d['split']}, {d['episodes']} episodes)", *cells, f"`{p}`"])
+        lines += markdown_table(header, rows)
+        lines.append("")
+        header = ["agent", "decisions (with a named object in view)", "Ô on named objects", "Ō on named objects", "if uniform"]
+        header += ["Ô selectivity", "Ô on detected", "detected share of U", "Ô entropy / log U", "Ô scores' spread"]
+        header += ["rows of O: detected, undetected", "E: diagonal, off-diagonal std", "most attended", "file"]
+        rows = []
         for p, d in atts:
             if not d["decisions"]:
                 continue
@@ -641,7 +644,8 @@ def render(folder: Path) -> str:
             rows_of_o = f"{_fixed(d.get('o_norm_detected'), 2)}, {_fixed(d.get('o_norm_undetected'), 2)}"
             adjacency = f"{_fixed(d.get('adjacency_diagonal_mean'), 3)}, {_fixed(d.get('adjacency_off_diagonal_std'), 3)}"
             cells += [_fixed(d.get("score_std_text_keyed"), 3), rows_of_o, adjacency]
-            lines.append(f"| {d['name']} ({d['split']}, {d['episodes']} episodes) | " + " | ".join(cells) + f" | {top} | `{p}` |")
+            rows.append([f"{d['name']} ({d['split']}, {d['episodes']} episodes)", *cells, top, f"`{p}`"])
+        lines += markdown_table(header, rows)
         lines.append("")
     return "\n".join(lines)
 
@@ -653,15 +657,15 @@ def render_grounding(path: Path, doc: dict) -> list[str]:
         f"{doc['eval_split']} decisions, {doc['detected_per_decision']:.1f} categories detected per decision, "
         f"{doc['steps']} updates of {doc['batch']} decision pairs each):",
         "",
-        "| design | selectivity at init | selectivity trained | named share trained | if uniform | decisions with a named object "
-        "| last loss |",
-        "|---|---|---|---|---|---|---|",
     ]
+    rows = []
     for name, probe in doc["probes"].items():
         b, a = probe["before_training"], probe["after_training"]
         cells = [_fixed(b["selectivity"], 2), _fixed(a["selectivity"], 2), _pct(a["named_share"]), _pct(a["named_share_if_uniform"])]
         cells += [str(a["decisions_with_a_named_detected_category"]), _fixed(probe["last_loss"], 3)]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        rows.append([name, *cells])
+    header = ["design", "selectivity at init", "selectivity trained", "named share trained", "if uniform"]
+    lines += markdown_table([*header, "decisions with a named object", "last loss"], rows)
     h = doc["headroom"]
     lines += [
         "",
@@ -732,10 +736,7 @@ def curves(cmd: Curves) -> dict:
 
 def render_curves(doc: dict) -> str:
     """The README table of a ``curves`` document (SR and SPL in %)."""
-    lines = [
-        "| run (log) | epochs | selection | best.pt: epoch, SR, SPL | last third | largest move between epochs | range | mean SR | hours |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+    rows = []
     for path, c in doc["runs"].items():
         lo, hi = c["last_third_range"]
         cells = [
@@ -748,8 +749,9 @@ def render_curves(doc: dict) -> str:
             _pct(c["last_third_mean_SR"]),
             f"{c['wall_hours']:.2f}",
         ]
-        lines.append(f"| `{path}` | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+        rows.append([f"`{path}`", *cells])
+    header = ["run (log)", "epochs", "selection", "best.pt: epoch, SR, SPL", "last third", "largest move between epochs", "range"]
+    return "\n".join(markdown_table([*header, "mean SR", "hours"], rows))
 
 
 def _emit(doc: dict, out: Path | None) -> dict:

@@ -28,7 +28,7 @@ from tinav import cli, timing
 from tinav.data import SceneStore, read_split, split_path
 from tinav.data.generate import BUILDING_OPTIONS
 from tinav.data.sample import random_episode
-from tinav.io import atomic_write, replace_section, strict_json
+from tinav.io import atomic_write, markdown_table, replace_section, strict_json
 from tinav.runtime import init_taichi
 from tinav.scene import generate_scene
 
@@ -537,10 +537,7 @@ def _table(result: dict) -> str:
         if not isinstance(rows, list) or not rows:
             continue
         keys = list(rows[0])
-        lines.append("| " + " | ".join(keys) + " |")
-        lines.append("|" + "---|" * len(keys))
-        for r in rows:
-            lines.append("| " + " | ".join(str(r[k]) for k in keys) + " |")
+        lines += markdown_table(keys, ([r[k] for k in keys] for r in rows))
         lines.append("")
     return "\n".join(lines)
 

@@ -15,7 +15,7 @@ import tyro
 
 from tinav import cli
 from tinav.agent.registry import MODELS
-from tinav.io import replace_section, section_bounds
+from tinav.io import markdown_table, replace_section, section_bounds
 
 COLUMNS = ("TL", "NE", "nDTW", "SDTW", "OSR", "SR", "SPL")
 PERCENT = {"nDTW", "SDTW", "OSR", "SR", "SPL"}
@@ -122,13 +122,12 @@ def table(results: list[dict], names=None, exclude=(), title: str = "") -> str:
         if not order:
             continue
         lines.append(f"**{title}{split}**\n")
-        lines.append("| agent | " + " | ".join(COLUMNS) + " | seeds | episodes | files |")
-        lines.append("|---|" + "---|" * (len(COLUMNS) + 3))
+        rows = []
         for name, docs in ((n, groups[n]) for n in order):
             files = ", ".join(f"`{d['_path']}`" for d in docs)
             episodes = "/".join(sorted({str(len(d.get("episodes", []))) for d in docs}))
-            cells = " | ".join(_cell(docs, c) for c in COLUMNS)
-            lines.append(f"| {name} | {cells} | {len(docs)} | {episodes} | {files} |")
+            rows.append([name, *(_cell(docs, c) for c in COLUMNS), len(docs), episodes, files])
+        lines += markdown_table(["agent", *COLUMNS, "seeds", "episodes", "files"], rows)
         lines.append("")
     return "\n".join(lines)
 
@@ -141,12 +140,10 @@ TABLE3_PAIRS = ERG_PAIRS + (("bg-cma", "graph-cma (fixed ERG)"),)
 def erg_table(results: list[dict], split: str = "val_unseen") -> str:
     """The paper's Table 3: SR and SPL of each agent without and with the ERG, and the gains (points)."""
     groups = _groups(results, split)
-    lines = ["| agent | SR | SPL | + ERG | SR | SPL | ΔSR | ΔSPL |", "|---|---|---|---|---|---|---|---|"]
-    found = False
+    rows = []
     for base, erg in TABLE3_PAIRS:
         if base not in groups or erg not in groups:
             continue
-        found = True
 
         def mean(docs, c):
             vals = [d["metrics"].get(c) for d in docs if d["metrics"].get(c) is not None]
@@ -154,10 +151,9 @@ def erg_table(results: list[dict], split: str = "val_unseen") -> str:
 
         b, e = groups[base], groups[erg]
         d_sr, d_spl = mean(e, "SR") - mean(b, "SR"), mean(e, "SPL") - mean(b, "SPL")
-        lines.append(
-            f"| {base} | {_cell(b, 'SR')} | {_cell(b, 'SPL')} | {erg} | {_cell(e, 'SR')} | {_cell(e, 'SPL')} | {d_sr:+.1f} | {d_spl:+.1f} |"
-        )
-    return "\n".join(lines) + "\n" if found else ""
+        rows.append([base, _cell(b, "SR"), _cell(b, "SPL"), erg, _cell(e, "SR"), _cell(e, "SPL"), f"{d_sr:+.1f}", f"{d_spl:+.1f}"])
+    header = ["agent", "SR", "SPL", "+ ERG", "SR", "SPL", "ΔSR", "ΔSPL"]
+    return "\n".join(markdown_table(header, rows)) + "\n" if rows else ""
 
 
 def main(args: Args) -> str:
