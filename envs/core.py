@@ -48,6 +48,10 @@ class VLNCEConfig:
         semantic: include the semantic (instance id) sensor.
         heading: include the agent's absolute heading.
         compass: include the heading relative to the episode start.
+        oracle_action: in ``tinav/VLNCE-v0``, add an ``oracle_action`` observation: the shortest-path
+            follower's next action from the agent's pose (goal radius 0.5 m; STOP without a goal, as on
+            the test split), asked afresh at every step, so it answers for any policy (VLN-CE's oracle
+            action sensor).
         instruction_length: instruction tokens are 0-padded to this length.
         max_steps: low-level step limit of an episode.
         forward_step: MOVE_FORWARD distance, metres.
@@ -81,6 +85,7 @@ class VLNCEConfig:
     semantic: bool = False
     heading: bool = False
     compass: bool = False
+    oracle_action: bool = False
     instruction_length: int = 200
     max_steps: int = 500
     forward_step: float = 0.25
@@ -111,7 +116,8 @@ class VLNCEConfig:
                 raise InputError(f"{name}: {key} must be > 0, got {v!r}")
         if not 0.0 < self.hfov < 180.0:
             raise InputError(f"{name}: hfov must be in (0, 180) degrees, got {self.hfov!r}")
-        for key in ("normalize_depth", "rgb", "depth", "semantic", "heading", "compass", "allow_sliding", "waypoint_follower"):
+        flags = ("normalize_depth", "rgb", "depth", "semantic", "heading", "compass", "oracle_action", "allow_sliding", "waypoint_follower")
+        for key in flags:
             if not isinstance(getattr(self, key), (bool, np.bool_)):
                 raise InputError(f"{name}: {key} must be True or False, got {getattr(self, key)!r}")
 

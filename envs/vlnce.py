@@ -10,6 +10,7 @@ of an episode the VLN-CE metrics (``trajectory_length``, ``navigation_error``, `
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from tinav.actions import STOP, wrap_angle
 from tinav.envs.base import EpisodeEnv, EpisodeVectorEnv
 from tinav.envs.core import BatchCore, VLNCEConfig
 from tinav.errors import InputError
+from tinav.nav import ShortestPathFollower
 
 
 def observation_space(cfg: VLNCEConfig, vocab_size: int, views: int | None = None) -> spaces.Dict:
@@ -38,6 +40,8 @@ def observation_space(cfg: VLNCEConfig, vocab_size: int, views: int | None = Non
         d["heading"] = spaces.Box(-np.pi, np.pi, (1,), np.float32)
     if cfg.compass:
         d["compass"] = spaces.Box(-np.pi, np.pi, (1,), np.float32)
+    if cfg.oracle_action and views is None:
+        d["oracle_action"] = spaces.Box(0, 3, (1,), np.int64)
     return spaces.Dict(d)
 
 
@@ -79,7 +83,27 @@ class _LowLevel:
 
     def _observations(self, rows: np.ndarray) -> list[dict[str, np.ndarray]]:
         sensors = self.core.sensors(rows)
-        return [row_observation(self.core, int(r), sensors, k) for k, r in enumerate(rows)]
+        out = [row_observation(self.core, int(r), sensors, k) for k, r in enumerate(rows)]
+        if self.cfg.oracle_action:
+            for o, r in zip(out, rows):
+                o["oracle_action"] = np.array([self._oracle_action(int(r))], np.int64)
+        return out
+
+    def _oracle_action(self, row: int) -> int:
+        """The shortest-path follower's next action from ``row``'s pose, asked afresh (its memory of the episode cleared)."""
+        core, episode = self.core, self.core.episode[row]
+        if episode.goal_position is None:
+            return STOP
+        followers = self.__dict__.setdefault("_followers", {})  # one per house: its grid and goal fields are cached
+        follower = followers.get(episode.scene_id)
+        if follower is None:
+            cfg = self.cfg
+            follower = ShortestPathFollower(
+                core.scene[row], turn_angle=math.radians(cfg.turn_angle), forward_step=cfg.forward_step, radius=cfg.agent_radius
+            )
+            followers[episode.scene_id] = follower
+        follower.reset()
+        return int(follower.get_next_action(core.position[row], float(core.heading[row]), episode.goal_position))
 
 
 class VLNCEEnv(_LowLevel, EpisodeEnv):

@@ -84,3 +84,23 @@ def test_the_registered_step_limit_is_the_env_s_own_and_an_explicit_max_steps_wi
             _, _, terminated, truncated, _ = env.step(np.array([2]))  # turning in place never ends an episode
             steps += 1
         assert steps == ends_at and not terminated[0]
+
+
+def test_the_oracle_action_sensor_leads_a_follower_of_it_to_the_goal(tiny_dataset):
+    env = gym.make("tinav/VLNCE-v0", data=tiny_dataset, split="val_unseen", width=16, height=16, oracle_action=True)
+    assert "oracle_action" in env.observation_space.spaces
+    assert "oracle_action" not in gym.make("tinav/VLNCE-v0", data=tiny_dataset, split="val_unseen").observation_space.spaces
+    wins = 0
+    for k in range(6):
+        obs, _ = env.reset(seed=0, options={"episode_index": k})
+        terminated = truncated = False
+        while not (terminated or truncated):
+            assert env.observation_space["oracle_action"].contains(obs["oracle_action"])
+            obs, _, terminated, truncated, info = env.step(int(obs["oracle_action"][0]))
+        wins += terminated and info["success"] == 1.0
+    assert wins == 6
+    # Asked afresh each step: an agent that ignores it (turning on the spot) still gets an action toward the goal.
+    obs, _ = env.reset(seed=0, options={"episode_index": 0})
+    for _ in range(3):
+        obs, *_ = env.step(2)
+        assert obs["oracle_action"][0] in (1, 2, 3)
