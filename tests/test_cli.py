@@ -361,3 +361,17 @@ def test_eval_writes_vlnce_s_leaderboard_predictions_and_its_long_metric_names(t
         assert last["stop"] and np.linalg.norm(np.array(last["position"]) - goals[r["episode_id"]]) <= r["navigation_error"] + 1e-6
     stats = json.loads((tmp_path / "s.json").read_text())
     assert stats["num_episodes"] == 6 and stats["success"] == 1.0 and {"distance_to_goal", "path_length", "steps_taken"} <= set(stats)
+
+
+def test_eval_writes_vlnce_s_tensorboard_scalars(tiny_dataset, tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from tinav.eval import EvalConfig, main
+
+    main(EvalConfig(data=tiny_dataset, out=tmp_path / "e.json", agent="replay", split="val_unseen", tensorboard=tmp_path / "tb"))
+    events = EventAccumulator(str(tmp_path / "tb"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"eval_val_unseen_success", "eval_val_unseen_spl", "eval_val_unseen_path_length", "eval_val_unseen_steps_taken"} <= tags
+    assert events.Scalars("eval_val_unseen_success")[0].value == 1.0

@@ -24,6 +24,7 @@ before any work, and a run cut off by a failing episode writes its partial docum
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Annotated, Literal
@@ -34,7 +35,7 @@ import torch
 from tinav import cli
 from tinav.agent import actors
 from tinav.agent.agents import text_features
-from tinav.agent.checkpoint import load_agent, load_predictor
+from tinav.agent.checkpoint import load_agent, load_predictor, read_checkpoint
 from tinav.agent.registry import LOW_LEVEL_ENV, WAYPOINT_ENV
 from tinav.agent.text import MiniLM
 from tinav.agent.zoo import SHIPPED, ShippedName, shipped_checkpoint
@@ -85,6 +86,9 @@ class EvalConfig:
     """Also write VLN-CE's leaderboard predictions file here: per episode id, the agent's position, heading and
     stop at its start and after each step (a waypoint agent's step is one decision). The ``test`` split writes it
     by default, beside ``--out`` as ``<out>_predictions.json``."""
+    tensorboard: Path | None = None
+    """Also write VLN-CE's eval scalars (``eval_{split}_{metric}``, its long names) as TensorBoard events in this
+    folder, at the checkpoint's epoch (0 for the other agents); needs the ``tensorboard`` extra."""
     vlnce_stats: Path | None = None
     """Also write VLN-CE's eval stats file here (``stats_ckpt_{i}_{split}.json``'s long metric names: the means
     of ``distance_to_goal``, ``success``, ``spl``, ``ndtw``, ``sdtw``, ``oracle_success``, ``path_length``,
@@ -110,6 +114,19 @@ def vlnce_stats(rows: list[dict]) -> dict:
     stats["steps_taken"] = float(np.mean([r["steps"] for r in rows])) if rows else 0.0
     stats["num_episodes"] = len(rows)
     return stats
+
+
+def write_tensorboard(cfg: EvalConfig, stats: dict) -> None:
+    """VLN-CE's eval scalars, ``eval_{split}_{metric}``, as TensorBoard events in ``cfg.tensorboard``."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter  # lazy: the optional tensorboard extra
+    except ImportError:
+        raise SystemExit("--tensorboard: needs the tensorboard package (pip install 'tinav[tensorboard]')") from None
+    step = int(read_checkpoint(cfg.checkpoint)["epoch"]) if cfg.agent == "checkpoint" else 0
+    with SummaryWriter(str(cfg.tensorboard)) as board:
+        for key, value in stats.items():
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+                board.add_scalar(f"eval_{cfg.split}_{key}", value, step)
 
 
 def predictions_path(cfg: EvalConfig) -> Path | None:
@@ -332,6 +349,8 @@ def main(cfg: EvalConfig) -> dict:
         atomic_write(predictions_path(cfg), json.dumps(predictions) + "\n")
     if cfg.vlnce_stats is not None:
         atomic_write(cfg.vlnce_stats, strict_json(vlnce_stats(result["episodes"]), indent=1) + "\n")
+    if cfg.tensorboard is not None:
+        write_tensorboard(cfg, vlnce_stats(result["episodes"]))
     print(strict_json({"name": result["name"], "split": cfg.split, **result["metrics"]}))
     return result
 
