@@ -15,6 +15,7 @@ import gymnasium as gym
 
 from tinav.actions import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from tinav.envs.core import VLNCEConfig
+from tinav.envs.view import Privileged, Sensors
 from tinav.envs.waypoint import MAX_DECISIONS
 
 ENV_IDS = ("tinav/VLNCE-v0", "tinav/VLNCE-Waypoint-v0")
@@ -47,4 +48,16 @@ def make_vec(env_id: str, num_envs: int, **kwargs) -> gym.vector.VectorEnv:
 
 register()
 
-__all__ = ["ACTION_NAMES", "ENV_IDS", "MOVE_FORWARD", "STOP", "TURN_LEFT", "TURN_RIGHT", "VLNCEConfig", "make_vec", "register"]
+__all__ = [
+    "ACTION_NAMES",
+    "ENV_IDS",
+    "MOVE_FORWARD",
+    "Privileged",
+    "STOP",
+    "TURN_LEFT",
+    "TURN_RIGHT",
+    "Sensors",
+    "VLNCEConfig",
+    "make_vec",
+    "register",
+]

@@ -23,6 +23,7 @@ from gymnasium.vector.utils import batch_space
 
 from tinav.data import Episode, SceneStore
 from tinav.envs.core import BatchCore, EpisodeSource, VLNCEConfig
+from tinav.envs.view import Privileged, view_of
 from tinav.errors import InputError
 
 
@@ -93,6 +94,10 @@ class _Episodes(abc.ABC):
     @abc.abstractmethod
     def _observations(self, rows: np.ndarray) -> list[dict[str, np.ndarray]]:
         """One observation dict per row."""
+
+    def privileged(self) -> Privileged:
+        """A read-only snapshot of what the experts, analyses and the demo may read beyond the observations (one row per env)."""
+        return view_of(self.core)
 
 
 def numpy_info(info: dict) -> dict:

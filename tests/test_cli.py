@@ -207,18 +207,19 @@ def _episodes(data: Path) -> list[dict]:
 
 
 def _refuse_the_second_episode(data: Path, monkeypatch) -> tuple[int, int]:
-    """Make the env refuse ``data``'s second val_unseen episode; the first two episode ids."""
-    from tinav.envs.core import BatchCore
+    """Make the env refuse ``data``'s second val_unseen episode as it begins; the first two episode ids."""
+    from tinav.envs.base import EpisodeVectorEnv
 
     first, second = [e["episode_id"] for e in _episodes(data)[:2]]
-    begin = BatchCore.begin
+    step = EpisodeVectorEnv.step
 
-    def refuse_second(self, row, episode):
-        if episode.episode_id == second:
+    def refuse_second(self, actions):
+        out = step(self, actions)
+        if second in np.asarray(out[-1]["episode_id"]).tolist():
             raise InputError(f"episode {second}: refused")
-        return begin(self, row, episode)
+        return out
 
-    monkeypatch.setattr(BatchCore, "begin", refuse_second)
+    monkeypatch.setattr(EpisodeVectorEnv, "step", refuse_second)
     return first, second
 
 

@@ -50,6 +50,7 @@ from tinav.actions import TURN_ANGLE, wrap_angle
 from tinav.agent.text import MiniLM, token_words, word_weights
 from tinav.agent.zoo import SHIPPED, ShippedName, shipped_checkpoint
 from tinav.data import DatasetFormatError, read_split, split_path
+from tinav.envs.view import Privileged
 from tinav.io import strict_json
 from tinav.metrics import METRIC_KEYS
 from tinav.runtime import init_taichi
@@ -194,25 +195,26 @@ def episode_moments(env, actor, episode_id: int, seed: int, waypoint: bool) -> I
     a low-level step is one moment. The last moment carries ``metrics`` (an episode cut short
     by its consumer never gets there).
     """
-    core = env.core
     obs, info = env.reset(seed=seed, options={"episode_id": episode_id})
+    view = env.privileged()
     fresh = np.array([True])
 
     def dist(p: np.ndarray) -> float:
-        f = core.fields[0]
+        f = view.field[0]
         return float(f.distance(p)) if f is not None else float("nan")
 
     actions = actor.act(env, obs, info, fresh)
-    decision = snapshot(actor.last, core.position[0].copy(), float(core.heading[0]))
-    path = np.stack(core.path[0])
-    yield Moment(core.position[0].copy(), float(core.heading[0]), path, 0, 0, float(core.distance[0]), decision)
+    decision = snapshot(actor.last, view.position[0].copy(), float(view.heading[0]))
+    path = np.stack(view.path[0])
+    yield Moment(view.position[0].copy(), float(view.heading[0]), path, 0, 0, float(view.distance[0]), decision)
     while True:
-        h0, p0, n0 = float(core.heading[0]), core.position[0].copy(), len(core.path[0])
+        h0, p0, n0 = float(view.heading[0]), view.position[0].copy(), len(view.path[0])
         obs, _, term, trunc, info = env.step(actions)
+        view = env.privileged()
         fresh = np.array([False])
-        h1 = float(core.heading[0])
-        path = np.stack(core.path[0])
-        steps = int(core.steps[0])
+        h1 = float(view.heading[0])
+        path = np.stack(view.path[0])
+        steps = int(view.steps[0])
         if waypoint:
             delta = wrap_angle(h1 - h0)
             n_turn = int(math.ceil(abs(delta) / TURN_STEP - 1e-9))
@@ -220,16 +222,16 @@ def episode_moments(env, actor, episode_id: int, seed: int, waypoint: bool) -> I
             for i in range(1, n_turn + (0 if moves else 1)):
                 yield Moment(p0, h0 + delta * i / n_turn, path[:n0], steps, n0 - 1, dist(p0), decision)
         for j in range(n0, len(path)):
-            d = float(core.distance[0]) if j == len(path) - 1 else dist(path[j])
+            d = float(view.distance[0]) if j == len(path) - 1 else dist(path[j])
             yield Moment(path[j].copy(), h1, path[: j + 1], steps, j, d, decision)
         if term[0] or trunc[0]:
             break
         actions = actor.act(env, obs, info, fresh)
-        decision = snapshot(actor.last, core.position[0].copy(), h1)
+        decision = snapshot(actor.last, view.position[0].copy(), h1)
     metrics = {k: float(np.asarray(info[k])[0]) for k in METRIC_KEYS if k in info}
     metrics["stopped"] = float(bool(term[0]))
-    pos, heading = core.position[0].copy(), float(core.heading[0])
-    yield Moment(pos, heading, path, int(core.steps[0]), len(path) - 1, float(core.distance[0]), decision, metrics)
+    pos, heading = view.position[0].copy(), float(view.heading[0])
+    yield Moment(pos, heading, path, int(view.steps[0]), len(path) - 1, float(view.distance[0]), decision, metrics)
 
 
 def metric_lines(metrics: dict[str, float]) -> list[str]:
@@ -255,7 +257,8 @@ class EpisodeRenderer:
 
     Args:
         size: ``(width, height)`` of the video.
-        core: the env's ``BatchCore`` (house, episode, sensor and success settings of row 0).
+        view: the env's :class:`~tinav.envs.view.Privileged` view at the episode's start (house, episode, sensor and success
+            settings of row 0).
         agent_name: shown in the header.
         split: shown in the header.
         waypoint: the agent decides waypoints (status shows decisions and forward steps).
@@ -263,13 +266,13 @@ class EpisodeRenderer:
         threads: Taichi threads.
     """
 
-    def __init__(self, size: tuple[int, int], core, agent_name: str, split: str, waypoint: bool, tokenizer=None, threads=None):
+    def __init__(self, size: tuple[int, int], view: Privileged, agent_name: str, split: str, waypoint: bool, tokenizer=None, threads=None):
         self.w, self.h = size
-        self.core, self.waypoint = core, waypoint
-        self.scene, self.episode = core.scene[0], core.episode[0]
+        self.sensors, self.waypoint = view.sensors, waypoint
+        self.scene, self.episode = view.scene[0], view.episode[0]
         base = layout(self.w, self.h)
         vw, vh = region_size(base["rgb"])
-        self.views = ViewPanels(vw, vh, core.cfg.sensor_height, core.cfg.max_depth, threads)
+        self.views = ViewPanels(vw, vh, view.sensors.sensor_height, view.sensors.max_depth, threads)
         self.map = MapPanel(self.scene, *region_size(base["map"]))
         e = self.episode
         header = f"{split} | episode {e.episode_id} | {e.scene_id} | {agent_name}"
@@ -296,7 +299,7 @@ class EpisodeRenderer:
         rgb, depth = self.views(self.scene, m.position, m.heading)
         paths = [] if e.reference_path is None else [(np.asarray(e.reference_path), GREEN, True)]
         paths.append((m.trajectory, RED))
-        points = [] if e.goal_position is None else [(np.asarray(e.goal_position), GOAL_RING, self.core.cfg.success_distance)]
+        points = [] if e.goal_position is None else [(np.asarray(e.goal_position), GOAL_RING, self.sensors.success_distance)]
         top = self.map.draw(paths, points, (m.position, m.heading), dec.get("waypoints"), dec.get("chosen"), bool(dec.get("stop")))
         dist = f"{m.distance:.2f} m" if math.isfinite(m.distance) else "n/a"
         if self.waypoint:
@@ -441,7 +444,7 @@ def render_demo(cfg: DemoConfig, progress: bool | None = None) -> dict:
         with VideoOutput(cfg.out, size, cfg.fps, cfg.gif, cfg.png_every, cfg.threads) as video:
             for m in episode_moments(env, actor, episode.episode_id, cfg.seed, waypoint):
                 if renderer is None:
-                    renderer = EpisodeRenderer(size, env.core, cfg.agent, cfg.split, waypoint, tokenizer, cfg.threads)
+                    renderer = EpisodeRenderer(size, env.privileged(), cfg.agent, cfg.split, waypoint, tokenizer, cfg.threads)
                 frame = renderer.frame(m)
                 repeat = cfg.fps if m.metrics is not None else 1  # hold the last frame a second
                 for _ in range(repeat):

@@ -357,7 +357,7 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
     dist = dist or Dist(cfg.device)
     torch.manual_seed(cfg.seed * 1000 + epoch + 7919 * dist.rank)
     rng = np.random.default_rng([cfg.seed, epoch] + ([dist.rank] if dist.rank else []))
-    n, core, rows = env.num_envs, env.core, np.arange(env.num_envs)
+    n, rows = env.num_envs, np.arange(env.num_envs)
     obs, info = env.reset(seed=_epoch_seeds(cfg, epoch, n, dist.rank))
     roll = agent.rollout(n, text_feats)
     # Autoreset is NEXT_STEP: the step after an episode ends only resets it (its action is
@@ -370,9 +370,10 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
     agree = []
     quiet = cfg.preset == "quick" or not dist.main
     for t in tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=quiet):
-        decision = roll.decide(core, obs, info, fresh)
+        view = env.privileged()
+        decision = roll.decide(view, obs, info, fresh)
         with timing.section("oracle"):
-            target = roll.oracle(core, rows, fresh)
+            target = roll.oracle(view, rows, fresh)
         w = torch.from_numpy(roll.weights(target, fresh) * ~pending).float()
         loss = imitation_loss(decision, target, w, lg, ~fresh & ~pending, rng) + roll.aux_loss(decision, w)
         greedy = decision.logits.argmax(-1).numpy()
@@ -530,7 +531,7 @@ def store_phase(cfg: TrainConfig, agent, env, store: FeatureStore, train_eps: li
 def evaluate(cfg: TrainConfig, agent, split: str, episodes: int, text_feats, num_envs: int = 8) -> dict:
     """Greedy rollouts of the first ``episodes`` of ``split`` (batched, under the preset's step cap); the aggregated VLN-CE metrics."""
     env = agent.spec.make_env(cfg.data, split, min(num_envs, episodes), cfg.view_size, cfg.threads, cfg.sizes.eval_max_steps)
-    ids = [e.episode_id for e in env.core.source.episodes[:episodes]]
+    ids = [e.episode_id for e in env.source.episodes[:episodes]]
     return aggregate(rollout(env, ids, PolicyActor(agent, text_feats), progress=cfg.preset != "quick", desc=f"eval {split}"))
 
 

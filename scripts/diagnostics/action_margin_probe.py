@@ -32,15 +32,15 @@ CLOSE = 0.1
 """Top-two probabilities within this are a close choice."""
 
 
-def habitat_rule(core, row: int, goal_radius: float = 0.5) -> int:
+def habitat_rule(view, row: int, goal_radius: float = 0.5) -> int:
     """habitat-sim's GreedyGeodesicFollower rule at ``row``'s pose, as a second labeller of the same states.
 
     Of the primitives ``[turn] * n + [forward]`` (``|n| <= 12``), the one of the highest reward
     ``(geodesic progress of its forward step) / step - 0.0125 (|n| + 1) - 0.25 (blocked)`` gives the
     action (``esp/nav/GreedyFollower.cpp``, ``computeReward``; its near-obstacle term is left out).
     """
-    ep = core.episode[row]
-    scene, pos, heading = core.scene[row], np.asarray(core.position[row], np.float64), float(core.heading[row])
+    ep = view.episode[row]
+    scene, pos, heading = view.scene[row], np.asarray(view.position[row], np.float64), float(view.heading[row])
     field = distance_field(scene, ep.goal_position, AGENT_RADIUS)
     d0 = float(field.distance(pos))
     if d0 < goal_radius:
@@ -81,16 +81,16 @@ def main(main_ckpt: Path, shadow_ckpt: Path, data: Path, out: Path, episodes: in
         if self.roll is None:
             self.roll = self.agent.rollout(len(fresh), self.text_feats)
             shadow["roll"] = shadow_agent.rollout(len(fresh), self.text_feats)
+        view = env.privileged()
         with torch.no_grad():
-            decision = self.roll.decide(env.core, obs, info, fresh)
-            other = shadow["roll"].decide(env.core, obs, info, fresh)
+            decision = self.roll.decide(view, obs, info, fresh)
+            other = shadow["roll"].decide(view, obs, info, fresh)
         mine.append(torch.softmax(decision.logits, -1).numpy())
         theirs.append(torch.softmax(other.logits, -1).numpy())
         live.append(np.ones(len(fresh), bool))
-        labels.append(shadow["roll"].oracle(env.core, np.arange(len(fresh)), fresh))
-        core = env.core
-        goal = [core.episode[r] is not None and core.episode[r].goal_position is not None for r in range(len(fresh))]
-        habitat.append(np.array([habitat_rule(core, r) if g else STOP for r, g in enumerate(goal)]))
+        labels.append(shadow["roll"].oracle(view, np.arange(len(fresh)), fresh))
+        goal = [view.episode[r] is not None and view.episode[r].goal_position is not None for r in range(len(fresh))]
+        habitat.append(np.array([habitat_rule(view, r) if g else STOP for r, g in enumerate(goal)]))
         choice = decision.logits.argmax(-1).numpy()
         shadow["roll"].act(choice)
         self.last = {}

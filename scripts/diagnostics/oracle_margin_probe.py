@@ -53,11 +53,12 @@ def probe(checkpoint: Path, data: Path, split: str, episodes: int, num_envs: int
         live = np.flatnonzero(queued & ~pending)
         cands, choice = actor.last["candidates"], np.asarray(actor.last["choice"]).reshape(-1)
         rows = np.arange(n)
-        dist = candidate_goal_distances(env.core, rows, cands)
-        label = waypoint_oracle(env.core, rows, cands)
+        view = env.privileged()
+        dist = candidate_goal_distances(view, rows, cands)
+        label = waypoint_oracle(view, rows, cands)
         k = cands.mask.shape[1]
         for i in live:
-            records.append((int(label[i]), int(choice[i]), dist[i].copy(), float(env.core.distance[i]), k))
+            records.append((int(label[i]), int(choice[i]), dist[i].copy(), float(view.distance[i]), k))
         actions = actor.idle(actions, np.flatnonzero(~queued | pending))
         obs, _, term, trunc, info = env.step(actions)
         ended = term | trunc

@@ -221,9 +221,9 @@ def test_follower_oracle_renews_its_follower_at_episode_starts(episodes, store):
     env.reset(seed=0)
     oracle = FollowerOracle()
     rows = np.arange(2)
-    first = oracle(env.core, rows, np.ones(2, bool))
+    first = oracle(env.privileged(), rows, np.ones(2, bool))
     kept = dict(oracle.followers)
-    again = oracle(env.core, rows, np.array([True, False]))
+    again = oracle(env.privileged(), rows, np.array([True, False]))
     assert oracle.followers[0] is not kept[0] and oracle.followers[1] is kept[1]
     assert first.shape == again.shape == (2,) and set(first.tolist()) <= {0, 1, 2, 3}
 
@@ -238,9 +238,9 @@ def test_law_oracle_walks_every_reference_node_from_the_start(episodes, store):
     fresh = np.ones(1, bool)
     nearest = np.full(len(nodes), np.inf)
     for _ in range(400):
-        act = oracle(env.core, np.arange(1), fresh)
+        act = oracle(env.privileged(), np.arange(1), fresh)
         fresh[:] = False
-        p = env.core.position[0]
+        p = env.privileged().position[0]
         nearest = np.minimum(nearest, np.hypot(nodes[:, 0] - p[0], nodes[:, 2] - p[2]))
         if act[0] == STOP:
             break

@@ -156,8 +156,8 @@ def _online_losses(spec, agent, env, eps, feats):
         queued, ids = env.from_queue.copy(), np.asarray(info["episode_id"]).copy()
         t[fresh] = 0
         with torch.no_grad():
-            decision = roll.decide(env.core, obs, info, fresh)
-        target = roll.oracle(env.core, np.arange(n), fresh)
+            decision = roll.decide(env.privileged(), obs, info, fresh)
+        target = roll.oracle(env.privileged(), np.arange(n), fresh)
         w = roll.weights(target, fresh)
         ce = torch.nn.functional.cross_entropy(decision.logits, torch.from_numpy(target), reduction="none").numpy()
         for i in np.flatnonzero(queued & ~pending):
@@ -221,7 +221,7 @@ def test_a_dagger_round_stores_the_policys_frames_with_the_oracles_labels(tiny_d
         follow = FollowerOracle()
         labels = []
         for j, a in enumerate(executed):
-            labels.append(int(follow(single.core, np.arange(1), np.array([j == 0]))[0]))
+            labels.append(int(follow(single.privileged(), np.arange(1), np.array([j == 0]))[0]))
             if j + 1 < len(executed):
                 obs, _, term, trunc, info = single.step(np.array([a]))
                 assert not (term | trunc)[0]

@@ -216,7 +216,7 @@ def test_waypoint_cma_shapes_masks_and_ablation():
     torch.testing.assert_close(la, lb)
 
 
-def _ground_truth_candidates(core, rows: np.ndarray, k: int):
+def _ground_truth_candidates(view, rows: np.ndarray, k: int):
     """Candidates from the ground-truth waypoints, to check the oracle alone (the agents propose their own)."""
     import math
 
@@ -228,7 +228,7 @@ def _ground_truth_candidates(core, rows: np.ndarray, k: int):
     heading, distance = np.zeros((n, k)), np.zeros((n, k))
     mask = np.zeros((n, k), dtype=bool)
     for i, r in enumerate(rows):
-        c = nms(target_heatmap(ground_truth_waypoints(core.scene[r], core.position[r], float(core.heading[r]))), k)
+        c = nms(target_heatmap(ground_truth_waypoints(view.scene[r], view.position[r], float(view.heading[r]))), k)
         heading[i, : len(c)], distance[i, : len(c)], mask[i, : len(c)] = c[:, 0], c[:, 1], True
     view = np.rint(heading / (2 * math.pi / NUM_VIEWS)).astype(np.int64) % NUM_VIEWS
     return Candidates(heading, distance, view, mask)
@@ -257,10 +257,10 @@ def test_oracle_over_ground_truth_candidates_reaches_goals(tiny_dataset, tmp_pat
             height=16,
         )
         env.reset(seed=0)
-        core = env.unwrapped.core if hasattr(env, "unwrapped") else env.core
         for _ in range(60):
-            cands = _ground_truth_candidates(core, rows, 5)
-            _, _, term, trunc, info = env.step(to_env_actions(cands, oracle(core, rows, cands)))
+            view = env.unwrapped.privileged()
+            cands = _ground_truth_candidates(view, rows, 5)
+            _, _, term, trunc, info = env.step(to_env_actions(cands, oracle(view, rows, cands)))
             for i in np.flatnonzero(term | trunc):
                 results.setdefault((split, int(info["episode_id"][i])), float(info["success"][i]))
         env.close()

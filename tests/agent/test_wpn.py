@@ -85,8 +85,8 @@ def test_the_oracle_s_waypoints_executed_reach_the_goal(tiny_dataset, predictor,
     while len(done) < len(eps):
         queued = env.from_queue.copy()
         with torch.no_grad():
-            roll.decide(env.core, obs, info, fresh)
-        target = roll.oracle(env.core, np.arange(2), fresh)
+            roll.decide(env.privileged(), obs, info, fresh)
+        target = roll.oracle(env.privileged(), np.arange(2), fresh)
         _, k, offset = roll.target
         act = roll.act(target)  # the oracle's own view: its distance bin and offset move the agent
         go = target != 12

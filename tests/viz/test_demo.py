@@ -6,6 +6,7 @@ import struct
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -220,27 +221,37 @@ def test_semantic_map_panel_draws_cells_heading_up_and_the_agent():
     assert np.array_equal(snap["semmap"], labels)
 
 
-class _FakeCore:
+class _FakeState:
     def __init__(self):
         self.position = np.array([[1.0, 0.0, 1.0]])
         self.heading = np.array([0.0])
         self.path = [[self.position[0].copy()]]
         self.steps = np.zeros(1, int)
         self.distance = np.array([5.0])
-        self.fields = [None]
 
 
 class _FakeWaypointEnv:
     """A decision turns 90 degrees left and walks 4 steps of 0.25 m, then STOP."""
 
     def __init__(self):
-        self.core = _FakeCore()
+        self.state = _FakeState()
+
+    def privileged(self):
+        c = self.state
+        return SimpleNamespace(
+            position=c.position.copy(),
+            heading=c.heading.copy(),
+            path=tuple(tuple(p) for p in c.path),
+            steps=c.steps.copy(),
+            distance=c.distance.copy(),
+            field=(None,),
+        )
 
     def reset(self, seed, options):
         return {}, {}
 
     def step(self, action):
-        c = self.core
+        c = self.state
         if action == "stop":
             return {}, 0.0, np.array([True]), np.array([False]), {"success": np.array([1.0])}
         c.heading[0] += math.pi / 2
@@ -278,7 +289,7 @@ class _EpisodeEnv(_FakeWaypointEnv):
         self.good, self.played = set(good), []
 
     def reset(self, seed, options):
-        self.core = _FakeCore()  # a fresh start per episode
+        self.state = _FakeState()  # a fresh start per episode
         self.played.append(options["episode_id"])
         self.current = options["episode_id"]
         return {}, {}

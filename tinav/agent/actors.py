@@ -47,7 +47,7 @@ class PolicyActor:
         if self.roll is None:
             self.roll = self.agent.rollout(len(fresh), self.text_feats)
         with torch.no_grad():
-            decision = self.roll.decide(env.core, obs, info, fresh)
+            decision = self.roll.decide(env.privileged(), obs, info, fresh)
         choice = decision.logits.argmax(-1).numpy()
         self.last = self.roll.explain(decision, choice)
         return self.roll.act(choice)
@@ -75,10 +75,11 @@ class WaypointBaseline:
         self.last: dict = {}
 
     def act(self, env, obs, info, fresh: np.ndarray) -> dict[str, np.ndarray]:
-        cands = propose(self.predictor, obs["depth"], self.k, Camera.of(env.core.cfg))
+        view = env.privileged()
+        cands = propose(self.predictor, obs["depth"], self.k, Camera.of(view.sensors))
         n, k = cands.mask.shape
         if self.kind == "expert":
-            choice = waypoint_oracle(env.core, np.arange(n), cands)
+            choice = waypoint_oracle(view, np.arange(n), cands)
         else:
             choice = np.full(n, k, dtype=np.int64)
             for i in range(n):
@@ -122,7 +123,7 @@ class LowLevelBaseline:
             self.count = np.zeros(n, dtype=np.int64)
         self.count[fresh] = 0
         if self.kind == "expert":
-            act = self.oracle(env.core, np.arange(n), fresh)
+            act = self.oracle(env.privileged(), np.arange(n), fresh)
         elif self.kind == "random":
             act = self.rng.choice(4, size=n, p=self.freq / self.freq.sum())
         else:

@@ -44,6 +44,7 @@ from tinav.agent.semmap import SemanticMapper, pixel_labels
 from tinav.agent.text import FEATURE_DIM, MiniLM
 from tinav.agent.wpn import DISTANCES, OFFSET_LIMIT, PANO_ANGLE, WaypointPredictionNet, from_bins, to_bins
 from tinav.agent.wpn import STOP as STOP_CHOICE
+from tinav.envs.view import Privileged
 from tinav.scene.categories import CATEGORY_NAMES
 
 
@@ -261,22 +262,22 @@ class _ERGPart:
         self.detector = Detector(DetectorConfig(kind=cfg.detector, seed=cfg.seed))
         self._categories: dict[str, dict[int, int]] = {}  # by scene id (eval envs load their own scene objects)
 
-    def _detect(self, core, r: int, sem: np.ndarray, depth: np.ndarray, headings: np.ndarray) -> list:
+    def _detect(self, view: Privileged, r: int, sem: np.ndarray, depth: np.ndarray, headings: np.ndarray) -> list:
         """Row ``r``'s detections in its views (noise keyed by its episode and step)."""
-        scene = core.scene[r]
+        scene = view.scene[r]
         cats = self._categories.get(scene.scene_id)
         if cats is None:
             cats = self._categories[scene.scene_id] = scene_categories(scene)
-        return self.detector.detect(sem, depth, headings, cats, (core.episode[r].episode_id, core.steps[r]))
+        return self.detector.detect(sem, depth, headings, cats, (view.episode[r].episode_id, view.steps[r]))
 
-    def _nodes(self, core, rows: np.ndarray, views, columns=None) -> np.ndarray:
+    def _nodes(self, view: Privileged, rows: np.ndarray, views, columns=None) -> np.ndarray:
         """Node matrices ``(N, U, D)``; ``views(i)`` gives row ``i``'s ``(semantic, depth in metres, headings)``.
 
         ``columns(i, detections)``, if given, adds ``(U, c)`` columns after ``D`` to row ``i``'s matrix.
         """
         out = []
         for i, r in enumerate(rows):
-            det = self._detect(core, r, *views(i))
+            det = self._detect(view, r, *views(i))
             x = erg_nodes(det)
             out.append(x if columns is None else np.concatenate([x, columns(i, det)], axis=1))
         return np.stack(out)
@@ -380,9 +381,9 @@ class GraphAgent(WaypointAgent, _ERGPart):
         super().load_state_dict(d)
         self.erg.load_state_dict(d["erg"])
 
-    def nodes(self, core, rows: np.ndarray, obs, cands) -> np.ndarray:
+    def nodes(self, view: Privileged, rows: np.ndarray, obs, cands) -> np.ndarray:
         """Algorithm 1's node matrices ``(N, U, D)`` from the detections in each row's candidate views."""
-        scale = core.cfg.max_depth if core.cfg.normalize_depth else 1.0
+        scale = view.sensors.max_depth if view.sensors.normalize_depth else 1.0
 
         def views(i):
             valid = np.flatnonzero(cands.mask[i])
@@ -394,7 +395,7 @@ class GraphAgent(WaypointAgent, _ERGPart):
         def columns(i, det):
             return candidate_columns(det, np.flatnonzero(cands.mask[i]), k)
 
-        return self._nodes(core, rows, views, columns if self.per_candidate else None)
+        return self._nodes(view, rows, views, columns if self.per_candidate else None)
 
     def step(self, obs, cands, c, text_mask, prev_heading, h, not_done, nodes=None):
         """As :meth:`WaypointAgent.step` with the ERG of ``nodes``; the attention weights add ``"erg"`` (``O``, ``Z``, ``H``)."""
@@ -429,25 +430,25 @@ class WaypointRollout:
         self.cands: Candidates | None = None
         self.text = InstructionCache(agent.encode, text_feats, n, agent.device)
 
-    def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
+    def decide(self, view: Privileged, obs, info, fresh: np.ndarray) -> Decision:
         """Score the candidates and STOP for every row (``fresh``: rows at their episode's first step)."""
         agent, n = self.agent, len(fresh)
         with timing.section("waypoint predictor + NMS"):
-            cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates, Camera.of(core.cfg))
+            cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates, Camera.of(view.sensors))
         with timing.section("instruction encoder"):
             c, tmask = self.text(info["episode_id"])
         f = torch.from_numpy(fresh)
         self.prev = torch.where(f, torch.zeros(n), self.prev)
         with timing.section("detector + ERG nodes"):
-            nodes = agent.nodes(core, np.arange(n), obs, cands) if agent.spec.with_erg else None
+            nodes = agent.nodes(view, np.arange(n), obs, cands) if agent.spec.with_erg else None
         with timing.section("policy forward"):
             logits, self.h, attn = agent.step(obs, cands, c, tmask, self.prev, self.h, (~f).float(), nodes)
         self.cands = cands
         return Decision(logits, attn, nodes, cands)
 
-    def oracle(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+    def oracle(self, view: Privileged, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
         """BG-CMA's oracle choice over the last decision's candidates (``K`` = STOP)."""
-        return waypoint_oracle(core, rows, self.cands)
+        return waypoint_oracle(view, rows, self.cands)
 
     def weights(self, target: np.ndarray, fresh: np.ndarray) -> np.ndarray:
         """Per-row loss weights: BG-CMA's cross-entropy weighs every decision alike."""
@@ -535,7 +536,7 @@ class WPNRollout:
         self.out: dict[str, torch.Tensor] | None = None
         self.target: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the oracle's (choice, distance bin, offset)
 
-    def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
+    def decide(self, view: Privileged, obs, info, fresh: np.ndarray) -> Decision:
         """Score the 12 views and STOP for every row, with each view's distance and offset."""
         agent = self.agent
         with timing.section("instruction encoder"):
@@ -551,19 +552,19 @@ class WPNRollout:
         self.target = None
         return Decision(self.out["choice"].cpu(), attn)
 
-    def oracle(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+    def oracle(self, view: Privileged, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
         """The oracle's choice per row (``12`` = STOP); its distance bins and offsets are kept for the loss and the move."""
         n = len(rows)
         heading, distance = np.zeros(n), np.zeros(n)
         stop = np.ones(n, dtype=bool)
         for i, r in enumerate(rows):
-            field = core.fields[r]
-            if field is None or core.distance[r] < ORACLE_STOP_DISTANCE:
+            field = view.field[r]
+            if field is None or view.distance[r] < ORACLE_STOP_DISTANCE:
                 continue
-            p, pos = field.next_point(core.position[r], lookahead=float(DISTANCES[-1])), core.position[r]
+            p, pos = field.next_point(view.position[r], lookahead=float(DISTANCES[-1])), view.position[r]
             dx, dz = p[0] - pos[0], p[2] - pos[2]
             # heading 0 looks along -z, positive turns left
-            heading[i] = wrap_angles(np.array([math.atan2(-dx, -dz) - float(core.heading[r])]))[0]
+            heading[i] = wrap_angles(np.array([math.atan2(-dx, -dz) - float(view.heading[r])]))[0]
             distance[i], stop[i] = math.hypot(dx, dz), False
         view, k, offset = to_bins(heading, distance)
         choice = np.where(stop, STOP_CHOICE, view)
@@ -663,25 +664,25 @@ class LowLevelAgent(_ERGPart, _CellEncoders):
         """A rollout of ``n`` rows reading instructions from ``text_feats``."""
         return LowLevelRollout(self, n, text_feats)
 
-    def nodes(self, core, rows: np.ndarray, obs) -> np.ndarray:
+    def nodes(self, view: Privileged, rows: np.ndarray, obs) -> np.ndarray:
         """The ERG nodes of each row's current view (heading 0)."""
-        scale = core.cfg.max_depth if core.cfg.normalize_depth else 1.0
-        return self._nodes(core, rows, lambda i: (obs["semantic"][i][None], obs["depth"][i, ..., 0][None] * scale, np.zeros(1)))
+        scale = view.sensors.max_depth if view.sensors.normalize_depth else 1.0
+        return self._nodes(view, rows, lambda i: (obs["semantic"][i][None], obs["depth"][i, ..., 0][None] * scale, np.zeros(1)))
 
-    def semantic_map(self, core, rows: np.ndarray, obs, mapper: SemanticMapper, fresh: np.ndarray) -> np.ndarray:
+    def semantic_map(self, view: Privileged, rows: np.ndarray, obs, mapper: SemanticMapper, fresh: np.ndarray) -> np.ndarray:
         """SASRA's egocentric maps ``(N, cells, cells)`` uint8 after each row's current view (a map resets where ``fresh``)."""
-        scale = core.cfg.max_depth if core.cfg.normalize_depth else 1.0
+        scale = view.sensors.max_depth if view.sensors.normalize_depth else 1.0
         out = np.zeros((len(rows), mapper.cells, mapper.cells), np.uint8)
         for i, r in enumerate(rows):
-            if core.episode[r] is None:
+            if view.episode[r] is None:
                 continue
-            scene = core.scene[r]
+            scene = view.scene[r]
             if fresh[i] or mapper.grids[i] is None:
                 mapper.reset(i, scene.width, scene.depth)
             sem, depth = obs["semantic"][i], obs["depth"][i, ..., 0] * scale
-            labels = pixel_labels(sem, self._detect(core, r, sem[None], depth[None], np.zeros(1)))
-            mapper.update(i, depth, labels, core.position[r], float(core.heading[r]))
-            out[i] = mapper.egocentric(i, core.position[r], float(core.heading[r]))
+            labels = pixel_labels(sem, self._detect(view, r, sem[None], depth[None], np.zeros(1)))
+            mapper.update(i, depth, labels, view.position[r], float(view.heading[r]))
+            out[i] = mapper.egocentric(i, view.position[r], float(view.heading[r]))
         return out
 
     def encode(self, text, text_mask):
@@ -733,19 +734,19 @@ class LowLevelRollout:
         self.follow = FollowerOracle(along_path=agent.spec.along_path)
         self.mapper: SemanticMapper | None = None  # SASRA's maps, one per row, made with the env's camera
 
-    def semantic_map(self, core, obs, fresh: np.ndarray) -> np.ndarray:
+    def semantic_map(self, view: Privileged, obs, fresh: np.ndarray) -> np.ndarray:
         """SASRA's egocentric maps after this step's views (call once per step: each call adds the views)."""
         if self.mapper is None:
-            self.mapper = SemanticMapper(len(fresh), Camera.of(core.cfg))
+            self.mapper = SemanticMapper(len(fresh), Camera.of(view.sensors))
         with timing.section("detector + semantic map"):
-            return self.agent.semantic_map(core, np.arange(len(fresh)), obs, self.mapper, fresh)
+            return self.agent.semantic_map(view, np.arange(len(fresh)), obs, self.mapper, fresh)
 
-    def decide(self, core, obs, info, fresh: np.ndarray) -> Decision:
+    def decide(self, view: Privileged, obs, info, fresh: np.ndarray) -> Decision:
         """Score the four actions for every row (``fresh``: rows at their episode's first step)."""
         agent = self.agent
         with timing.section("detector + ERG nodes"):
-            nodes = agent.nodes(core, np.arange(len(fresh)), obs) if agent.spec.with_erg else None
-        semmap = self.semantic_map(core, obs, fresh) if agent.spec.semantic_map else None
+            nodes = agent.nodes(view, np.arange(len(fresh)), obs) if agent.spec.with_erg else None
+        semmap = self.semantic_map(view, obs, fresh) if agent.spec.semantic_map else None
         return self.decide_features(agent.features(obs), info["episode_id"], fresh, nodes, semmap)
 
     def decide_features(
@@ -762,9 +763,9 @@ class LowLevelRollout:
             logits, self.state, attn = self.agent.step_features(feats, c, tmask, self.prev, self.state, (~f).float(), nodes, semmap)
         return Decision(logits, attn, nodes, features=feats, semmap=semmap)
 
-    def oracle(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+    def oracle(self, view: Privileged, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
         """The follower's action per row: to the goal (CMA) or along the reference path (LAW)."""
-        return self.follow(core, rows, fresh)
+        return self.follow(view, rows, fresh)
 
     def weights(self, target: np.ndarray, fresh: np.ndarray) -> np.ndarray:
         """VLN-CE's inflection weights: 3.2 where the oracle's action changes or an episode starts, else 1."""

@@ -14,13 +14,14 @@ from __future__ import annotations
 import numpy as np
 
 from tinav.agent.candidates import Candidates
+from tinav.envs.view import Privileged
 from tinav.nav import ShortestPathFollower
 
 ORACLE_STOP_DISTANCE = 1.5
 INFLECTION_WEIGHT = 3.2
 
 
-def waypoint_oracle(core, rows: np.ndarray, cands: Candidates) -> np.ndarray:
+def waypoint_oracle(view: Privileged, rows: np.ndarray, cands: Candidates) -> np.ndarray:
     """BG-CMA's oracle action per row: a candidate index, or ``K`` for STOP.
 
     Every row's candidate moves are cut by the collision kernel in one launch.
@@ -28,22 +29,22 @@ def waypoint_oracle(core, rows: np.ndarray, cands: Candidates) -> np.ndarray:
     k = cands.mask.shape[1]
     out = np.full(len(rows), k, dtype=np.int64)
     asked = [
-        i for i, r in enumerate(rows) if core.fields[r] is not None and core.distance[r] >= ORACLE_STOP_DISTANCE and cands.mask[i].any()
+        i for i, r in enumerate(rows) if view.field[r] is not None and view.distance[r] >= ORACLE_STOP_DISTANCE and cands.mask[i].any()
     ]
     if asked:
-        d = candidate_goal_distances(core, rows, cands, asked)[asked]
+        d = candidate_goal_distances(view, rows, cands, asked)[asked]
         d = np.where(cands.mask[asked], np.minimum(d, np.finfo(np.float64).max), np.inf)  # a valid candidate beats an invalid one
         out[asked] = np.argmin(d, axis=1)
     return out
 
 
-def candidate_goal_distances(core, rows: np.ndarray, cands: Candidates, asked=None) -> np.ndarray:
+def candidate_goal_distances(view: Privileged, rows: np.ndarray, cands: Candidates, asked=None) -> np.ndarray:
     """``(len(rows), K)`` geodesic distances to the goal of each candidate's end point (inf: no candidate, or a row not asked).
 
     The end point is the straight move cut at its first contact by the collision kernel, all rows in one launch.
 
     Args:
-        core: the env's ``BatchCore`` (poses, houses, goal fields, collider).
+        view: the env's :class:`~tinav.envs.view.Privileged` view (poses, houses, goal fields, collision geometry).
         rows: the env rows of the candidates.
         cands: their candidates (``heading``, ``distance``, ``mask``: ``(len(rows), K)``).
         asked: the indices into ``rows`` to compute (default: every row with a goal field).
@@ -51,23 +52,21 @@ def candidate_goal_distances(core, rows: np.ndarray, cands: Candidates, asked=No
     k = cands.mask.shape[1]
     out = np.full((len(rows), k), np.inf)
     if asked is None:
-        asked = [i for i, r in enumerate(rows) if core.fields[r] is not None]
+        asked = [i for i, r in enumerate(rows) if view.field[r] is not None]
     pairs = [(i, j) for i in asked for j in np.flatnonzero(cands.mask[i])]
     if not pairs:
         return out
     ii, jj = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
     rr = np.asarray(rows)[ii]
-    h = core.heading[rr] + cands.heading[ii, jj]
+    h = view.heading[rr] + cands.heading[ii, jj]
     move = np.stack([-np.sin(h) * cands.distance[ii, jj], -np.cos(h) * cands.distance[ii, jj]], axis=1)
-    start = core.position[rr][:, [0, 2]]
-    collider = core.mover.collider
-    slot = np.array([collider.slot(core.scene[r]) for r in rr], dtype=np.int32)
-    _, toi = collider.query(slot, start, move)
+    start = view.position[rr][:, [0, 2]]
+    toi = view.first_contact(rr, start, move)
     ends = start + toi[:, None] * move
     for i in asked:
         sel = ii == i
         if sel.any():
-            out[i, jj[sel]] = core.fields[rows[i]].distance(np.stack([ends[sel, 0], np.zeros(sel.sum()), ends[sel, 1]], axis=1))
+            out[i, jj[sel]] = view.field[rows[i]].distance(np.stack([ends[sel, 0], np.zeros(sel.sum()), ends[sel, 1]], axis=1))
     return out
 
 
@@ -101,19 +100,19 @@ class FollowerOracle:
         self.along_path = along_path
         self.followers: dict[int, object] = {}
 
-    def __call__(self, core, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
+    def __call__(self, view: Privileged, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
         """The oracle action of each row (STOP for rows without a goal)."""
         out = np.zeros(len(rows), dtype=np.int64)
         for i, r in enumerate(rows):
             r = int(r)
-            ep = core.episode[r]
+            ep = view.episode[r]
             if ep is None or ep.goal_position is None:
                 continue
-            if fresh[i] or r not in self.followers or self.followers[r].scene is not core.scene[r]:
-                self.followers[r] = ShortestPathFollower(core.scene[r], goal_radius=self.goal_radius)
+            if fresh[i] or r not in self.followers or self.followers[r].scene is not view.scene[r]:
+                self.followers[r] = ShortestPathFollower(view.scene[r], goal_radius=self.goal_radius)
             f = self.followers[r]
             if self.along_path and ep.reference_path is not None and len(ep.reference_path):
-                out[i], _ = f.get_next_action_ahead(core.position[r], float(core.heading[r]), ep.reference_path)
+                out[i], _ = f.get_next_action_ahead(view.position[r], float(view.heading[r]), ep.reference_path)
             else:
-                out[i] = f.get_next_action(core.position[r], float(core.heading[r]), ep.goal_position)
+                out[i] = f.get_next_action(view.position[r], float(view.heading[r]), ep.goal_position)
         return out

@@ -311,19 +311,20 @@ def collect(
     while finished < len(todo):
         queued = env.from_queue.copy()
         ids = np.asarray(info["episode_id"]).copy()
+        view = env.privileged()
         with torch.no_grad():
             if beta < 1.0:
-                decision = roll.decide(env.core, obs, info, fresh)
+                decision = roll.decide(view, obs, info, fresh)
                 feats, nodes, greedy = decision.features, decision.nodes, decision.logits.argmax(-1).numpy()
                 semmap = decision.semmap
             else:
                 feats = agent.features(obs)
                 with timing.section("detector + ERG nodes"):
-                    nodes = agent.nodes(env.core, rows, obs) if agent.spec.with_erg else None
-                semmap = roll.semantic_map(env.core, obs, fresh) if agent.spec.semantic_map else None
+                    nodes = agent.nodes(view, rows, obs) if agent.spec.with_erg else None
+                semmap = roll.semantic_map(view, obs, fresh) if agent.spec.semantic_map else None
                 greedy = None
         with timing.section("oracle"):
-            target = roll.oracle(env.core, rows, fresh)
+            target = roll.oracle(view, rows, fresh)
         weight = roll.weights(target, fresh)
         prev[fresh] = 0
         act = target.copy()

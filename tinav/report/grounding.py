@@ -143,9 +143,10 @@ class _ExpertRecorder:
     def act(self, env, obs, info, fresh):
         agent, n = self.agent, len(fresh)
         rows = np.arange(n)
-        cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates, Camera.of(env.core.cfg))
-        nodes = agent.nodes(env.core, rows, obs, cands)
-        choice = waypoint_oracle(env.core, rows, cands)
+        view = env.privileged()
+        cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates, Camera.of(view.sensors))
+        nodes = agent.nodes(view, rows, obs, cands)
+        choice = waypoint_oracle(view, rows, cands)
         rgb = used_view_features(lambda x: encode_frozen(agent.rgb, x, False), obs["rgb"], cands).numpy()
         ids = np.asarray(info["episode_id"])
         self.pending = [(int(ids[i]), nodes[i], int(choice[i]), cands.mask[i].copy(), rgb[i].astype(np.float16)) for i in rows]
