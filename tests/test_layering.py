@@ -43,7 +43,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("data", ("tinav.data",)),
     ("envs", ("tinav.envs",)),
     ("agent", ("tinav.agent",)),
-    ("train/eval", ("tinav.train", "tinav.eval", "tinav.distributed")),
+    ("train/eval", ("tinav.train", "tinav.training", "tinav.eval", "tinav.distributed")),
     (
         "viz/demo/report",
         (

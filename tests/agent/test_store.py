@@ -14,11 +14,11 @@ from tinav.agent.checkpoint import load_predictor
 from tinav.agent.detect import Detection
 from tinav.agent.erg import erg_nodes
 from tinav.agent.oracles import FollowerOracle
+from tinav.agent.pretrain_rgb import load_rgb_encoder
 from tinav.agent.registry import model_spec
 from tinav.agent.store import Episode, FeatureStore, StoreData, StoreReplay, collect, compact_nodes, expand_nodes
 from tinav.agent.text import MiniLM
 from tinav.data import read_split
-from tinav.train import load_rgb_encoder
 
 META = {"dtype": "float32", "nodes": True, "num_categories": 5, "rgb_shape": [4, 8], "depth_shape": [4, 8], "oracle": "geodesic"}
 
@@ -252,7 +252,7 @@ def test_a_collection_cut_off_resumes_to_the_same_store(tiny_dataset, setup, tmp
 def test_instruction_features_do_not_depend_on_which_episodes_were_asked_for_first():
     # A resumed store run asks for the DAgger round's episodes before the teacher-forced ones an
     # uninterrupted run encoded at epoch 1: the features must be the same bits either way.
-    from tinav.train import InstructionTable
+    from tinav.agent.store import InstructionTable
 
     minilm = MiniLM(cache_dir=None)
     texts = ["walk past the sofa and stop at the door", "turn left", "go up the stairs, then wait by the blue lamp in the hall"]

@@ -66,10 +66,10 @@ def test_the_oracle_s_waypoints_executed_reach_the_goal(tiny_dataset, predictor,
     """The WPN oracle's choice, distance bin and offset, executed in the waypoint env, end within the success radius."""
     from tinav.agent.agents import AgentConfig
     from tinav.agent.checkpoint import load_predictor
+    from tinav.agent.pretrain_rgb import load_rgb_encoder
     from tinav.agent.registry import model_spec
     from tinav.agent.text import MiniLM
     from tinav.data.episodes import read_split
-    from tinav.train import load_rgb_encoder
 
     spec = model_spec("waypoint-models")
     torch.manual_seed(0)

@@ -283,7 +283,8 @@ def test_resume_refuses_a_run_with_other_settings(tiny_dataset, quick_run, tmp_p
 def test_the_cosine_schedule_falls_from_lr_to_a_tenth_and_the_constant_one_stays(tmp_path):
     import math
 
-    from tinav.train import TrainConfig, scheduled_lr
+    from tinav.training.config import TrainConfig
+    from tinav.training.loop import scheduled_lr
 
     cfg = TrainConfig(data=tmp_path, out=tmp_path, preset="quick", lr=1e-3, lr_schedule="cosine", epochs=4)
     total = 10
@@ -300,7 +301,9 @@ def test_the_cosine_schedule_falls_from_lr_to_a_tenth_and_the_constant_one_stays
 
 
 def test_each_update_steps_at_the_scheduled_lr(tmp_path):
-    from tinav.train import Dist, TrainConfig, Updater, scheduled_lr
+    from tinav.distributed import Dist
+    from tinav.training.config import TrainConfig
+    from tinav.training.loop import Updater, scheduled_lr
 
     cfg = TrainConfig(data=tmp_path, out=tmp_path, preset="quick", lr=1e-2, lr_schedule="cosine", chunk=2, epochs=3)
     w = torch.nn.Parameter(torch.ones(1))
@@ -366,7 +369,9 @@ def test_resume_continues_the_cosine_schedule_exactly(tiny_dataset, predictor, r
 
 
 def test_a_non_finite_loss_stops_training_with_a_message(tmp_path):
-    from tinav.train import Dist, TrainConfig, Updater
+    from tinav.distributed import Dist
+    from tinav.training.config import TrainConfig
+    from tinav.training.loop import Updater
 
     cfg = TrainConfig(data=tmp_path, out=tmp_path, preset="quick")
     w = torch.nn.Parameter(torch.ones(2))

@@ -199,6 +199,33 @@ def pretrain(cfg: PretrainConfig, progress: bool = True) -> dict:
     return write_result(cfg.out, "waypoint_predictor.pt", {"model": model.state_dict()}, cfg, log, metrics)
 
 
+# A training run that pretrains its own predictor: (poses per house, eval poses per house, epochs) by its preset.
+RUN_SIZES = {"quick": (4, 2, 1), "demo": (40, 20, 4), "default": (100, 20, 12)}
+
+
+def pretrain_once(run: Callable, config_class, path: Path, sizes: tuple[int, int, int], cfg, dist=None) -> None:
+    """Run ``run(config_class(...))`` into ``path``'s folder for a training run ``cfg`` unless it exists.
+
+    Only the main rank pretrains; with a ``dist`` (``tinav.distributed.Dist``) the others wait at a
+    barrier for its file. ``sizes``: poses per house, eval poses per house and epochs.
+    """
+    if not path.exists() and (dist is None or dist.main):
+        poses, eval_poses, epochs = sizes
+        config = config_class(
+            data=cfg.data,
+            out=path.parent,
+            poses_per_house=poses,
+            eval_poses_per_house=eval_poses,
+            view_size=cfg.view_size,
+            epochs=epochs,
+            seed=cfg.seed,
+            threads=cfg.threads,
+        )
+        run(config, progress=cfg.preset != "quick")
+    if dist is not None:
+        dist.barrier()  # the other ranks wait for rank 0's file
+
+
 def main(cfg: PretrainConfig) -> dict:
     """Pretrain and print the val_unseen metrics."""
     result = pretrain(cfg)

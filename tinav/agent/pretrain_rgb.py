@@ -29,7 +29,7 @@ from tinav import cli
 from tinav.agent.detect import scene_categories
 from tinav.agent.encoders import RGBEncoder
 from tinav.agent.pretrain import fit, split_houses, write_result
-from tinav.io import strict_json
+from tinav.io import strict_json, torch_load
 from tinav.runtime import init_taichi
 from tinav.scene.categories import NUM_CATEGORIES, ROOM_TYPES
 
@@ -138,6 +138,27 @@ def pretrain_rgb(cfg: RGBPretrainConfig, progress: bool = True) -> dict:
         "eval_views": int(len(vx)),
     }
     return write_result(cfg.out, "rgb_encoder.pt", {"model": encoder.state_dict(), "heads": heads.state_dict()}, cfg, log, metrics)
+
+
+# A training run that pretrains its own RGB encoder: (poses per house, eval poses per house, epochs) by its preset.
+RUN_SIZES = {"quick": (4, 2, 1), "demo": (60, 20, 4), "default": (200, 60, 10)}
+
+
+def read_rgb_encoder(path: Path, device: str = "cpu") -> dict:
+    """The file of an RGB encoder (``python -m tinav.agent.pretrain_rgb``); one line naming ``path`` if it is not one."""
+    state = torch_load(path, "an RGB encoder checkpoint (python -m tinav.agent.pretrain_rgb)", device)
+    if not isinstance(state, dict) or not isinstance(state.get("model"), dict):
+        raise SystemExit(f"{path}: not an RGB encoder checkpoint (no 'model' entry)")
+    return state
+
+
+def load_rgb_encoder(agent, path: Path, device: str) -> None:
+    """Load ``path``'s encoder (``python -m tinav.agent.pretrain_rgb``) into the agent's RGB CNN; one line if it is not one."""
+    state = read_rgb_encoder(path, device)
+    try:
+        agent.rgb.load_state_dict(state["model"])
+    except Exception as e:
+        raise SystemExit(f"{path}: not an RGB encoder checkpoint ({type(e).__name__})") from None
 
 
 def main(cfg: RGBPretrainConfig) -> dict:

@@ -45,7 +45,10 @@ from tqdm import tqdm
 
 from tinav import timing
 from tinav.actions import STOP
-from tinav.io import atomic_write
+from tinav.agent.registry import StorePreset
+from tinav.agent.semmap import MAP_CELLS
+from tinav.io import atomic_write, sha256_file
+from tinav.scene.categories import NUM_CATEGORIES
 
 FORMAT = "tinav-feature-store"
 VERSION = 1
@@ -280,7 +283,7 @@ def collect(
     it ran in, and a collection cut off resumes where its last shard ended. Returns the frames added.
 
     Args:
-        agent: a low-level agent (:class:`tinav.agent.agents.LowLevelAgent`).
+        agent: a low-level agent (:class:`tinav.agent.lowlevel.LowLevelAgent`).
         env: its ``tinav/VLNCE-v0`` vector env on the episodes' split.
         episodes: the episodes to play (those already stored for this round are skipped).
         store: where the frames go.
@@ -443,3 +446,127 @@ class StoreReplay:
         nodes = expand_nodes(np.asarray(d.nodes[step.frame], np.float32)) if d.nodes is not None else None
         semmap = np.asarray(d.semmap[step.frame]) if d.semmap is not None else None
         return roll.decide_features(feats, step.episode_id, step.fresh, nodes, semmap)
+
+
+# ---------------------------------------------------------------------------------------------
+# A training run's store: what it depends on, its rounds, and the instruction features it trains with
+# ---------------------------------------------------------------------------------------------
+class InstructionTable:
+    """MiniLM token features by episode id, computed once per episode from its token ids (a store's, or the split's).
+
+    Each episode is encoded alone (no padding, no batch partners): its features are then the same
+    bits whichever episodes a run asked for first, so a resumed run trains on the features an
+    uninterrupted one did (padded batches differ in the last float bits with their composition).
+    """
+
+    def __init__(self, minilm):
+        self.minilm = minilm
+        self.feats: dict[int, np.ndarray] = {}
+
+    def add(self, ids, tokens, progress: bool = False) -> dict[int, np.ndarray]:
+        """Encode the episodes ``ids`` (with their ``tokens``) not seen yet; returns the whole table."""
+        todo = {int(i): t for i, t in zip(ids, tokens) if int(i) not in self.feats}
+        feats = self.minilm.tokens_of_ids(list(todo.values()), batch_size=1, progress=progress and len(todo) > 64)
+        self.feats.update(zip(todo, feats))
+        return self.feats
+
+
+def round_episodes(sizes: StorePreset, train_eps: list, round_: int, seed: int) -> list:
+    """The train episodes collected in ``round_``: the preset's teacher-forced share, or a DAgger iteration's draw."""
+    n = (len(train_eps) if sizes.episodes is None else sizes.episodes) if round_ == 0 else sizes.dagger_episodes
+    if n >= len(train_eps):
+        return list(train_eps)
+    pick = np.random.default_rng([seed, 104729, round_]).choice(len(train_eps), n, replace=False)
+    return [train_eps[i] for i in np.sort(pick)]
+
+
+def store_meta(
+    agent,
+    train_split: Path,
+    view_size: int,
+    dtype: str,
+    dagger_p: float,
+    predictor: Path | None,
+    rgb: Path | None,
+    detector: str,
+    seed: int,
+) -> dict:
+    """What a store's frames depend on (a store is reused only when all of it matches) and their shapes.
+
+    Args:
+        agent: the low-level agent whose frozen encoders make the frames.
+        train_split: the train split's episode file (its hash is recorded).
+        view_size: the views' size in pixels.
+        dtype: the features' dtype (``float16`` or ``float32``).
+        dagger_p: DAgger's mixture base: the rounds' frames depend on their ``beta = p^round``.
+        predictor: the frozen depth CNN's file (the waypoint predictor's).
+        rgb: the frozen RGB CNN's file (None: none).
+        detector: the ERG's detector (recorded with ``seed`` for the semantic models).
+        seed: the run's seed.
+    """
+    spec = agent.spec
+    probe = {"rgb": np.zeros((1, view_size, view_size, 3), np.uint8), "depth": np.zeros((1, view_size, view_size, 1), np.float32)}
+    r, d = agent.features(probe)
+    return {
+        "dtype": dtype,
+        "view_size": view_size,
+        "train_split": sha256_file(train_split),
+        "oracle": "reference path, nearest node ahead (LAW)" if spec.along_path else "geodesic (CMA)",
+        "dagger_p": dagger_p,
+        "predictor": sha256_file(predictor) if predictor is not None else None,
+        "rgb_encoder": sha256_file(rgb) if rgb is not None else None,
+        "nodes": spec.with_erg,
+        "detector": f"{detector}, seed {seed}" if spec.semantic else None,
+        "num_categories": NUM_CATEGORIES,
+        "rgb_shape": list(r.shape[1:]),
+        "depth_shape": list(d.shape[1:]),
+        # Only SASRA's stores have the key, so the stores made before it still open.
+        **({"semmap": True, "semmap_shape": [MAP_CELLS, MAP_CELLS]} if spec.semantic_map else {}),
+    }
+
+
+def bytes_per_frame(meta: dict) -> int:
+    """A frame's bytes in a store of ``meta`` (:func:`store_meta`)."""
+    item = np.dtype(meta["dtype"]).itemsize
+    cells = int(np.prod(meta["rgb_shape"]) + np.prod(meta["depth_shape"]))
+    semmap = int(np.prod(meta["semmap_shape"])) if meta.get("semmap") else 0
+    return cells * item + (meta["num_categories"] * 3 * item if meta["nodes"] else 0) + semmap + 6
+
+
+def open_store(root: Path, meta: dict, sizes: StorePreset, train_eps: list) -> FeatureStore:
+    """The store at ``root`` (``--store``), its expected size printed and checked against the free disk."""
+    try:
+        store = FeatureStore(root, meta)
+    except ValueError as e:
+        raise SystemExit(f"--store {root}: {e}") from None
+    tf = len(train_eps) if sizes.episodes is None else min(sizes.episodes, len(train_eps))
+    episodes = tf + sizes.iterations * min(sizes.dagger_episodes, len(train_eps))
+    steps = [len(e.gt_actions) for e in train_eps if e.gt_actions is not None] or [60]
+    frames = int(episodes * np.mean(steps))
+    need = frames * bytes_per_frame(meta)
+    free = shutil.disk_usage(root).free + store.disk_bytes()
+    gib = need / 2**30
+    print(f"feature store {root}: about {frames:,} frames ({episodes:,} episodes), {gib:.2f} GiB on disk and in memory", flush=True)
+    if need > 0.9 * free:
+        raise SystemExit(f"--store {root}: needs about {gib:.1f} GiB, {free / 2**30:.1f} GiB free (--store-dtype float16 halves it)")
+    return store
+
+
+def store_phase(
+    agent, env, store: FeatureStore, train_eps: list, table: InstructionTable, epoch: int, sizes: StorePreset, seed: int, progress: bool
+) -> StoreData:
+    """Collect whatever rounds epoch ``epoch`` needs and the store lacks (resumable), and load them."""
+    last = sizes.round_of(epoch)
+    for k in range(last + 1):
+        episodes = round_episodes(sizes, train_eps, k, seed)
+        done = store.stored(k)
+        todo = [e for e in episodes if e.episode_id not in done]
+        if not todo:
+            continue
+        tokens = [table.minilm.token_ids(e.instruction_text) for e in todo]
+        feats = table.add([e.episode_id for e in todo], tokens, progress=progress)
+        by_id = dict(zip([e.episode_id for e in todo], tokens))
+        collect(agent, env, todo, store, k, sizes.beta(k), by_id, feats, seed=seed, progress=progress)
+    data = store.load(rounds=last + 1)
+    table.add(data.episode_id, data.tokens, progress=progress)
+    return data

@@ -26,8 +26,8 @@ from gymnasium.vector import SyncVectorEnv
 import tinav.envs
 from tinav import cli, timing
 from tinav.data import SceneStore, read_split, split_path
-from tinav.data.generate import BUILDING_OPTIONS
 from tinav.data.sample import random_episode
+from tinav.data.generate import BUILDING_OPTIONS
 from tinav.io import atomic_write, markdown_table, replace_section, strict_json
 from tinav.runtime import init_taichi
 from tinav.scene import generate_scene
@@ -317,7 +317,8 @@ def bench_train(cfg: Train) -> dict:
     from tinav.agent.encoders import WaypointPredictor  # lazy: pulls torch
     from tinav.agent.registry import Preset, model_spec  # lazy: pulls torch
     from tinav.agent.text import MiniLM  # lazy: pulls torch and transformers
-    from tinav.train import TrainConfig, evaluate, make_optimizer, run_epoch  # lazy: pulls torch
+    from tinav.training.config import TrainConfig  # lazy: pulls torch
+    from tinav.training.loop import evaluate, make_optimizer, run_epoch  # lazy: pulls torch
 
     machine = _machine(cfg.threads)
     torch.set_num_threads(machine["threads"])
@@ -476,8 +477,8 @@ def _bench_store(tc, agent, opt, env, train_eps, minilm, cfg: Train, profile: li
     import dataclasses
     import tempfile
 
-    from tinav.agent.store import FeatureStore, collect  # lazy: pulls torch
-    from tinav.train import InstructionTable, store_epoch, store_meta  # lazy: pulls torch
+    from tinav.agent.store import FeatureStore, InstructionTable, collect, store_meta  # lazy: pulls torch
+    from tinav.training.loop import store_epoch  # lazy: pulls torch
 
     # 8 episodes a row per chunk: the tail of a collection (rows idle once the queue is used up) stays a small share,
     # as in a run's collection of thousands of episodes, and the store holds enough episodes for the lanes.
@@ -489,7 +490,10 @@ def _bench_store(tc, agent, opt, env, train_eps, minilm, cfg: Train, profile: li
     feats = table.add(list(tokens), list(tokens.values()))
     collect_rates, train_rates = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        store = FeatureStore(Path(tmp) / "store", store_meta(tc, agent, cfg.predictor, None))
+        meta = store_meta(
+            agent, split_path(tc.data, "train"), tc.view_size, tc.store_dtype, tc.store_sizes.p, cfg.predictor, None, tc.detector, tc.seed
+        )
+        store = FeatureStore(Path(tmp) / "store", meta)
         for c in range(cfg.chunks):
             eps = list({e.episode_id: e for e in per_chunk[c * per : (c + 1) * per]}.values())
             t = time.perf_counter()

@@ -48,12 +48,12 @@ from tinav.agent.checkpoint import load_predictor
 from tinav.agent.erg import ERG, NODE_DIM, ERGDesign, batched_info_nce, detected_pairs, label_embeddings
 from tinav.agent.oracles import waypoint_oracle
 from tinav.agent.policy import Attention
+from tinav.agent.pretrain_rgb import load_rgb_encoder
 from tinav.agent.registry import model_spec
 from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split
 from tinav.runtime import init_taichi
 from tinav.scene.categories import CATEGORY_NAMES, NUM_CATEGORIES
-from tinav.train import load_rgb_encoder
 
 # The designs the probe trains: the legacy one, each fix alone on it, and all of them (ERGDesign's defaults).
 _LEGACY = ERGDesign.legacy()
