@@ -3,9 +3,11 @@ import typing
 import pytest
 import torch
 
-from tinav.agent.agents import AgentConfig, GraphAgent, GraphPlusAgent, LowLevelAgent, WaypointAgent, WPNAgent
+from tinav.agent.agents import AgentConfig, GraphAgent, GraphPlusAgent, WaypointAgent
 from tinav.agent.encoders import WaypointPredictor
+from tinav.agent.lowlevel import LowLevelAgent
 from tinav.agent.registry import MODELS, ModelName, model_spec
+from tinav.agent.wpn_agent import WPNAgent
 from tinav.report.results import ERG_PAIRS
 
 

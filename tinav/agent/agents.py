@@ -5,8 +5,10 @@ Two families, by action level (which model is which is :mod:`tinav.agent.registr
 - :class:`WaypointAgent` (BG-CMA) and :class:`GraphAgent` (Graph-CMA: BG-CMA with the detector
   and the ERG) choose among the waypoint predictor's candidates, or STOP, in
   ``tinav/VLNCE-Waypoint-v0``;
-- :class:`LowLevelAgent` (CMA and LAW, each with or without the ERG) chooses one of VLN-CE's four
-  actions in ``tinav/VLNCE-v0``.
+- ``tinav.agent.lowlevel.LowLevelAgent`` (CMA and LAW, each with or without the ERG, and SASRA) chooses
+  one of VLN-CE's four actions in ``tinav/VLNCE-v0``; ``tinav.agent.wpn_agent.WPNAgent`` (Waypoint
+  Models) predicts its own waypoint. Both build on the shared pieces here (:class:`CellEncoders`,
+  :class:`ERGPart`, :class:`InstructionCache`).
 
 In every agent the waypoint predictor and its depth CNN are frozen, and so is the RGB CNN, as
 BG-CMA freezes its ResNets: no ImageNet ResNet can be had offline, so the RGB CNN is pretrained on
@@ -14,7 +16,7 @@ simulator labels (``tinav.agent.pretrain_rgb``). ``AgentConfig.finetune_rgb`` tr
 policy instead (the ablation). The policy and the GCN train. The frozen parts run under
 ``torch.inference_mode``, and each view a decision uses is encoded once, batched over the rows.
 
-A rollout (:meth:`WaypointAgent.rollout`, :meth:`LowLevelAgent.rollout`) holds the per-row
+A rollout (:meth:`WaypointAgent.rollout`, ``LowLevelAgent.rollout``) holds the per-row
 memory of N agents acting together: the recurrent state, the previous action and, for the
 low-level agents, the instruction encoded once per episode. Training and evaluation call the
 same :meth:`~WaypointRollout.decide`; training adds the oracle's :meth:`~WaypointRollout.oracle`
@@ -23,7 +25,6 @@ and :meth:`~WaypointRollout.weights`.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -31,19 +32,14 @@ import numpy as np
 import torch
 
 from tinav import timing
-from tinav.actions import STOP, wrap_angles
 from tinav.agent.candidates import Camera, Candidates, propose, to_env_actions
-from tinav.agent.cma import CMAPolicy, spatial
+from tinav.agent.cma import spatial
 from tinav.agent.detect import Detector, DetectorConfig, scene_categories
 from tinav.agent.encoders import RGBEncoder
 from tinav.agent.erg import ERG, NODE_DIM, ERGDesign, candidate_columns, erg_nodes, label_embeddings
-from tinav.agent.oracles import ORACLE_STOP_DISTANCE, FollowerOracle, dagger_beta, inflection_weights, schedule_beta, waypoint_oracle
+from tinav.agent.oracles import schedule_beta, waypoint_oracle
 from tinav.agent.policy import GraphCMA, GraphCMAPlus, WaypointCMA
-from tinav.agent.sasra import SASRAPolicy
-from tinav.agent.semmap import SemanticMapper, pixel_labels
 from tinav.agent.text import FEATURE_DIM, MiniLM
-from tinav.agent.wpn import DISTANCES, OFFSET_LIMIT, PANO_ANGLE, WaypointPredictionNet, from_bins, to_bins
-from tinav.agent.wpn import STOP as STOP_CHOICE
 from tinav.envs.view import Privileged
 from tinav.scene.categories import CATEGORY_NAMES
 
@@ -225,7 +221,7 @@ class InstructionCache:
         self.rows = [None] * len(self.rows)
 
 
-class _CellEncoders:
+class CellEncoders:
     """The frozen depth CNN (the waypoint predictor's) and the RGB CNN (frozen unless ``finetune_rgb``), read as feature-map cells."""
 
     def _init_encoders(self, cfg: AgentConfig, predictor, spec) -> None:
@@ -248,7 +244,7 @@ class _CellEncoders:
         return r, d
 
 
-class _ERGPart:
+class ERGPart:
     """The detector and the ERG (trainable GCN, frozen label embeddings) of the +ERG agents."""
 
     def _init_erg(self, cfg: AgentConfig, labels: np.ndarray | None, design: ERGDesign | None = None) -> None:
@@ -350,7 +346,7 @@ class WaypointAgent:
         return logits.cpu(), h, attn
 
 
-class GraphAgent(WaypointAgent, _ERGPart):
+class GraphAgent(WaypointAgent, ERGPart):
     """Graph-CMA: BG-CMA's agent plus the detector and the ERG (trainable GCN, frozen label embeddings)."""
 
     def __init__(self, cfg: AgentConfig, predictor, spec, labels: np.ndarray | None = None):
@@ -487,312 +483,4 @@ class WaypointRollout:
     def detach(self) -> None:
         """Cut the graph after an update (truncated backpropagation through time); the instructions are encoded again."""
         self.h = self.h.detach()
-        self.text.clear()
-
-
-class WPNAgent(_CellEncoders):
-    """Waypoint Models' agent (:mod:`tinav.agent.wpn`): the frozen RGB and depth CNNs over the 12 views, and the WPN.
-
-    It acts in ``tinav/VLNCE-Waypoint-v0`` like BG-CMA, but predicts its own waypoint (a view or STOP, a
-    distance bin and an offset) instead of choosing among the predictor's candidates. Its oracle
-    (:meth:`WPNRollout.oracle`) is the point on the geodesic to the goal at most 2.75 m ahead and in
-    straight sight, or STOP within 1.5 m of the goal (BG-CMA's stop rule); the loss is the choice's
-    cross-entropy plus, for a view, its distance bin's cross-entropy and the offset's L1 error.
-    """
-
-    def __init__(self, cfg: AgentConfig, predictor, spec):
-        self._init_encoders(cfg, predictor, spec)
-        self.policy = WaypointPredictionNet(
-            ablate_instruction=cfg.ablate_instruction, ablate_rgb=cfg.ablate_rgb, ablate_depth=cfg.ablate_depth
-        )
-        self.policy.to(self.device)
-        self.params = (list(self.rgb.parameters()) if cfg.finetune_rgb else []) + list(self.policy.parameters())
-
-    teacher_beta = staticmethod(schedule_beta)
-    state_dict = WaypointAgent.state_dict
-    load_state_dict = WaypointAgent.load_state_dict
-    encode = WaypointAgent.encode
-
-    def rollout(self, n: int, text_feats: dict[int, np.ndarray]) -> WPNRollout:
-        """A rollout of ``n`` rows reading instructions from ``text_feats``."""
-        return WPNRollout(self, n, text_feats)
-
-    def features(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
-        """The frozen encoders' cells of every view: RGB and depth ``(N, 12, P, 128)``."""
-        n, v = obs["rgb"].shape[:2]
-        r, d = self.cells(obs["rgb"].reshape(n * v, *obs["rgb"].shape[2:]), obs["depth"].reshape(n * v, *obs["depth"].shape[2:]))
-        return r.reshape(n, v, *r.shape[1:]), d.reshape(n, v, *d.shape[1:])
-
-
-class WPNRollout:
-    """N WPN agents acting together: the GRU states, the previous waypoint and view, and the last prediction."""
-
-    def __init__(self, agent: WPNAgent, n: int, text_feats: dict[int, np.ndarray]):
-        self.agent = agent
-        self.state = agent.policy.initial_state(n)
-        self.prev_wp = torch.zeros(n, 4)
-        self.prev_view = torch.full((n,), -1, dtype=torch.long)
-        self.text = InstructionCache(agent.encode, text_feats, n, agent.device)
-        self.out: dict[str, torch.Tensor] | None = None
-        self.target: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # the oracle's (choice, distance bin, offset)
-
-    def decide(self, view: Privileged, obs, info, fresh: np.ndarray) -> Decision:
-        """Score the 12 views and STOP for every row, with each view's distance and offset."""
-        agent = self.agent
-        with timing.section("instruction encoder"):
-            c, tmask = self.text(info["episode_id"])
-        f = torch.from_numpy(fresh)
-        self.prev_view = torch.where(f, torch.full_like(self.prev_view, -1), self.prev_view)
-        rgb, depth = agent.features(obs)
-        dev = agent.device
-        with timing.section("policy forward"):
-            self.out, self.state, attn = agent.policy(
-                c, tmask.to(dev), rgb, depth, self.prev_wp.to(dev), self.prev_view.to(dev), self.state, (~f).float().to(dev)
-            )
-        self.target = None
-        return Decision(self.out["choice"].cpu(), attn)
-
-    def oracle(self, view: Privileged, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
-        """The oracle's choice per row (``12`` = STOP); its distance bins and offsets are kept for the loss and the move."""
-        n = len(rows)
-        heading, distance = np.zeros(n), np.zeros(n)
-        stop = np.ones(n, dtype=bool)
-        for i, r in enumerate(rows):
-            field = view.field[r]
-            if field is None or view.distance[r] < ORACLE_STOP_DISTANCE:
-                continue
-            p, pos = field.next_point(view.position[r], lookahead=float(DISTANCES[-1])), view.position[r]
-            dx, dz = p[0] - pos[0], p[2] - pos[2]
-            # heading 0 looks along -z, positive turns left
-            heading[i] = wrap_angles(np.array([math.atan2(-dx, -dz) - float(view.heading[r])]))[0]
-            distance[i], stop[i] = math.hypot(dx, dz), False
-        view, k, offset = to_bins(heading, distance)
-        choice = np.where(stop, STOP_CHOICE, view)
-        self.target = (choice, k, offset)
-        return choice
-
-    @staticmethod
-    def weights(target: np.ndarray, fresh: np.ndarray) -> np.ndarray:
-        """Every decision weighs alike."""
-        return np.ones(len(target))
-
-    def aux_loss(self, decision: Decision, w: torch.Tensor) -> torch.Tensor | float:
-        """The oracle's view's distance-bin cross-entropy and offset L1 (in units of the offset's range), ``w``-weighted."""
-        choice, k, offset = self.target
-        rows = np.flatnonzero(choice != STOP_CHOICE)
-        if len(rows) == 0:
-            return 0.0
-        v = torch.from_numpy(choice[rows])
-        r = torch.from_numpy(rows)
-        ce = torch.nn.functional.cross_entropy(self.out["distance"][r, v].cpu(), torch.from_numpy(k[rows]), reduction="none")
-        l1 = (self.out["offset"][r, v].cpu() - torch.from_numpy(offset[rows]).float()).abs() / OFFSET_LIMIT
-        return ((ce + l1) * w[r]).sum() / w.sum().clamp(min=1.0)
-
-    def act(self, choice: np.ndarray) -> dict[str, np.ndarray]:
-        """The env actions of the chosen views (``12`` = STOP); remembers the waypoint for the next decision.
-
-        A view moves by its predicted distance bin and offset, or by the oracle's where the oracle was
-        asked this decision and the chosen view is its own.
-        """
-        n = len(choice)
-        stop = choice == STOP_CHOICE
-        view = np.where(stop, 0, choice)
-        out = self.out
-        k = out["distance"][np.arange(n), view].argmax(-1).cpu().numpy()
-        offset = out["offset"][np.arange(n), view].detach().cpu().numpy().astype(np.float64)
-        if self.target is not None:
-            t_choice, t_k, t_offset = self.target
-            mine = t_choice == choice
-            k, offset = np.where(mine, t_k, k), np.where(mine, t_offset, offset)
-        heading, distance = from_bins(view, k, offset)
-        heading, distance = np.where(stop, 0.0, heading), np.where(stop, 0.0, distance)
-        a = view * PANO_ANGLE
-        self.prev_wp = torch.from_numpy(np.stack([np.sin(a), np.cos(a), offset, distance], 1) * ~stop[:, None]).float()
-        self.prev_view = torch.from_numpy(np.where(stop, -1, view)).long()
-        return {"stop": stop.astype(np.int64), "heading": heading.astype(np.float32), "distance": distance.astype(np.float32)}
-
-    @staticmethod
-    def explain(decision: Decision, choice: np.ndarray) -> dict:
-        """What the demo and the reports show of a decision."""
-        return {"choice": choice, "attention": decision.attention}
-
-    idle = staticmethod(WaypointRollout.idle)
-
-    def detach(self) -> None:
-        """Cut the graph after an update; the instructions are encoded again at the next decision."""
-        self.state = self.state.detach()
-        self.text.clear()
-
-
-# ---------------------------------------------------------------------------------------------
-# Low-level agents
-# ---------------------------------------------------------------------------------------------
-class LowLevelAgent(_ERGPart, _CellEncoders):
-    """A low-level agent: the predictor's frozen depth CNN, the RGB CNN and the policy.
-
-    The policy is VLN-CE's CMA (with the ERG for +ERG), or SASRA's over its semantic map.
-    """
-
-    def __init__(self, cfg: AgentConfig, predictor, spec, labels: np.ndarray | None = None):
-        self._init_encoders(cfg, predictor, spec)
-        if spec.with_erg:
-            self._init_erg(cfg, labels)
-        ablate = {"ablate_instruction": cfg.ablate_instruction, "ablate_rgb": cfg.ablate_rgb, "ablate_depth": cfg.ablate_depth}
-        if spec.semantic_map:
-            self._init_detector(cfg)
-            self.policy = SASRAPolicy(**ablate)
-        else:
-            self.policy = CMAPolicy(**ablate, object_dim=self.erg.out_dim if spec.with_erg else None)
-        self.policy.to(self.device)
-        rgb_params = list(self.rgb.parameters()) if cfg.finetune_rgb else []
-        self.params = rgb_params + list(self.policy.parameters()) + (list(self.erg.parameters()) if spec.with_erg else [])
-
-    teacher_beta = staticmethod(dagger_beta)
-
-    def state_dict(self) -> dict:
-        d = {"rgb": self.rgb.state_dict(), "policy": self.policy.state_dict(), "predictor": self.predictor.state_dict()}
-        return {**d, "erg": self.erg.state_dict()} if self.spec.with_erg else d
-
-    def load_state_dict(self, d: dict) -> None:
-        self.rgb.load_state_dict(d["rgb"])
-        self.policy.load_state_dict(d["policy"])
-        self.predictor.load_state_dict(d["predictor"])
-        if self.spec.with_erg:
-            self.erg.load_state_dict(d["erg"])
-
-    def rollout(self, n: int, text_feats: dict[int, np.ndarray]) -> LowLevelRollout:
-        """A rollout of ``n`` rows reading instructions from ``text_feats``."""
-        return LowLevelRollout(self, n, text_feats)
-
-    def nodes(self, view: Privileged, rows: np.ndarray, obs) -> np.ndarray:
-        """The ERG nodes of each row's current view (heading 0)."""
-        scale = view.sensors.max_depth if view.sensors.normalize_depth else 1.0
-        return self._nodes(view, rows, lambda i: (obs["semantic"][i][None], obs["depth"][i, ..., 0][None] * scale, np.zeros(1)))
-
-    def semantic_map(self, view: Privileged, rows: np.ndarray, obs, mapper: SemanticMapper, fresh: np.ndarray) -> np.ndarray:
-        """SASRA's egocentric maps ``(N, cells, cells)`` uint8 after each row's current view (a map resets where ``fresh``)."""
-        scale = view.sensors.max_depth if view.sensors.normalize_depth else 1.0
-        out = np.zeros((len(rows), mapper.cells, mapper.cells), np.uint8)
-        for i, r in enumerate(rows):
-            if view.episode[r] is None:
-                continue
-            scene = view.scene[r]
-            if fresh[i] or mapper.grids[i] is None:
-                mapper.reset(i, scene.width, scene.depth)
-            sem, depth = obs["semantic"][i], obs["depth"][i, ..., 0] * scale
-            labels = pixel_labels(sem, self._detect(view, r, sem[None], depth[None], np.zeros(1)))
-            mapper.update(i, depth, labels, view.position[r], float(view.heading[r]))
-            out[i] = mapper.egocentric(i, view.position[r], float(view.heading[r]))
-        return out
-
-    def encode(self, text, text_mask):
-        """Instruction features ``C`` ``(N, M, 256)``: encode once per episode, reuse every step."""
-        return self.policy.text(text.to(self.device), text_mask.to(self.device))
-
-    def features(self, obs) -> tuple[torch.Tensor, torch.Tensor]:
-        """The frozen encoders' feature-map cells of each row's view: RGB ``(N, P, 128)`` and depth ``(N, P', 128)``.
-
-        What a feature store (``tinav.agent.store``) keeps of a frame; with ``finetune_rgb`` the RGB
-        cells carry gradients.
-        """
-        return self.cells(obs["rgb"], obs["depth"])
-
-    def step(self, obs, c, text_mask, prev_action, state, not_done, nodes=None, semmap=None):
-        """Logits ``(N, 4)``, the new state and the attention weights for one step of N agents.
-
-        ``c`` is :meth:`encode`'s output for the rows' instructions; ``nodes`` (+ERG) :meth:`nodes`',
-        ``semmap`` (SASRA) :meth:`semantic_map`'s.
-        """
-        return self.step_features(self.features(obs), c, text_mask, prev_action, state, not_done, nodes, semmap)
-
-    def step_features(self, feats, c, text_mask, prev_action, state, not_done, nodes=None, semmap=None):
-        """:meth:`step` from :meth:`features`' ``(rgb, depth)`` cells instead of the observations (a store's frames)."""
-        dev = self.device
-        r, d = (f.to(dev).float() for f in feats)
-        if self.spec.semantic_map:
-            m = torch.as_tensor(np.asarray(semmap, np.int64)).to(dev)
-            logits, state, attn = self.policy(c, text_mask.to(dev), r, d, prev_action.to(dev), state.to(dev), not_done.to(dev), m)
-            return logits.cpu(), state, attn
-        with timing.section("ERG (GCN)"):
-            erg = self.erg(torch.as_tensor(nodes).to(dev)) if self.spec.with_erg else None
-        objects = erg["O"] if erg is not None else None
-        logits, state, attn = self.policy(c, text_mask.to(dev), r, d, prev_action.to(dev), state.to(dev), not_done.to(dev), objects)
-        if erg is not None:
-            attn["erg"] = erg
-        return logits.cpu(), state, attn
-
-
-class LowLevelRollout:
-    """N low-level agents acting together: the GRU states, the previous action and the encoded instructions."""
-
-    def __init__(self, agent: LowLevelAgent, n: int, text_feats: dict[int, np.ndarray]):
-        self.agent, self.text_feats = agent, text_feats
-        self.state = agent.policy.initial_state(n).to(agent.device)
-        self.prev = torch.zeros(n, dtype=torch.long)
-        self.prev_oracle = np.full(n, -1)
-        self.text = InstructionCache(agent.encode, text_feats, n, agent.device)
-        self.follow = FollowerOracle(along_path=agent.spec.along_path)
-        self.mapper: SemanticMapper | None = None  # SASRA's maps, one per row, made with the env's camera
-
-    def semantic_map(self, view: Privileged, obs, fresh: np.ndarray) -> np.ndarray:
-        """SASRA's egocentric maps after this step's views (call once per step: each call adds the views)."""
-        if self.mapper is None:
-            self.mapper = SemanticMapper(len(fresh), Camera.of(view.sensors))
-        with timing.section("detector + semantic map"):
-            return self.agent.semantic_map(view, np.arange(len(fresh)), obs, self.mapper, fresh)
-
-    def decide(self, view: Privileged, obs, info, fresh: np.ndarray) -> Decision:
-        """Score the four actions for every row (``fresh``: rows at their episode's first step)."""
-        agent = self.agent
-        with timing.section("detector + ERG nodes"):
-            nodes = agent.nodes(view, np.arange(len(fresh)), obs) if agent.spec.with_erg else None
-        semmap = self.semantic_map(view, obs, fresh) if agent.spec.semantic_map else None
-        return self.decide_features(agent.features(obs), info["episode_id"], fresh, nodes, semmap)
-
-    def decide_features(
-        self, feats, episode_ids, fresh: np.ndarray, nodes: np.ndarray | None = None, semmap: np.ndarray | None = None
-    ) -> Decision:
-        """:meth:`decide` from the encoders' ``(rgb, depth)`` cells (:meth:`LowLevelAgent.features`, or a store's)."""
-        # The instruction is encoded when a row's episode changes or an update freed the graph,
-        # not at every step (VLN-CE encodes it once per rollout).
-        with timing.section("instruction encoder"):
-            c, tmask = self.text(episode_ids)
-        f = torch.from_numpy(np.asarray(fresh))
-        self.prev = torch.where(f, torch.zeros_like(self.prev), self.prev)
-        with timing.section("policy forward"):
-            logits, self.state, attn = self.agent.step_features(feats, c, tmask, self.prev, self.state, (~f).float(), nodes, semmap)
-        return Decision(logits, attn, nodes, features=feats, semmap=semmap)
-
-    def oracle(self, view: Privileged, rows: np.ndarray, fresh: np.ndarray) -> np.ndarray:
-        """The follower's action per row: to the goal (CMA) or along the reference path (LAW)."""
-        return self.follow(view, rows, fresh)
-
-    def weights(self, target: np.ndarray, fresh: np.ndarray) -> np.ndarray:
-        """VLN-CE's inflection weights: 3.2 where the oracle's action changes or an episode starts, else 1."""
-        previous = np.where(fresh, -1, self.prev_oracle)
-        self.prev_oracle = target
-        return inflection_weights(target, previous)
-
-    aux_loss = staticmethod(WaypointRollout.aux_loss)
-
-    def act(self, choice: np.ndarray) -> np.ndarray:
-        """The env actions (the choices themselves); remembers them for the next step."""
-        choice = np.asarray(choice)
-        self.prev = torch.from_numpy(choice + 1)
-        return choice
-
-    @staticmethod
-    def explain(decision: Decision, choice: np.ndarray) -> dict:
-        """What the demo and the reports show of a step (and SASRA's map)."""
-        return {"attention": decision.attention, **({"semmap": decision.semmap} if decision.semmap is not None else {})}
-
-    @staticmethod
-    def idle(actions: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Make ``rows`` STOP (rows with no episode left to play)."""
-        actions[rows] = STOP
-        return actions
-
-    def detach(self) -> None:
-        """Cut the graph after an update; the instructions are encoded again at the next step."""
-        self.state = self.state.detach()
         self.text.clear()

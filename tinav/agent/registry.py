@@ -13,7 +13,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
-from tinav.agent.agents import AgentConfig, GraphAgent, GraphPlusAgent, LowLevelAgent, WaypointAgent, WPNAgent
+from tinav.agent.agents import AgentConfig, GraphAgent, GraphPlusAgent, WaypointAgent
+from tinav.agent.lowlevel import LowLevelAgent
+from tinav.agent.wpn_agent import WPNAgent
 from tinav.envs import VLNCEConfig, make_vec
 from tinav.envs.waypoint import MAX_DECISIONS
 
