@@ -14,10 +14,10 @@ from tinav.report.analysis import (
     instruction_invariance,
     mentioned_categories,
     paired_clusters,
-    render,
     sign_test,
     word_selectivity,
 )
+from tinav.report.analysis_tables import render
 from tinav.scene.categories import CATEGORY_NAMES
 
 NAMES = list(CATEGORY_NAMES)
@@ -318,7 +318,8 @@ def test_compare_can_leave_out_the_episodes_a_selection_saw(tmp_path):
 
 
 def test_curves_pick_the_best_spl_epoch_and_measure_the_last_third(tmp_path):
-    from tinav.report.analysis import Curves, curves, render_curves
+    from tinav.report.analysis_tables import render_curves
+    from tinav.report.curves import curves
 
     sr = [0.05, 0.10, 0.20, 0.25, 0.22, 0.30, 0.26, 0.27, 0.31]  # 9 epochs: the last third is epochs 7-9
     spl = [0.04, 0.08, 0.15, 0.21, 0.18, 0.20, 0.22, 0.19, 0.22]  # the best SPL ties at epochs 7 and 9: training keeps 7
@@ -329,7 +330,7 @@ def test_curves_pick_the_best_spl_epoch_and_measure_the_last_third(tmp_path):
     ]  # fmt: skip
     log = tmp_path / "log.jsonl"
     log.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    c = curves(Curves([log]))["runs"][str(log)]
+    c = curves([log])["runs"][str(log)]
     assert (c["best_epoch"], c["best_SR"], c["best_SPL"]) == (7, 0.26, 0.22)
     assert c["last_third_epochs"] == [7, 9]
     assert c["last_third_max_move"] == pytest.approx(0.04) and c["last_third_range"] == [0.26, 0.31]
@@ -337,13 +338,13 @@ def test_curves_pick_the_best_spl_epoch_and_measure_the_last_third(tmp_path):
     assert "| 9 | val_select (500) | 7, 26.0, 22.0 | epochs 7-9 | 4.0 | 26.0-31.0 | 28.0 | 0.90 |" in render_curves({"runs": {"x": c}})
     (tmp_path / "bad.jsonl").write_text(json.dumps({"epoch": 1, "loss": 1.0}) + "\n")
     with pytest.raises(SystemExit, match="field 'val_unseen_success' missing from epoch 1"):
-        curves(Curves([tmp_path / "bad.jsonl"]))
+        curves([tmp_path / "bad.jsonl"])
     (tmp_path / "list.jsonl").write_text("[1]\n")
     with pytest.raises(SystemExit, match="a line is not a JSON object"):
-        curves(Curves([tmp_path / "list.jsonl"]))
+        curves([tmp_path / "list.jsonl"])
     (tmp_path / "null.jsonl").write_text(json.dumps({**rows[0], "val_select_spl": None}) + "\n")
     with pytest.raises(SystemExit, match="field 'val_select_spl' of epoch 1's row is not a number"):
-        curves(Curves([tmp_path / "null.jsonl"]))
+        curves([tmp_path / "null.jsonl"])
 
 
 def _forward_doc(turns, success, split="val_unseen"):
