@@ -2,7 +2,7 @@
 
 For each kind, ``--houses`` houses and ``--starts`` starts per house; a start is drawn uniformly on
 the free floor or, where the kind says "as generated", as the dataset generator picks it (its
-coarse band and blind-share tests, ``tinav.data.generate.generated_starts``), and its bound
+coarse band and blind-share tests, ``tinav.data.trajectories.generated_starts``), and its bound
 is ``tinav.data.stats.blind_bound_at`` (400 goals, on the 5 cm grid, independent of the draws
 the generator's test made). Writes ``results/bench/blind_bound_by_size.json`` and the README section between the
 ``blind`` markers.
@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tinav.data.generate import BUILDING_OPTIONS, HOUSE_OPTIONS, generated_starts
 from tinav.data.sample import SUCCESS_DISTANCE
 from tinav.data.stats import blind_bound_at
+from tinav.data.trajectories import BUILDING_OPTIONS, HOUSE_OPTIONS, generated_starts
 from tinav.io import atomic_write, replace_section
 from tinav.nav import distance_field
 from tinav.scene import generate_scene

@@ -103,8 +103,8 @@ def test_the_goal_room_twin_is_resolved_in_every_instruction(seed):
 
 @pytest.mark.slow
 def test_generated_v2_instructions_name_the_goal_room_by_its_order():
-    from tinav.data.generate import BUILDING_OPTIONS, house_trajectories
     from tinav.data.sample import ORDINALS, twin_doors_passed
+    from tinav.data.trajectories import BUILDING_OPTIONS, house_trajectories
 
     checked = 0
     for house in (1500, 1501, 1502):
@@ -124,7 +124,7 @@ def test_the_generator_s_starts_leave_a_blind_agent_less_than_random_starts():
     # The start picker keeps starts whose goals no one stopping point covers well (estimated on a
     # coarse grid); measured again on the 5 cm grid with independent draws, their bound must be
     # lower than that of starts drawn uniformly in the same building, and near the picker's bar.
-    from tinav.data.generate import BUILDING_OPTIONS, MAX_START_SHARE, generated_starts
+    from tinav.data.trajectories import BUILDING_OPTIONS, MAX_START_SHARE, generated_starts
 
     scene = generate_scene(1, **BUILDING_OPTIONS)
     rng = np.random.default_rng(5)

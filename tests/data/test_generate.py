@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from tinav.data import DATASET_MARKER, DATASET_VERSION, DatasetFormatError, load_split, read_split, save_split
-from tinav.data.generate import HOUSE_OPTIONS, PRESETS, SPLITS, generate_dataset, house_seeds
+from tinav.data.generate import PRESETS, SPLITS, generate_dataset, house_seeds
 from tinav.data.instructions import FORBIDDEN_OBJECT_WORDS
 from tinav.data.stats import split_stats
+from tinav.data.trajectories import HOUSE_OPTIONS
 from tinav.errors import InputError
 from tinav.scene.categories import CATEGORY_NAMES
 

@@ -10,8 +10,9 @@ import pytest
 
 from tinav.actions import TURN_LEFT, TURN_RIGHT
 from tinav.data import read_split
-from tinav.data.generate import generate_dataset, goal_room_phrase
+from tinav.data.generate import generate_dataset
 from tinav.data.sample import twin_doors_passed
+from tinav.data.trajectories import goal_room_phrase
 from tinav.scene import Scene
 
 SPLITS_WITH_PATHS = ("train", "val_seen", "val_unseen", "val_select")

@@ -123,7 +123,7 @@ def test_random_actions_never_end_inside_an_obstacle():
 
 @pytest.mark.slow
 def test_100k_random_actions_over_10_v2_buildings_never_inside():
-    from tinav.data.generate import BUILDING_OPTIONS
+    from tinav.data.trajectories import BUILDING_OPTIONS
 
     worst = _random_walk(n_houses=10, n_actions=100_000, seed=2, **BUILDING_OPTIONS)
     assert worst >= AGENT_RADIUS - 1e-3, worst

@@ -153,7 +153,7 @@ def test_hundred_seeds_keep_invariants():
 
 
 def _building(seed: int):
-    from tinav.data.generate import BUILDING_OPTIONS
+    from tinav.data.trajectories import BUILDING_OPTIONS
 
     return generate_scene(seed, **BUILDING_OPTIONS)
 

@@ -27,7 +27,7 @@ import tinav.envs
 from tinav import cli, timing
 from tinav.data import SceneStore, read_split, split_path
 from tinav.data.sample import random_episode
-from tinav.data.generate import BUILDING_OPTIONS
+from tinav.data.trajectories import BUILDING_OPTIONS
 from tinav.io import atomic_write, markdown_table, replace_section, strict_json
 from tinav.runtime import init_taichi
 from tinav.scene import generate_scene
