@@ -11,6 +11,7 @@ from tinav.nav import (
     ShortestPathFollower,
     distance_field,
     geodesic_distance,
+    grid_graph,
     segments_free,
 )
 from tinav.nav import geodesic as nav
@@ -328,9 +329,9 @@ def test_grid_graphs_are_built_once_per_grid_up_to_a_memory_budget(houses, monke
     once per episode start (a count-bounded cache of 8 rebuilt one at nearly every episode in the
     v2 buildings); only the byte budget evicts."""
     builds = []
-    real = nav._build_tables
-    monkeypatch.setattr(nav, "_build_tables", lambda grid: builds.append(id(grid)) or real(grid))
-    monkeypatch.setattr(nav, "_graphs", nav.OrderedDict())
+    real = grid_graph.build_tables
+    monkeypatch.setattr(grid_graph, "build_tables", lambda grid: builds.append(id(grid)) or real(grid))
+    monkeypatch.setattr(grid_graph, "graphs", grid_graph.OrderedDict())
     grids = [h.navigability(r) for h in houses for r in (0.1, 0.15)]  # 10 grids, more than the old 8
     rng = np.random.default_rng(12)
     for _ in range(3):
@@ -338,10 +339,10 @@ def test_grid_graphs_are_built_once_per_grid_up_to_a_memory_budget(houses, monke
             DistanceField(grid, scene.sample_navigable(rng))
     assert len(builds) == len(grids)
     # Over the budget, the least recently used graphs go, and at least the newest stays.
-    monkeypatch.setattr(nav, "_GRAPH_CACHE_BYTES", 1)
+    monkeypatch.setattr(grid_graph, "GRAPH_CACHE_BYTES", 1)
     new = houses[0].navigability(0.2)
     DistanceField(new, houses[0].sample_navigable(rng))
-    assert list(nav._graphs) == [id(new)]
+    assert list(grid_graph.graphs) == [id(new)]
 
 
 def test_field_build_time(houses):

@@ -1,6 +1,7 @@
 """Navigation on a house's floor.
 
 - :mod:`~tinav.nav.geodesic`: geodesic distances on the scene's navigability grid (Dijkstra, cached fields);
+- :mod:`~tinav.nav.grid_graph`: the 32-connected lattice under them (a grid's graph and snapping tables, cached);
 - :mod:`~tinav.nav.follower`: the shortest-path follower, VLN-CE's oracle.
 """
 

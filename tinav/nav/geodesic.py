@@ -31,18 +31,16 @@ goal off the free cells has no component of its own, so the nearest one decides 
 
 from __future__ import annotations
 
-import functools
 import math
 import threading
 import weakref
 from collections import OrderedDict
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
+from tinav.nav.grid_graph import STENCIL, clear_graphs, grid_graph, search_lock, snap
 from tinav.scene.scene import AGENT_RADIUS, NavGrid, Scene
 
 __all__ = [
@@ -62,172 +60,6 @@ SNAP_DISTANCE = 0.3
 """How far (metres) a point off the free cells may be snapped onto the nearest free cell."""
 
 _CACHE_SIZE = 256
-
-# The move offsets (di, dj) of one half-plane; the graph holds each in both directions.
-_OFFSETS: tuple[tuple[int, int], ...] = tuple(
-    (di, dj) for di in range(0, 4) for dj in range(-3, 4) if (di > 0 or dj > 0) and math.gcd(di, abs(dj)) == 1
-)
-_PAD = 3  # the longest move, so that shifted views of a padded grid never leave it
-
-
-@functools.cache
-def _touched_cells(di: int, dj: int) -> tuple[tuple[int, int], ...]:
-    """Return the cells a centre-to-centre segment ``(0,0) -> (di,dj)`` touches, ends excluded.
-
-    Cells are unit squares around integer centres; a cell touched only at a corner counts, so a
-    diagonal move needs both side cells free (no cutting of obstacle corners).
-    """
-    cells: set[tuple[int, int]] = set()
-    norm = math.hypot(di, dj)
-    perp = (-dj / norm, di / norm)
-    for t in np.linspace(0.0, 1.0, 401):
-        for eps in (-1e-7, 0.0, 1e-7):
-            i = t * di + eps * perp[0]
-            j = t * dj + eps * perp[1]
-            cells.add((int(math.floor(i + 0.5)), int(math.floor(j + 0.5))))
-    cells.discard((0, 0))
-    cells.discard((di, dj))
-    return tuple(sorted(cells))
-
-
-# Both directions of every move, sorted by (di, dj), and their lengths in cells.
-_MOVES: list[tuple[int, int]] = sorted([*_OFFSETS, *((-di, -dj) for di, dj in _OFFSETS)])
-_MOVE_LENGTHS = np.array([math.hypot(di, dj) for di, dj in _MOVES])
-
-
-# The stencil of cells around a point's cell that the point connects to in a straight line:
-# offsets (di, dj) within two cells, and the "block level" each needs (below).
-_STENCIL = np.array([(di, dj) for di in range(-2, 3) for dj in range(-2, 3)], dtype=np.int32)
-_STENCIL_NEED = np.where(np.abs(_STENCIL).max(axis=1) == 2, 2, np.where(np.abs(_STENCIL).sum(axis=1) == 2, 1, 0)).astype(np.int8)
-
-
-@dataclass
-class _GridTables:
-    """The node numbering and snapping tables that every goal's field on one grid shares.
-
-    ``block`` is 2 where the 5x5 cells around a free cell are all free, 1 where its 3x3 cells
-    are, else 0. A straight segment from any point of the cell to the centre of a cell of such
-    a free block stays in the block (a convex square), so it is free; so is a segment to the
-    centre of a free side neighbour (two cells make a rectangle).
-    """
-
-    free: np.ndarray  # (rows, cols) bool, the grid's
-    origin: np.ndarray  # (2,) x, z of the grid corner
-    resolution: float
-    node: np.ndarray  # (rows, cols) int32: node id of a free cell, -1 elsewhere
-    cells: np.ndarray  # (n, 2) int32: row, column of each node
-    nearest: np.ndarray  # (rows, cols) int32: node of the nearest free cell of every cell, -1 if none
-    block: np.ndarray  # (rows, cols) int8, see above
-    graph_component: np.ndarray | None = None  # (n,) connected component of each node, filled by reachable()
-
-    def centers(self, nodes: np.ndarray) -> np.ndarray:
-        """Return the ``(..., 2)`` ``(x, z)`` cell centres of ``nodes``."""
-        c = self.cells[nodes]
-        return self.origin + (c[..., ::-1] + 0.5) * self.resolution
-
-    def stencil(self, nodes: np.ndarray) -> np.ndarray:
-        """Return ``(m, 25)`` nodes in straight free sight of every point of ``nodes``' cells, -1 else."""
-        rows, cols = self.node.shape
-        c = self.cells[nodes]
-        ii = c[:, 0, None] + _STENCIL[None, :, 0]
-        jj = c[:, 1, None] + _STENCIL[None, :, 1]
-        inside = (ii >= 0) & (ii < rows) & (jj >= 0) & (jj < cols)
-        out = self.node[np.clip(ii, 0, rows - 1), np.clip(jj, 0, cols - 1)]
-        ok = inside & (self.block[c[:, 0], c[:, 1], None] >= _STENCIL_NEED[None, :])
-        return np.where(ok, out, -1)
-
-
-def _build_tables(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
-    """Number the free cells and build the grid graph (weights in metres, both directions).
-
-    The graph has one extra node, ``n``: each field links it to the cells around its goal (see
-    :class:`DistanceField`). Its row holds ``len(_STENCIL)`` slots, self-loops of weight 0 (which
-    no search can use) until a field writes its goal's links into them, so that a field never
-    copies the whole graph.
-    """
-    free = grid.free
-    rows, cols = free.shape
-    node = np.full(free.shape, -1, dtype=np.int32)
-    cells = np.argwhere(free).astype(np.int32)
-    n = len(cells)
-    node[cells[:, 0], cells[:, 1]] = np.arange(n, dtype=np.int32)
-    padded = np.zeros((rows + 2 * _PAD, cols + 2 * _PAD), dtype=bool)
-    padded[_PAD:-_PAD, _PAD:-_PAD] = free
-
-    def shifted(di: int, dj: int) -> np.ndarray:
-        return padded[_PAD + di : _PAD + di + rows, _PAD + dj : _PAD + dj + cols]
-
-    # Each node's neighbours, in the 32 move directions sorted by (di, dj): since nodes are
-    # numbered in row-major cell order, every row's neighbours then come out in increasing node
-    # order, which is the canonical CSR that a COO build with sorted indices gives, built directly.
-    nodes_padded = np.full((rows + 2 * _PAD, cols + 2 * _PAD), -1, dtype=np.int32)
-    nodes_padded[_PAD:-_PAD, _PAD:-_PAD] = node
-    valid = np.zeros((n, len(_MOVES)), dtype=bool)
-    neighbour = np.empty((n, len(_MOVES)), dtype=np.int32)
-    ci, cj = cells[:, 0] + _PAD, cells[:, 1] + _PAD
-    for di, dj in _OFFSETS:
-        ok = free & shifted(di, dj)
-        for ti, tj in _touched_cells(di, dj):
-            ok &= shifted(ti, tj)
-        ok_padded = np.zeros_like(padded)
-        ok_padded[_PAD:-_PAD, _PAD:-_PAD] = ok
-        forward, backward = _MOVES.index((di, dj)), _MOVES.index((-di, -dj))
-        valid[:, forward] = ok_padded[ci, cj]  # this cell -> the one (di, dj) away
-        valid[:, backward] = ok_padded[ci - di, cj - dj]  # the cell (di, dj) back -> this cell, reversed
-        neighbour[:, forward] = nodes_padded[ci + di, cj + dj]
-        neighbour[:, backward] = nodes_padded[ci - di, cj - dj]
-    # The virtual node's row holds its slots as they are (a COO build would sum the duplicate
-    # self-loops into one).
-    slots = len(_STENCIL)
-    counts = np.append(valid.sum(axis=1), slots)
-    indptr = np.zeros(n + 2, dtype=np.int32)
-    np.cumsum(counts, out=indptr[1:])
-    data = np.concatenate([np.broadcast_to(_MOVE_LENGTHS * grid.resolution, valid.shape)[valid], np.zeros(slots)])
-    indices = np.concatenate([neighbour[valid], np.full(slots, n, dtype=np.int32)])
-    graph = sparse.csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
-    if n:
-        _, (ni, nj) = ndimage.distance_transform_edt(~free, return_indices=True)
-        nearest = node[ni, nj]
-    else:
-        nearest = np.full(free.shape, -1, dtype=np.int32)
-    block3 = ndimage.binary_erosion(free, np.ones((3, 3), dtype=bool), border_value=0)
-    block5 = ndimage.binary_erosion(free, np.ones((5, 5), dtype=bool), border_value=0)
-    block = block3.astype(np.int8) + block5.astype(np.int8)
-    tables = _GridTables(free, np.asarray(grid.origin, dtype=np.float64), float(grid.resolution), node, cells, nearest, block)
-    return tables, graph
-
-
-# The tables and graphs of the grids used last, up to a memory budget. Fields keep their tables
-# (0.6-3 MB a grid) but not the graph (6 MB for a benchmark-v1 house, 25-45 MB for a v2 building),
-# which is only needed to build a field. A training run's envs visit every train house in turn,
-# and a graph costs more to build than its field's search (0.2 s against 0.05 s in a building), so
-# the budget holds all 61 train buildings of the r2r preset: with room for only a few graphs,
-# nearly every episode start rebuilt one.
-_GRAPH_CACHE_BYTES = 3 << 30
-_graphs: OrderedDict[int, tuple[weakref.ref, _GridTables, sparse.csr_matrix, int]] = OrderedDict()
-_graphs_lock = threading.Lock()
-_search_lock = threading.Lock()  # a field writes its goal into the shared graph's virtual row, then searches
-
-
-def _grid_graph(grid: NavGrid) -> tuple[_GridTables, sparse.csr_matrix]:
-    key = id(grid)
-    with _graphs_lock:
-        hit = _graphs.get(key)
-        if hit is not None and hit[0]() is grid:  # a weak reference detects a recycled id()
-            _graphs.move_to_end(key)
-            return hit[1], hit[2]
-    tables, graph = _build_tables(grid)
-    size = _nbytes(graph.data, graph.indices, graph.indptr, *(v for v in vars(tables).values() if isinstance(v, np.ndarray)))
-    with _graphs_lock:
-        _graphs[key] = (weakref.ref(grid), tables, graph, size)
-        _graphs.move_to_end(key)
-        while len(_graphs) > 1 and sum(e[3] for e in _graphs.values()) > _GRAPH_CACHE_BYTES:
-            _graphs.popitem(last=False)
-    return tables, graph
-
-
-def _nbytes(*arrays: np.ndarray) -> int:
-    return sum(int(a.nbytes) for a in arrays)
 
 
 class DistanceField:
@@ -263,7 +95,7 @@ class DistanceField:
         self.grid = grid
         self.goal = np.asarray(goal, dtype=np.float64).reshape(3).copy()
         self.snap_distance = float(snap_distance)
-        self._tables, graph = _grid_graph(grid)
+        self._tables, graph = grid_graph(grid)
         n = len(self._tables.cells)
         self._dist = np.full(n, np.inf)
         self._pred = np.full(n, -9999, dtype=np.int32)
@@ -282,7 +114,7 @@ class DistanceField:
         src, w = nodes[0][keep], offsets[0][keep]
         order = np.argsort(src)
         a, k = graph.indptr[n], len(src)
-        with _search_lock:
+        with search_lock:
             graph.indices[a : a + k] = src[order]
             graph.data[a : a + k] = w[order]
             graph.indices[a + k :] = n
@@ -409,7 +241,7 @@ class DistanceField:
         The node is the point's own cell when that is free, else the nearest free cell if its
         centre is within ``snap_distance``.
         """
-        return _snap(self._tables, xz, self.snap_distance)
+        return snap(self._tables, xz, self.snap_distance)
 
     def _entries(self, xz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return ``(m, 25)`` entry nodes of points (-1 for none), their distances, and ``own``.
@@ -419,8 +251,8 @@ class DistanceField:
         """
         node, off, own = self._snap(xz)
         m = len(xz)
-        nodes = np.full((m, len(_STENCIL)), -1, dtype=np.int64)
-        dist = np.full((m, len(_STENCIL)), np.inf)
+        nodes = np.full((m, len(STENCIL)), -1, dtype=np.int64)
+        dist = np.full((m, len(STENCIL)), np.inf)
         snapped = (node >= 0) & ~own
         nodes[snapped, 0] = node[snapped]
         dist[snapped, 0] = off[snapped]
@@ -516,24 +348,6 @@ def distance_each(fields: list[DistanceField], points: npt.ArrayLike) -> np.ndar
     return out
 
 
-def _snap(tables: _GridTables, xz: np.ndarray, snap_distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """See :meth:`DistanceField._snap`."""
-    rows, cols = tables.free.shape
-    fj = (xz[:, 0] - tables.origin[0]) / tables.resolution
-    fi = (xz[:, 1] - tables.origin[1]) / tables.resolution
-    inside = (fi >= 0) & (fi < rows) & (fj >= 0) & (fj < cols)  # False for nan too
-    i = np.floor(np.where(inside, fi, 0)).astype(np.intp)
-    j = np.floor(np.where(inside, fj, 0)).astype(np.intp)
-    node = tables.nearest[i, j]
-    if len(tables.cells) == 0:  # no free cell at all
-        return np.full(len(xz), -1), np.full(len(xz), np.inf), np.zeros(len(xz), dtype=bool)
-    c = tables.centers(node)
-    off = np.hypot(xz[:, 0] - c[:, 0], xz[:, 1] - c[:, 1])
-    own = inside & tables.free[i, j]
-    node = np.where(inside & (node >= 0) & (own | (off <= snap_distance)), node, -1)
-    return node, off, own
-
-
 def reachable(scene: Scene, a: npt.ArrayLike, b: npt.ArrayLike, radius: float = AGENT_RADIUS) -> np.ndarray:
     """Return whether each ``b[k]`` can be reached from ``a[k]``: both snap onto free cells of one connected component.
 
@@ -554,12 +368,12 @@ def reachable(scene: Scene, a: npt.ArrayLike, b: npt.ArrayLike, radius: float = 
     pb = np.asarray(b, dtype=np.float64).reshape(-1, 3)
     if pa.shape != pb.shape:
         raise ValueError(f"reachable: a and b must have the same shape, got {pa.shape} and {pb.shape}")
-    tables, graph = _grid_graph(scene.navigability(radius))
+    tables, graph = grid_graph(scene.navigability(radius))
     if tables.graph_component is None:
-        with _search_lock:  # the virtual row is rewritten by each field
+        with search_lock:  # the virtual row is rewritten by each field
             tables.graph_component = csgraph.connected_components(graph, directed=False)[1][:-1]  # the last node is the virtual goal
-    na = _snap(tables, pa[:, [0, 2]], SNAP_DISTANCE)[0]
-    nb = _snap(tables, pb[:, [0, 2]], SNAP_DISTANCE)[0]
+    na = snap(tables, pa[:, [0, 2]], SNAP_DISTANCE)[0]
+    nb = snap(tables, pb[:, [0, 2]], SNAP_DISTANCE)[0]
     comp = tables.graph_component
     ok = (na >= 0) & (nb >= 0)
     return ok & (comp[np.maximum(na, 0)] == comp[np.maximum(nb, 0)])
@@ -658,7 +472,7 @@ def coverage_counts(grid: NavGrid, points: npt.ArrayLike, radius: float, chunk: 
     Returns:
         ``(rows, cols)`` int array; 0 off the free cells.
     """
-    tables, graph = _grid_graph(grid)
+    tables, graph = grid_graph(grid)
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     i, j = grid.cell_of(p[:, 0], p[:, 2])
     rows, cols = tables.node.shape
@@ -679,8 +493,7 @@ def clear_cache() -> None:
     """Forget every cached field and grid graph (for tests and memory)."""
     with _fields_lock:
         _fields.clear()
-    with _graphs_lock:
-        _graphs.clear()
+    clear_graphs()
 
 
 def geodesic_distance(scene: Scene, a: npt.ArrayLike, b: npt.ArrayLike, radius: float = AGENT_RADIUS) -> float:
