@@ -177,7 +177,10 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
     Autoreset is ``NEXT_STEP`` (gymnasium's default): the step after an episode ends resets that
     sub-environment and returns its first observation, with reward 0 and no termination.
     ``autoreset_mode="same_step"`` starts the next episode in the step that ends one, with the last
-    observation and info in ``info["final_obs"]`` and ``info["final_info"]`` (TorchRL's and SB3's way).
+    observation and info in ``info["final_obs"]`` and ``info["final_info"]`` (SB3's way).
+    ``autoreset_mode="disabled"`` (TorchRL's preferred mode) never resets by itself: a row that ended
+    refuses to step until ``reset(options={"reset_mask": mask})`` starts it again; the other rows keep
+    their episodes and their last observation, as gymnasium's ``SyncVectorEnv`` does.
     Sub-environment ``i`` is seeded ``seed + i`` by ``reset(seed=seed)``, as ``SyncVectorEnv``.
 
     ``reset(options={"episode_queue": ids})`` plays the listed episodes first, in order: the
@@ -206,10 +209,10 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         name = type(self).__name__
         if num_envs < 1:
             raise InputError(f"{name}: num_envs must be >= 1, got {num_envs}")
-        modes = {m.value.lower(): m for m in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)}  # "nextstep", "samestep"
+        modes = {m.value.lower(): m for m in AutoresetMode}  # "nextstep", "samestep", "disabled"
         mode = modes.get(str(getattr(autoreset_mode, "value", autoreset_mode)).replace("_", "").lower())
         if mode is None:
-            raise InputError(f"{name}: autoreset_mode must be 'next_step' or 'same_step', got {autoreset_mode!r}")
+            raise InputError(f"{name}: autoreset_mode must be 'next_step', 'same_step' or 'disabled', got {autoreset_mode!r}")
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         # The registered spec's step limit, which gymnasium.make_vec passes on; an explicit max_steps wins over it.
@@ -247,8 +250,13 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
                 raise InputError(f"reset: got {len(seeds)} seeds for {self.num_envs} envs")
             if any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds):
                 raise InputError(f"reset: seeds must be integers >= 0, got {seeds!r}")
-            self._rngs = [gym.utils.seeding.np_random(s)[0] for s in seeds]
         options = dict(options or {})
+        mask = self._reset_mask(options.pop("reset_mask"), options) if "reset_mask" in options else None
+        if seed is not None:  # a partial reset reseeds only its rows, as SyncVectorEnv's
+            for i in range(self.num_envs) if mask is None else np.flatnonzero(mask):
+                self._rngs[i] = gym.utils.seeding.np_random(seeds[i])[0]
+        if mask is not None:
+            return self._reset_rows(mask, options)
         queue = options.pop("episode_queue", None)
         self._queue = collections.deque()
         self._last_queued = None
@@ -265,17 +273,54 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
         self._autoreset[:] = False
         return self._stack(np.arange(self.num_envs)), infos
 
+    def _reset_mask(self, mask: Any, options: dict) -> np.ndarray:
+        """``options["reset_mask"]`` checked as gymnasium checks it (one line naming the option)."""
+        where = f"{type(self).__name__}.reset: options['reset_mask']"
+        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+            got = f"{mask.dtype} array of shape {mask.shape}" if isinstance(mask, np.ndarray) else type(mask).__name__
+            raise InputError(f"{where} must be a bool numpy array of shape ({self.num_envs},), got {got}")
+        if not mask.any():
+            raise InputError(f"{where} must reset at least one row")
+        if "episode_queue" in options:
+            raise InputError(f"{where}: the rows reset continue the queue of the last full reset; pass no 'episode_queue'")
+        return mask
+
+    def _reset_rows(self, mask: np.ndarray, options: dict):
+        """Reset only the rows of ``mask`` (gymnasium's partial reset, for ``autoreset_mode="disabled"``).
+
+        The other rows keep their episodes and their last observation; ``infos`` holds the reset rows only.
+        """
+        if self._obs is None:
+            raise InputError(f"{type(self).__name__}.reset: options['reset_mask'] needs a full reset() first")
+        rows = np.flatnonzero(mask)
+        infos: dict = {}
+        for i in rows:
+            self._begin(int(i), options)
+            infos = self._add_info(infos, self.core.info(i) | (self.core.measures(i) if self.cfg.step_measures else {}), int(i))
+        self._autoreset[rows] = False
+        obs = {k: v.copy() for k, v in self._obs.items()}
+        for i, fresh in zip(rows, self._observations(rows)):
+            for k in obs:
+                obs[k][i] = fresh[k]
+        self._obs = obs
+        return dict(obs), infos
+
     def step(self, actions):
         name = type(self).__name__
         if any(e is None for e in self.core.episode):
             raise RuntimeError(f"{name}.step: call reset() first")
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset.any():
+            rows = np.flatnonzero(self._autoreset).tolist()
+            raise InputError(
+                f"{name}.step: rows {rows} ended and autoreset_mode is 'disabled'; reset(options={{'reset_mask': ...}}) them first"
+            )
         parsed = [self._parse(a, f"{name}.step[{i}]") for i, a in enumerate(self._split_actions(actions))]
         core, n = self.core, self.num_envs
         rewards = np.zeros(n)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
         before = core.distance.copy()
-        for i in np.flatnonzero(self._autoreset):
+        for i in np.flatnonzero(self._autoreset):  # NEXT_STEP's reset steps (DISABLED refused them above)
             self._begin(i, None)
         active = np.flatnonzero(~self._autoreset)
         stopped = self._apply(active, [parsed[i] for i in active])
@@ -362,7 +407,7 @@ class EpisodeVectorEnv(_Episodes, VectorEnv):
     def _stack(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         per_row = self._observations(rows)
         self._obs = {key: np.stack([o[key] for o in per_row]) for key in self.single_observation_space.spaces}
-        return self._obs
+        return dict(self._obs)  # the caller's dict: a wrapper that replaces its values (TorchRL's) leaves ours
 
     def render(self):
         """The sub-environments' RGB views (``render_mode="rgb_array"``)."""

@@ -63,7 +63,8 @@ class _Waypoints:
             raise InputError(f"{where}: action['stop'] must be the integer 0 or 1, got {action['stop']!r}")
         try:
             stop = int(raw_stop)
-            heading, distance = float(np.asarray(action["heading"])), float(np.asarray(action["distance"]))
+            # A one-element array counts as its number: TorchRL's Box actions arrive with shape (1,).
+            heading, distance = (float(np.asarray(action[k], dtype=np.float64).reshape(())) for k in ("heading", "distance"))
         except (TypeError, ValueError):
             raise InputError(f"{where}: action values must be numbers, got {action!r}") from None
         if stop not in (0, 1):

@@ -74,3 +74,29 @@ def test_torchrl_gym_env_passes_its_spec_check_and_reads_numpy_info(tiny_dataset
     assert steps[:-1] == list(range(1, len(steps))) and steps[-1] in (len(steps) - 1, len(steps))  # STOP is not a step taken
     batched = SerialEnv(2, make)
     assert batched.rollout(4, break_when_any_done=False)["next", "reward"].shape[:2] == (2, 4)
+
+
+def test_torchrl_gym_wrapper_runs_over_the_native_vector_env(tiny_dataset):
+    """gymnasium's ``autoreset_mode="disabled"``, the mode TorchRL prefers: TorchRL resets each ended row in place."""
+    pytest.importorskip("torchrl")
+    from torchrl.envs import GymWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    venv = tinav.envs.make_vec(
+        "tinav/VLNCE-v0", 2, data=tiny_dataset, split="train", width=16, height=16, autoreset_mode="disabled", max_steps=5
+    )
+    env = GymWrapper(venv)
+    check_env_specs(env)
+    td = env.rollout(12, break_when_any_done=False)
+    assert tuple(td.batch_size) == (2, 12)
+    assert int(td["next", "done"].sum()) >= 4  # episodes of at most 5 steps: every row ended and went on at least twice
+
+
+def test_torchrl_gym_env_takes_the_waypoint_env_s_dict_actions(tiny_dataset):
+    pytest.importorskip("torchrl")
+    from torchrl.envs import GymEnv
+    from torchrl.envs.utils import check_env_specs
+
+    env = GymEnv("tinav/VLNCE-Waypoint-v0", data=tiny_dataset, split="train", width=16, height=16)
+    check_env_specs(env)  # its Box actions arrive as one-element arrays
+    assert env.rollout(4)["next", "reward"].shape[-1] == 1

@@ -104,3 +104,31 @@ def test_the_oracle_action_sensor_leads_a_follower_of_it_to_the_goal(tiny_datase
     for _ in range(3):
         obs, *_ = env.step(2)
         assert obs["oracle_action"][0] in (1, 2, 3)
+
+
+def test_with_autoreset_disabled_an_ended_row_waits_for_its_partial_reset(episodes, store):
+    env = tinav.envs.make_vec("tinav/VLNCE-v0", 3, episodes=episodes, scenes=store, width=16, height=16, autoreset_mode="disabled")
+    assert env.autoreset_mode == gym.vector.AutoresetMode.DISABLED
+    obs, _ = env.reset(seed=0)
+    obs, _, term, trunc, _ = env.step(np.array([1, 0, 3]))  # row 1 calls STOP
+    assert term.tolist() == [False, True, False]
+    with pytest.raises(InputError, match=r"rows \[1\] ended and autoreset_mode is 'disabled'"):
+        env.step(np.array([1, 1, 1]))
+    before = env.privileged()
+    mask = np.array([False, True, False])
+    fresh, info = env.reset(options={"reset_mask": mask})
+    after = env.privileged()
+    assert int(after.steps[1]) == 0 and after.steps[[0, 2]].tolist() == [1, 1]  # only row 1 began again
+    np.testing.assert_array_equal(after.position[[0, 2]], before.position[[0, 2]])
+    for k in obs:
+        np.testing.assert_array_equal(fresh[k][[0, 2]], obs[k][[0, 2]])  # the others keep their last observation
+    assert info["_episode_id"].tolist() == [False, True, False]
+    env.step(np.array([1, 1, 1]))  # and the batch goes on
+    for bad, why in (
+        (np.array([1, 0, 0]), "bool numpy array of shape"),
+        (np.zeros(2, bool), r"shape \(3,\)"),
+        ([True, False, False], "got list"),
+        (np.zeros(3, bool), "at least one row"),
+    ):
+        with pytest.raises(InputError, match=why):
+            env.reset(options={"reset_mask": bad})
