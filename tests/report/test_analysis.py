@@ -292,6 +292,10 @@ def test_render_writes_both_tables_and_refuses_an_empty_folder(tmp_path):
     md = render(tmp_path)
     assert "| 50.0 | 25.0 | 25.0 | 2.00 | 40.0 | 10.0 | – | – | –, – | –, – |  |" in md and "nan" not in md.lower()
     (tmp_path / "n.json").unlink()
+    only = render(tmp_path, ("c.*",))  # --files: the comparison alone
+    assert row in only and "sofa (3)" not in only and "| w (val_unseen, 3 episodes) |" not in only
+    with pytest.raises(SystemExit, match=r"--files x\*: no analysis JSON file under"):
+        render(tmp_path, ("x*",))
     del comp["paired"]["seeds"]
     (tmp_path / "c.json").write_text(json.dumps(comp))
     with pytest.raises(SystemExit, match=r"c.json: field 'paired.seeds' missing"):

@@ -156,6 +156,8 @@ class Readme:
     """The Markdown file to rewrite (the README's tables now live in ``docs/``)."""
     section: str = "analysis"
     """Which section (between ``<!-- NAME:start -->`` and ``<!-- NAME:end -->``)."""
+    files: tuple[str, ...] = ()
+    """Render only the files whose path under the folder matches one of these globs (``fixed_vs_*``); default: all."""
 
 
 def _step_cap(model: str | None) -> int:
@@ -576,8 +578,8 @@ def main(cmd: Compare | Attention | Curves | Headings | Readme | Grounding):
             )
         return _emit(doc, cmd.out)
 
-    text = render(cmd.folder)
-    flags = "" if cmd.section == "analysis" else f" --section {cmd.section}"
+    text = render(cmd.folder, cmd.files)
+    flags = ("" if cmd.section == "analysis" else f" --section {cmd.section}") + "".join(f" --files '{g}'" for g in cmd.files)
     replace_section(cmd.readme, cmd.section, f"`python -m tinav.analysis readme {cmd.folder} --readme {cmd.readme}{flags}`:\n\n{text}")
     print(text)
     return text

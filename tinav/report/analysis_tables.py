@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 from pathlib import Path
 
 import numpy as np
@@ -28,9 +29,11 @@ def span(v) -> str:
     return f"[{v[0]:+.1f}, {v[1]:+.1f}]" if v else "–"
 
 
-def render(folder: Path) -> str:
-    """The Markdown of every analysis file under ``folder``."""
+def render(folder: Path, files: tuple[str, ...] = ()) -> str:
+    """The Markdown of every analysis file under ``folder`` (only those matching a glob of ``files``, if any)."""
     docs = json_documents(folder, lambda doc: doc.get("kind") in ("compare", "attention", "grounding"))
+    if files:
+        docs = [(p, d) for p, d in docs if any(fnmatch.fnmatch(p.relative_to(folder).as_posix(), g) for g in files)]
     grounding_docs = [(p, d) for p, d in docs if d["kind"] == "grounding"]
     docs = [(p, d) for p, d in docs if d["kind"] != "grounding"]
     for path, doc in docs:
@@ -40,6 +43,8 @@ def render(folder: Path) -> str:
             raise SystemExit(
                 f"{path}: field {missing[0]!r} missing from this {doc['kind']} file (rewrite it with python -m tinav.analysis)"
             )
+    if not docs and not grounding_docs and files:
+        raise SystemExit(f"--files {' '.join(files)}: no analysis JSON file under {folder} matches")
     if not docs and not grounding_docs:
         raise SystemExit(f"{folder}: no analysis JSON files (write them with python -m tinav.analysis compare/attention --out)")
     lines = [line for p, d in grounding_docs for line in render_grounding(p, d)]
