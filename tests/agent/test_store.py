@@ -14,11 +14,11 @@ from tinav.agent.checkpoint import load_predictor
 from tinav.agent.detect import Detection
 from tinav.agent.erg import erg_nodes
 from tinav.agent.oracles import FollowerOracle
+from tinav.agent.pretrain_rgb import load_rgb_encoder
 from tinav.agent.registry import model_spec
 from tinav.agent.store import Episode, FeatureStore, StoreData, StoreReplay, collect, compact_nodes, expand_nodes
 from tinav.agent.text import MiniLM
 from tinav.data import read_split
-from tinav.train import load_rgb_encoder
 
 META = {"dtype": "float32", "nodes": True, "num_categories": 5, "rgb_shape": [4, 8], "depth_shape": [4, 8], "oracle": "geodesic"}
 
@@ -156,8 +156,8 @@ def _online_losses(spec, agent, env, eps, feats):
         queued, ids = env.from_queue.copy(), np.asarray(info["episode_id"]).copy()
         t[fresh] = 0
         with torch.no_grad():
-            decision = roll.decide(env.core, obs, info, fresh)
-        target = roll.oracle(env.core, np.arange(n), fresh)
+            decision = roll.decide(env.privileged(), obs, info, fresh)
+        target = roll.oracle(env.privileged(), np.arange(n), fresh)
         w = roll.weights(target, fresh)
         ce = torch.nn.functional.cross_entropy(decision.logits, torch.from_numpy(target), reduction="none").numpy()
         for i in np.flatnonzero(queued & ~pending):
@@ -221,7 +221,7 @@ def test_a_dagger_round_stores_the_policys_frames_with_the_oracles_labels(tiny_d
         follow = FollowerOracle()
         labels = []
         for j, a in enumerate(executed):
-            labels.append(int(follow(single.core, np.arange(1), np.array([j == 0]))[0]))
+            labels.append(int(follow(single.privileged(), np.arange(1), np.array([j == 0]))[0]))
             if j + 1 < len(executed):
                 obs, _, term, trunc, info = single.step(np.array([a]))
                 assert not (term | trunc)[0]
@@ -252,7 +252,7 @@ def test_a_collection_cut_off_resumes_to_the_same_store(tiny_dataset, setup, tmp
 def test_instruction_features_do_not_depend_on_which_episodes_were_asked_for_first():
     # A resumed store run asks for the DAgger round's episodes before the teacher-forced ones an
     # uninterrupted run encoded at epoch 1: the features must be the same bits either way.
-    from tinav.train import InstructionTable
+    from tinav.agent.store import InstructionTable
 
     minilm = MiniLM(cache_dir=None)
     texts = ["walk past the sofa and stop at the door", "turn left", "go up the stairs, then wait by the blue lamp in the hall"]

@@ -48,12 +48,12 @@ from tinav.agent.checkpoint import load_predictor
 from tinav.agent.erg import ERG, NODE_DIM, ERGDesign, batched_info_nce, detected_pairs, label_embeddings
 from tinav.agent.oracles import waypoint_oracle
 from tinav.agent.policy import Attention
+from tinav.agent.pretrain_rgb import load_rgb_encoder
 from tinav.agent.registry import model_spec
 from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split
 from tinav.runtime import init_taichi
 from tinav.scene.categories import CATEGORY_NAMES, NUM_CATEGORIES
-from tinav.train import load_rgb_encoder
 
 # The designs the probe trains: the legacy one, each fix alone on it, and all of them (ERGDesign's defaults).
 _LEGACY = ERGDesign.legacy()
@@ -143,9 +143,10 @@ class _ExpertRecorder:
     def act(self, env, obs, info, fresh):
         agent, n = self.agent, len(fresh)
         rows = np.arange(n)
-        cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates, Camera.of(env.core.cfg))
-        nodes = agent.nodes(env.core, rows, obs, cands)
-        choice = waypoint_oracle(env.core, rows, cands)
+        view = env.privileged()
+        cands = propose(agent.predictor, obs["depth"], agent.cfg.max_candidates, Camera.of(view.sensors))
+        nodes = agent.nodes(view, rows, obs, cands)
+        choice = waypoint_oracle(view, rows, cands)
         rgb = used_view_features(lambda x: encode_frozen(agent.rgb, x, False), obs["rgb"], cands).numpy()
         ids = np.asarray(info["episode_id"])
         self.pending = [(int(ids[i]), nodes[i], int(choice[i]), cands.mask[i].copy(), rgb[i].astype(np.float16)) for i in rows]
