@@ -159,7 +159,9 @@ tables() {  # the comparison's README tables, from the committed JSON
   $PY -m tinav.results results/$BENCH/val_seen --readme docs/results.md --section results-v2-seen > /dev/null
   $PY -m tinav.analysis curves "${curves[@]}" --out results/analysis_v2/curves.json --readme docs/training.md > /dev/null
   $PY -m tinav.analysis readme results/analysis_v2 --readme docs/results.md --section analysis-v2 > /dev/null
-  echo "README.md (blind-v2), docs/results.md (results-v2-seen, analysis-v2) and docs/training.md (curves) rewritten"
+  $PY -m tinav.analysis readme results/analysis_v2 --readme docs/erg.md --section erg-v2 --files 'fixed_vs_bgcma_*' \
+    'fixed_vs_graphcma_*' 'plus_vs_*' 'attention_graph-cma_fixed*' 'attention_graph-cma+*' > /dev/null
+  echo "README.md (blind-v2), docs/results.md (results-v2-seen, analysis-v2), docs/erg.md (erg-v2) and docs/training.md (curves) rewritten"
 }
 
 cmd=${1:-list}

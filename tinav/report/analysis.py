@@ -579,7 +579,9 @@ def main(cmd: Compare | Attention | Curves | Headings | Readme | Grounding):
         return _emit(doc, cmd.out)
 
     text = render(cmd.folder, cmd.files)
-    flags = ("" if cmd.section == "analysis" else f" --section {cmd.section}") + "".join(f" --files '{g}'" for g in cmd.files)
+    flags = "" if cmd.section == "analysis" else f" --section {cmd.section}"
+    if cmd.files:
+        flags += " --files" + "".join(f" '{g}'" for g in cmd.files)
     replace_section(cmd.readme, cmd.section, f"`python -m tinav.analysis readme {cmd.folder} --readme {cmd.readme}{flags}`:\n\n{text}")
     print(text)
     return text
