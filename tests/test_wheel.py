@@ -89,3 +89,16 @@ def test_a_demo_video_and_a_training_epoch_from_the_installed_wheel(installed, t
     run("-m", "tinav.train", "--model", "bg-cma", "--data", str(tiny_dataset), "--out", "run", "--preset", "quick", "--epochs", "1",
         "--predictor", str(predictor), "--rgb-encoder", str(rgb), "--threads", "1")  # fmt: skip
     assert [json.loads(x)["epoch"] for x in (work / "run" / "log.jsonl").read_text().splitlines()] == [1]
+
+
+def test_pyproject_lists_every_package_of_the_tree():
+    """A package folder missing from ``packages`` is missing from the wheel (``tinav.training`` once was); said in seconds."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = set()
+    for top, name in ((ROOT / "tinav", "tinav"), (ROOT / "kernels", "tinav.kernels"), (ROOT / "envs", "tinav.envs")):
+        for init in top.rglob("__init__.py"):  # a checkout's tinav/envs link to envs/ names the same packages
+            found.add(".".join([name, *init.parent.relative_to(top).parts]))
+    assert found - listed == set(), "add to pyproject's packages"
+    assert "tinav.training" in found
