@@ -32,6 +32,8 @@ declare -A SPEC=(
   [graphcmaplus]="graph-cma+|0|graph-cma+||"
   [graphcmaplus_s1]="graph-cma+|1|graph-cma+||"
   [graphcmaplus_s2]="graph-cma+|2|graph-cma+||"
+  # graph-cma+ with the auxiliary grounding loss on Ô (the ERG issue's optional item; not run yet).
+  [graphcmaplus_ground]="graph-cma+|0|graph-cma+ (grounding loss)|--grounding-loss 1.0|"
   # The ablations.
   [bgcma_noinstr]="bg-cma|0|bg-cma (no instruction)|--ablate-instruction|"
   [bgcma_finetune]="bg-cma|0|bg-cma (fine-tuned RGB)|--finetune-rgb|"
@@ -57,7 +59,7 @@ declare -A SPEC=(
 ORDER="bgcma graphcma bgcma_noinstr bgcma_s1 graphcma_s1 bgcma_s2 graphcma_s2 graphcma_noinstr graphcma_nolg graphcma_onehot
 graphcma_oracle graphcma_finetune bgcma_finetune cma_store law_store cmaerg_store lawerg_store sasra_store wpn bgcma_constant
 bgcma_noinstr_constant cma_store_s1 cmaerg_store_s1 graphcma_fixed graphcmaplus graphcma_fixed_s1 graphcma_fixed_s2 graphcmaplus_s1
-graphcmaplus_s2"
+graphcmaplus_s2 graphcmaplus_ground"
 # The paired comparisons: "file|base|other" (other - base), each on val_unseen and val_seen where both have evals; the
 # file is results/analysis_v2/<file>_<split>.json. Every seed of each is paired with the same seed of the other.
 PAIRS="graphcma_vs_bgcma|bg-cma|graph-cma

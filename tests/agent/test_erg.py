@@ -7,10 +7,20 @@ import pytest
 import torch
 
 from tinav.agent.detect import Detection, Detector, DetectorConfig
-from tinav.agent.erg import ERG, GCN, NODE_DIM, batched_info_nce, detected_pairs, erg_nodes
+from tinav.agent.erg import (
+    ERG,
+    GCN,
+    NODE_DIM,
+    NamedCategories,
+    batched_info_nce,
+    detected_pairs,
+    erg_nodes,
+    grounding_loss,
+    mentioned_categories,
+)
 from tinav.agent.policy import GraphCMA
 from tinav.scene import NUM_CATEGORIES
-from tinav.scene.categories import CATEGORY_INDEX, look_alikes
+from tinav.scene.categories import CATEGORY_INDEX, CATEGORY_NAMES, look_alikes
 
 
 def _det(cat, q, heading, view=0):
@@ -340,3 +350,33 @@ def test_explain_dumps_the_erg_and_attention_of_every_decision(tiny_dataset, tmp
     # and the scale of O on the recorded node matrices: the label embeddings are MiniLM's unit sentence vectors
     assert att["scale_decisions"] == min(512, att["decisions"]) and att["o_norm_detected"] > 0
     assert att["label_embedding_norm"] == pytest.approx(1.0, abs=1e-4) and att["score_std_text_keyed"] >= 0
+
+
+def test_mentioned_categories_prefer_the_longest_name():
+    names = list(CATEGORY_NAMES)
+    found = {names[u] for u in mentioned_categories("Walk past the dining table, then stop by the Table near the sofa.")}
+    assert found == {"dining table", "table", "sofa"}
+    assert {names[u] for u in mentioned_categories("go to the dining table", names)} == {"dining table"}
+    assert mentioned_categories("turn left and stop") == set()
+
+
+def test_grounding_loss_is_minus_log_the_named_share_over_the_rows_that_have_one():
+    w = torch.tensor([[0.5, 0.25, 0.25, 0.0], [0.1, 0.2, 0.3, 0.4], [0.25, 0.25, 0.25, 0.25]], requires_grad=True)
+    target = torch.tensor([[True, False, True, False], [False, False, False, False], [False, True, False, False]])
+    loss = grounding_loss(w, target)  # row 1 names nothing detected: left out
+    assert loss.item() == pytest.approx(-(math.log(0.75) + math.log(0.25)) / 2)
+    loss.backward()
+    assert w.grad[1].abs().sum() == 0 and w.grad[0, 0] < 0  # more weight on a named category lowers it
+    none = grounding_loss(w, torch.zeros_like(target))
+    assert none.item() == 0.0 and none.requires_grad
+
+
+def test_named_categories_cache_each_episode_s_mask():
+    from types import SimpleNamespace
+
+    a = SimpleNamespace(episode_id=7, instruction_text="Stop by the sofa next to the lamp.")
+    b = SimpleNamespace(episode_id=8, instruction_text="Turn left and stop.")
+    masks = NamedCategories().of([a, None, b])
+    assert masks.shape == (3, NUM_CATEGORIES) and masks.dtype == bool
+    assert {CATEGORY_NAMES[u] for u in np.flatnonzero(masks[0])} == {"sofa", "lamp"}
+    assert not masks[1].any() and not masks[2].any()

@@ -12,7 +12,6 @@ from tinav.report.analysis import (
     headings,
     hierarchical_interval,
     instruction_invariance,
-    mentioned_categories,
     paired_clusters,
     sign_test,
     word_selectivity,
@@ -21,13 +20,6 @@ from tinav.report.analysis_tables import render
 from tinav.scene.categories import CATEGORY_NAMES
 
 NAMES = list(CATEGORY_NAMES)
-
-
-def test_mentioned_categories_prefer_the_longest_name():
-    found = {NAMES[u] for u in mentioned_categories("Walk past the dining table, then stop by the Table near the sofa.", NAMES)}
-    assert found == {"dining table", "table", "sofa"}
-    assert {NAMES[u] for u in mentioned_categories("go to the dining table", NAMES)} == {"dining table"}
-    assert mentioned_categories("turn left and stop", NAMES) == set()
 
 
 def test_instruction_invariance_counts_paths_with_identical_rows():

@@ -445,3 +445,35 @@ def test_a_run_writes_tensorboard_events_and_a_config_that_starts_it_again(tiny_
     r = subprocess.run([sys.executable, "-m", "tinav.train", "--config", str(bad)], capture_output=True, text=True)
     lines = [x for x in r.stderr.strip().splitlines() if not x.startswith("[Taichi]")]
     assert r.returncode == 2 and lines == [f"error: --config {bad}: field 'learning_rate' is not a train option"], r.stderr
+
+
+def test_the_grounding_loss_enters_the_loss_and_is_refused_where_it_cannot_apply(tiny_dataset, predictor, rgb, tmp_path):
+    from tinav.agent.agents import text_features
+    from tinav.agent.checkpoint import load_predictor
+    from tinav.agent.pretrain_rgb import load_rgb_encoder
+    from tinav.agent.registry import model_spec
+    from tinav.agent.text import MiniLM
+    from tinav.data import read_split
+    from tinav.training.config import TrainConfig
+    from tinav.training.loop import make_optimizer, run_epoch
+
+    for kw, message in (
+        ({"model": "bg-cma"}, "only for graph-cma"),
+        ({"model": "graph-cma", "erg_mask": False}, "only with --erg-mask True"),
+    ):
+        with pytest.raises(SystemExit, match=message):
+            TrainConfig(data=tiny_dataset, out=tmp_path, grounding_loss=1.0, **kw)
+    feats = text_features(MiniLM(), read_split(tiny_dataset, "train")[0], progress=False)
+
+    def first_epoch(weight: float) -> dict:
+        cfg = TrainConfig(data=tiny_dataset, out=tmp_path, model="graph-cma+", preset="quick", grounding_loss=weight)
+        spec = model_spec(cfg.model)
+        torch.manual_seed(0)
+        agent = spec.build(cfg.agent_config(), load_predictor(predictor)[0])
+        load_rgb_encoder(agent, rgb, "cpu")
+        env = spec.make_env(cfg.data, "train", cfg.sizes.num_envs, cfg.view_size, 1)
+        return run_epoch(cfg, agent, make_optimizer(cfg, agent.params), env, feats, 0)
+
+    off, on = first_epoch(0.0), first_epoch(1.0)
+    assert "loss_grounding" not in off and np.isfinite(on["loss_grounding"]) and on["loss_grounding"] > 0
+    assert on["loss"] > off["loss"]  # the same decisions until the first update, and the term is added to what is backpropagated

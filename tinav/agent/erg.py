@@ -56,6 +56,7 @@ pairs' ``e_p'(t+1)``: ``L_G = mean_p -log softmax_p'(cos(e_p(t), e_p'(t+1)) / τ
 
 from __future__ import annotations
 
+import re
 from dataclasses import asdict, dataclass
 from typing import Literal
 
@@ -195,6 +196,60 @@ class ERG(nn.Module):
         z, hidden = self.gcn(x)
         o = torch.relu(z @ self.labels)
         return {"O": o, "Z": z, "H": hidden, "G": o if self.design.lg_on == "objects" else hidden, "detected": x[..., 2] > 0}
+
+
+# ---------------------------------------------------------------------------------------------
+# Grounding: the categories an instruction names, and a loss that puts Ô's weight on them
+# ---------------------------------------------------------------------------------------------
+_WORD = re.compile(r"[a-z]+")
+
+
+def mentioned_categories(text: str, names=CATEGORY_NAMES) -> set[int]:
+    """Indices of the categories an instruction names, longest name first ("dining table" is not also "table")."""
+    words = _WORD.findall(text.lower())
+    order = sorted(range(len(names)), key=lambda u: -len(names[u].split()))
+    used = np.zeros(len(words), dtype=bool)
+    found = set()
+    for u in order:
+        name = names[u].split()
+        n = len(name)
+        for i in range(len(words) - n + 1):
+            if not used[i : i + n].any() and words[i : i + n] == name:
+                used[i : i + n] = True
+                found.add(u)
+    return found
+
+
+def grounding_loss(w: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """``-log Σ_{u in target} w_u``, averaged over the rows with such a category (0 if none).
+
+    ``w``: ``(B, U)`` attention weights over the categories; ``target``: ``(B, U)`` bool, the named and detected ones.
+    """
+    has = target.any(1)
+    if not has.any():
+        return w.sum() * 0.0
+    return -torch.log((w * target).sum(1)[has].clamp(min=1e-8)).mean()
+
+
+class NamedCategories:
+    """Which categories each episode's instruction names, as ``(N, U)`` masks, each episode's computed once."""
+
+    def __init__(self, names=CATEGORY_NAMES):
+        self.names = names
+        self._masks: dict[int, np.ndarray] = {}
+
+    def of(self, episodes) -> np.ndarray:
+        """``(len(episodes), U)`` bool: the categories named by each episode's instruction (none for ``None``)."""
+        out = np.zeros((len(episodes), len(self.names)), dtype=bool)
+        for i, e in enumerate(episodes):
+            if e is None:
+                continue
+            if e.episode_id not in self._masks:
+                mask = np.zeros(len(self.names), dtype=bool)
+                mask[sorted(mentioned_categories(e.instruction_text, self.names))] = True
+                self._masks[e.episode_id] = mask
+            out[i] = self._masks[e.episode_id]
+        return out
 
 
 def label_embeddings(minilm) -> np.ndarray:

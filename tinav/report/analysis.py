@@ -58,6 +58,7 @@ import tyro
 from tinav import cli
 from tinav.agent.actors import PolicyActor, rollout
 from tinav.agent.agents import text_features
+from tinav.agent.erg import mentioned_categories
 from tinav.agent.registry import MAX_LOW_LEVEL_STEPS, MODELS
 from tinav.agent.text import MiniLM
 from tinav.data import DatasetFormatError, read_split, split_path
@@ -65,7 +66,7 @@ from tinav.io import atomic_write, replace_section, strict_json
 from tinav.report.analysis_tables import render, render_curves
 from tinav.report.curves import curves
 from tinav.report.explain import waypoint_session
-from tinav.report.grounding import Grounding, grounding, mentioned_categories
+from tinav.report.grounding import Grounding, grounding
 from tinav.report.results import load_results
 from tinav.scene.categories import CATEGORY_NAMES
 

@@ -9,7 +9,7 @@ linear layer (the agent's BiLSTM costs ten times more to train on the CPU, and t
 the ERG keeps, not what the instruction encoder learns), pooled by attention with a learned query
 into ``Ĉ``; then ``Ô``'s weights ``w = softmax_u(Ĉ W_q
 (O_u W_k)^T)`` over the categories. The target is the instruction's own words: the loss is
-``-log Σ_{u named and detected} w_u`` (:func:`mentioned_categories`), plus
+``-log Σ_{u named and detected} w_u`` (``tinav.agent.erg.grounding_loss``, ``mentioned_categories``), plus
 λ·L_G between consecutive decisions of an episode, as in training (λ = 1, τ = 0.1).
 
 The figure is **selectivity**: the attention's share on the named categories among the detected ones,
@@ -28,7 +28,6 @@ with at least 20 positive and 20 negative views.
 
 from __future__ import annotations
 
-import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,7 +44,16 @@ from tinav.agent.actors import rollout
 from tinav.agent.agents import AgentConfig, batch_text, encode_frozen, text_features, used_view_features
 from tinav.agent.candidates import Camera, propose, to_env_actions
 from tinav.agent.checkpoint import load_predictor
-from tinav.agent.erg import ERG, NODE_DIM, ERGDesign, batched_info_nce, detected_pairs, label_embeddings
+from tinav.agent.erg import (
+    ERG,
+    NODE_DIM,
+    ERGDesign,
+    batched_info_nce,
+    detected_pairs,
+    grounding_loss,
+    label_embeddings,
+    mentioned_categories,
+)
 from tinav.agent.oracles import waypoint_oracle
 from tinav.agent.policy import Attention
 from tinav.agent.pretrain_rgb import load_rgb_encoder
@@ -113,25 +121,6 @@ class Decisions:
     mask: np.ndarray  # (T, K) valid candidates
     rgb: np.ndarray  # (T, K, 256) the frozen RGB CNN's features of each candidate's view
     next_same: np.ndarray  # (T,) whether decision t + 1 is of the same episode
-
-
-_WORD = re.compile(r"[a-z]+")
-
-
-def mentioned_categories(text: str, names) -> set[int]:
-    """Indices of the categories an instruction names, longest name first ("dining table" is not also "table")."""
-    words = _WORD.findall(text.lower())
-    order = sorted(range(len(names)), key=lambda u: -len(names[u].split()))
-    used = np.zeros(len(words), dtype=bool)
-    found = set()
-    for u in order:
-        name = names[u].split()
-        n = len(name)
-        for i in range(len(words) - n + 1):
-            if not used[i : i + n].any() and words[i : i + n] == name:
-                used[i : i + n] = True
-                found.add(u)
-    return found
 
 
 class _ExpertRecorder:
@@ -218,14 +207,6 @@ class _Probe(nn.Module):
         return w, erg["G"]
 
 
-def _grounding_loss(w: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """``-log Σ_{named, detected} w`` averaged over the rows with such a category (0 if none)."""
-    has = target.any(1)
-    if not has.any():
-        return w.sum() * 0.0
-    return -torch.log((w * target).sum(1)[has].clamp(min=1e-8)).mean()
-
-
 def selectivity(w: np.ndarray, detected: np.ndarray, named: np.ndarray) -> dict:
     """The named share of the attention among the detected categories against the uniform share (see the module docstring)."""
     target = detected & named
@@ -275,7 +256,7 @@ def train_probe(cfg: Grounding, design: ERGDesign, labels, train: Decisions, nam
         both = np.concatenate([t, t + 1])
         tokens, tmask = batch_text(feats_train, train.episode[both])
         w, g = probe(torch.from_numpy(train.nodes[both]), tokens, tmask)
-        loss = _grounding_loss(w, target[both])
+        loss = grounding_loss(w, target[both])
         pairs = [detected_pairs(train.nodes[a, :, :NODE_DIM], train.nodes[a + 1, :, :NODE_DIM], rng=rng) for a in t]
         keep = [k for k, p in enumerate(pairs) if len(p) >= 2]
         if cfg.lambda_g > 0 and keep:

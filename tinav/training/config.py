@@ -84,6 +84,10 @@ class TrainConfig:
     """Graph-CMA's object attention scores: unscaled as in the paper, or divided by √d (default: paper).
     The ``erg_*`` options are graph-cma's and graph-cma+'s (tinav.agent.erg.ERGDesign); ``legacy`` runs set
     --erg-anchor False --erg-labels sentence --erg-mask False --erg-lg-on hidden --erg-scale scaled."""
+    grounding_loss: Annotated[float, cli.at_least(0.0)] = 0.0
+    """Weight of an auxiliary loss ``-log Σ w_u`` over the categories the instruction names and the detector sees, ``w``
+    being ``Ô``'s text-keyed attention (``tinav.agent.erg.grounding_loss``, as the grounding probe trains): beyond the
+    paper, for ``graph-cma`` and ``graph-cma+`` with the ERG's mask on; 0 (the default) leaves it out."""
     loop: Literal["store", "online"] | None = None
     """How the model trains: over a feature store (``store``: the low-level models' default, VLN-CE's recipe: frames
     collected once with the frozen encoders, trained over for many epochs, teacher forcing then DAgger), or ``online``
@@ -135,6 +139,9 @@ class TrainConfig:
                 setattr(self, name, value)
             elif not fixed and getattr(self, name) != value:  # (the legacy value itself: a config copied by replace)
                 raise SystemExit(f"--{name.replace('_', '-')}: only {' and '.join(ERG_DESIGN_MODELS)} take the ERG's design options")
+        if self.grounding_loss and not (fixed and self.erg_mask):
+            who = "with --erg-mask True" if fixed else f"for {' and '.join(ERG_DESIGN_MODELS)}"
+            raise SystemExit(f"--grounding-loss: only {who} (it needs Ô over the detected categories)")
 
     def agent_config(self) -> AgentConfig:
         """The agent options of this run."""
@@ -145,15 +152,7 @@ class TrainConfig:
 RESUME_KEYS = (
     "model", "preset", "seed", "view_size", "max_candidates", "lr", "chunk", "ablate_instruction", "ablate_rgb", "ablate_depth",
     "detector", "lambda_g", "tau", "label_embedding", "finetune_rgb", "loop", "store_dtype", "lr_schedule",
-    "erg_anchor", "erg_labels", "erg_mask", "erg_lg_on", "erg_scale",
-)  # fmt: skip
-
-
-# What a resumed run must share with its checkpoint to continue it exactly.
-RESUME_KEYS = (
-    "model", "preset", "seed", "view_size", "max_candidates", "lr", "chunk", "ablate_instruction", "ablate_rgb", "ablate_depth",
-    "detector", "lambda_g", "tau", "label_embedding", "finetune_rgb", "loop", "store_dtype", "lr_schedule",
-    "erg_anchor", "erg_labels", "erg_mask", "erg_lg_on", "erg_scale",
+    "erg_anchor", "erg_labels", "erg_mask", "erg_lg_on", "erg_scale", "grounding_loss",
 )  # fmt: skip
 
 

@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from tinav import timing
 from tinav.agent.actors import PolicyActor, rollout
-from tinav.agent.erg import GraphLoss
+from tinav.agent.erg import GraphLoss, NamedCategories, grounding_loss
 from tinav.agent.registry import model_spec
 from tinav.agent.store import StoreData, StoreReplay
 from tinav.distributed import Dist
@@ -127,7 +127,8 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
     beta = agent.teacher_beta(epoch)
     lg = GraphLoss(cfg.lambda_g, cfg.tau) if agent.spec.with_erg else None
     upd = Updater(cfg, agent, opt, dist, epoch)
-    agree = []
+    named = NamedCategories() if cfg.grounding_loss else None
+    agree, grounding = [], []
     quiet = cfg.preset == "quick" or not dist.main
     for t in tqdm(range(cfg.sizes.steps_per_epoch), desc=f"epoch {epoch + 1}/{cfg.sizes.epochs}", leave=False, disable=quiet):
         view = env.privileged()
@@ -136,6 +137,8 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
             target = roll.oracle(view, rows, fresh)
         w = torch.from_numpy(roll.weights(target, fresh) * ~pending).float()
         loss = imitation_loss(decision, target, w, lg, ~fresh & ~pending, rng) + roll.aux_loss(decision, w)
+        if named is not None:
+            loss = loss + cfg.grounding_loss * _grounding_term(decision, named.of(view.episode) & ~pending[:, None], grounding)
         greedy = decision.logits.argmax(-1).numpy()
         agree.append(float(np.mean((greedy == target)[~pending])) if (~pending).any() else np.nan)
         act = np.where(rng.random(n) < beta, target, greedy)
@@ -149,7 +152,19 @@ def run_epoch(cfg: TrainConfig, agent, opt, env, text_feats, epoch: int, dist: D
     out = {"loss": upd.mean(), "oracle_agreement": float(np.nanmean(agree)), "beta": beta}
     if lg is not None:
         out["loss_g"] = lg.mean()
+    if named is not None:
+        out["loss_grounding"] = float(np.mean(grounding)) if grounding else float("nan")
     return out
+
+
+def _grounding_term(decision, named: np.ndarray, log: list) -> torch.Tensor:
+    """The auxiliary grounding loss of one decision (``named``: ``(N, U)`` the categories each row's instruction names)."""
+    w = decision.attention["objects_text"]
+    target = torch.from_numpy(named).to(w.device) & decision.attention["erg"]["detected"].to(w.device)
+    loss = grounding_loss(w, target)
+    if target.any():
+        log.append(float(loss.item()))
+    return loss.cpu()
 
 
 def store_epoch(cfg: TrainConfig, agent, opt, data: StoreData, text_feats, epoch: int) -> dict:
