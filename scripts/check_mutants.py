@@ -128,14 +128,14 @@ MUTANTS = (
     # The trust issue's other five: each caught by the test named for its property.
     Mutant(
         "the instructions' left and right swapped",
-        "tinav/data/generate.py",
+        "tinav/data/trajectories.py",
         'side = "left" if delta > 0 else "right"',
         'side = "left" if delta < 0 else "right"',
         ("tests/data/test_grammar.py",),
     ),
     Mutant(
         "the twin ordinal off by one",
-        "tinav/data/generate.py",
+        "tinav/data/trajectories.py",
         "order = twins_passed + 1",
         "order = twins_passed",
         ("tests/data/test_grammar.py",),
