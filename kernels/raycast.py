@@ -10,26 +10,38 @@ z-depth), tests the boxes listed in each cell, and fills rows from the box's fac
 - the top face (camera above it) covers the rows whose ray meets ``y = y1`` for ``f`` in
   ``[f_in, f_out]``; likewise the bottom face when the camera is below.
 
-The image is a z-buffer seeded with the floor (``y = 0``) and ceiling planes. It lives in
+The image is a z-buffer seeded with the floor (``y = 0``) and ceiling planes (in a building of
+several floors: the ground floor and the top ceiling; the slabs between floors are *global*
+boxes, drawn for every column before the walk, and their faces are shaded as floor and ceiling). It lives in
 column-major scratch buffers (one contiguous run of ``H`` entries per image column, so a column's
 pixels stay in L1 while it is drawn); the outputs are written once, at the end. The per-pixel
 arrays (outputs and scratch) are passed flat and indexed with offsets kept here: Taichi's
 multi-dimensional ndarray indexing recomputes each access's strides, and the flat form renders
 about 1.4 times faster with the same output. A box is handled
 in the cell where the column enters it, so each face is drawn once; the walk stops after the
-cell where a full-height wall was hit, since nothing behind it can show. Floors and ceilings
+cell where a wall spanning the camera's storey was hit, since nothing behind it can show: every
+ray above or below the wall met the storey's slab or floor first, unless the column passes over
+a stairwell opening before the wall (then the walk goes on). Floors and ceilings
 are shaded last, from the material of the room whose rectangle holds the hit point.
 
 Packed scene arrays (built by ``tinav.render``; ``S`` scenes concatenated):
 
-- ``fmeta[s]``: grid origin x, z, cell size, ceiling height, house width, house depth, unused x2;
+- ``fmeta[s]``: grid origin x, z, cell size, top ceiling height, house width, house depth, unused x2;
 - ``imeta[s]``: prim offset, cell offset, item offset, room count, grid cols, grid rows, unused x2,
-  room (material) offset;
-- ``prims[p]``: cx, cz, hx, hz, cos(yaw), sin(yaw), y0, y1, r, g, b, full-height flag;
+  room (material) offset, global prim start (local to the scene), global prim count, level offset,
+  level count, opening offset, opening count;
+- ``prims[p]``: cx, cz, hx, hz, cos(yaw), sin(yaw), y0, y1, r, g, b, storey flag (``k + 1`` for a
+  wall that spans storey ``k`` from floor to ceiling, else 0), top-face mark, bottom-face mark
+  (0, or the floor / ceiling mark its face is shaded as);
 - ``psem[p]``: instance id (0 for walls);
 - ``cell_start[c]``/``cell_items[k]``: CSR lists of prim indices (local to the scene) per cell;
 - ``mats[m]``: floor r, g, b, floor_alt r, g, b, tile, ceiling r, g, b, then the room rectangle
-  x0, z0, x1, z1.
+  x0, z0, x1, z1, and the room's floor (level);
+- ``levels[l]``: a storey's floor and ceiling heights;
+- ``opens[o]``: a stairwell opening's rectangle x0, z0, x1, z1.
+
+Marks: a z-buffer entry that is a floor or a ceiling holds ``-1 - 2 k`` (floor of level ``k``) or
+``-2 - 2 k`` (its ceiling); ``FLOOR_MARK`` and ``CEIL_MARK`` are level 0's.
 """
 
 import taichi as ti
@@ -56,29 +68,30 @@ def shade(base_r: ti.f32, base_g: ti.f32, base_b: ti.f32, nx: ti.f32, ny: ti.f32
 
 
 @ti.func
-def _in_room(mats: ti.template(), k: ti.i32, x: ti.f32, z: ti.f32) -> ti.i32:
-    return mats[k, 10] <= x and x <= mats[k, 12] and mats[k, 11] <= z and z <= mats[k, 13]
+def _in_room(mats: ti.template(), k: ti.i32, x: ti.f32, z: ti.f32, level: ti.i32) -> ti.i32:
+    return mats[k, 10] <= x and x <= mats[k, 12] and mats[k, 11] <= z and z <= mats[k, 13] and ti.cast(mats[k, 14], ti.i32) == level
 
 
 @ti.func
 def plane_color(
     mats: ti.template(), imeta: ti.template(), fmeta: ti.template(), s: ti.i32, x: ti.f32, z: ti.f32, mark: ti.i32, d: ti.f32, hint: ti.i32
 ):
-    # The room whose rectangle holds the hit point (clamped into the house: a floor point under
-    # an exterior wall belongs to the room inside it). Neighbouring pixels of a column are
-    # mostly in the same room, so the caller's hint is tried first.
+    # The room of the mark's floor whose rectangle holds the hit point (clamped into the house: a
+    # floor point under an exterior wall belongs to the room inside it). Neighbouring pixels of a
+    # column are mostly in the same room, so the caller's hint is tried first.
     cx = ti.min(ti.max(x, 0.0), fmeta[s, 4])
     cz = ti.min(ti.max(z, 0.0), fmeta[s, 5])
+    level = (-mark - 1) // 2
     moff = imeta[s, 8]
     q = hint
-    if not _in_room(mats, hint, cx, cz):
+    if not _in_room(mats, hint, cx, cz, level):
         q = moff
         for r in range(imeta[s, 3]):
-            if _in_room(mats, moff + r, cx, cz):
+            if _in_room(mats, moff + r, cx, cz, level):
                 q = moff + r
                 break
     col = ti.Vector([0.0, 0.0, 0.0])
-    if mark == FLOOR_MARK:
+    if (-mark - 1) % 2 == 0:
         tile = mats[q, 6]
         parity = (ti.cast(ti.floor(x / tile), ti.i32) + ti.cast(ti.floor(z / tile), ti.i32)) & 1
         if parity == 0:
@@ -101,6 +114,159 @@ def _row_of(yc: ti.f32, tan_v: ti.f32, H: ti.i32) -> ti.f32:
     return (H * (1.0 - yc / tan_v) - 1.0) * 0.5
 
 
+@ti.func
+def _draw_box(
+    prims: ti.template(),
+    psem: ti.template(),
+    p: ti.i32,
+    px: ti.f32,
+    pz: ti.f32,
+    cy: ti.f32,
+    dx: ti.f32,
+    dz: ti.f32,
+    f_lo: ti.f32,
+    f_hi: ti.f32,
+    ceil_h: ti.f32,
+    tan_v: ti.f32,
+    H: ti.i32,
+    qb: ti.i32,
+    zbuf: ti.template(),
+    zsem: ti.template(),
+    zcol: ti.template(),
+    with_rgb: ti.template(),
+):
+    """Draw box ``p``'s faces into one column if the column enters it at a forward distance in ``[f_lo, f_hi]``.
+
+    Returns ``(drawn, f_in)``: whether it was drawn, and where the column enters it.
+    """
+    co = prims[p, 4]
+    si = prims[p, 5]
+    ox = px - prims[p, 0]
+    oz = pz - prims[p, 1]
+    # Into the box frame (inverse yaw rotation).
+    lox = co * ox - si * oz
+    loz = si * ox + co * oz
+    ldx = co * dx - si * dz
+    ldz = si * dx + co * dz
+    hx = prims[p, 2]
+    hz = prims[p, 3]
+    tx0 = -INF
+    tx1 = INF
+    tz0 = -INF
+    tz1 = INF
+    miss = False
+    if ti.abs(ldx) < 1e-12:
+        if ti.abs(lox) > hx:
+            miss = True
+    else:
+        a = (-hx - lox) / ldx
+        b = (hx - lox) / ldx
+        tx0 = ti.min(a, b)
+        tx1 = ti.max(a, b)
+    if ti.abs(ldz) < 1e-12:
+        if ti.abs(loz) > hz:
+            miss = True
+    else:
+        a = (-hz - loz) / ldz
+        b = (hz - loz) / ldz
+        tz0 = ti.min(a, b)
+        tz1 = ti.max(a, b)
+    f_in = ti.max(tx0, tz0)
+    f_out = ti.min(tx1, tz1)
+    drawn = False
+    if not (miss or f_in >= f_out or f_out <= NEAR):
+        f_first = ti.max(f_in, NEAR)
+        if not (f_first < f_lo - 1e-4 or f_first >= f_hi + 1e-4):
+            drawn = True
+            y0 = ti.max(prims[p, 6], 0.0)
+            y1 = ti.min(prims[p, 7], ceil_h)
+            sid = psem[p]
+            br = prims[p, 8]
+            bg = prims[p, 9]
+            bb = prims[p, 10]
+            top_mark = ti.cast(prims[p, 12], ti.i32)
+            bottom_mark = ti.cast(prims[p, 13], ti.i32)
+            # Side face.
+            if f_in > NEAR:
+                lnx = 0.0
+                lnz = 0.0
+                if tx0 > tz0:
+                    lnx = -1.0 if ldx > 0 else 1.0
+                else:
+                    lnz = -1.0 if ldz > 0 else 1.0
+                wnx = co * lnx + si * lnz
+                wnz = -si * lnx + co * lnz
+                col = shade(br, bg, bb, wnx, 0.0, wnz, f_in)
+                packed = _pack(col)
+                lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_in, tan_v, H)), ti.i32), 0)
+                hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_in, tan_v, H)), ti.i32), H - 1)
+                for i in range(lo, hi + 1):
+                    if f_in < zbuf[qb + i]:
+                        zbuf[qb + i] = f_in
+                        zsem[qb + i] = sid
+                        if ti.static(with_rgb):
+                            zcol[qb + i] = packed
+            # Top face, seen from above (a slab's is a floor: its mark, shaded at the end).
+            if y1 < cy:
+                lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_out, tan_v, H)), ti.i32), 0)
+                hi = ti.min(ti.cast(ti.floor(_row_of((y1 - cy) / f_first, tan_v, H)), ti.i32), H - 1)
+                for i in range(lo, hi + 1):
+                    yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
+                    f = (y1 - cy) / yc
+                    if f < zbuf[qb + i]:
+                        zbuf[qb + i] = f
+                        if top_mark != 0:
+                            zsem[qb + i] = top_mark
+                        else:
+                            zsem[qb + i] = sid
+                            if ti.static(with_rgb):
+                                zcol[qb + i] = _pack(shade(br, bg, bb, 0.0, 1.0, 0.0, f))
+            # Bottom face, seen from below (a slab's is a ceiling).
+            if y0 > cy:
+                lo = ti.max(ti.cast(ti.ceil(_row_of((y0 - cy) / f_first, tan_v, H)), ti.i32), 0)
+                hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_out, tan_v, H)), ti.i32), H - 1)
+                for i in range(lo, hi + 1):
+                    yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
+                    f = (y0 - cy) / yc
+                    if f < zbuf[qb + i]:
+                        zbuf[qb + i] = f
+                        if bottom_mark != 0:
+                            zsem[qb + i] = bottom_mark
+                        else:
+                            zsem[qb + i] = sid
+                            if ti.static(with_rgb):
+                                zcol[qb + i] = _pack(shade(br, bg, bb, 0.0, -1.0, 0.0, f))
+    return drawn, f_in
+
+
+@ti.func
+def _rect_entry(px: ti.f32, pz: ti.f32, dx: ti.f32, dz: ti.f32, x0: ti.f32, z0: ti.f32, x1: ti.f32, z1: ti.f32) -> ti.f32:
+    """The forward distance at which a column's 2D ray enters an axis-aligned rectangle (0 inside it; INF: never)."""
+    t0 = -INF
+    t1 = INF
+    miss = False
+    if ti.abs(dx) < 1e-12:
+        if px < x0 or px > x1:
+            miss = True
+    else:
+        a = (x0 - px) / dx
+        b = (x1 - px) / dx
+        t0 = ti.max(t0, ti.min(a, b))
+        t1 = ti.min(t1, ti.max(a, b))
+    if ti.abs(dz) < 1e-12:
+        if pz < z0 or pz > z1:
+            miss = True
+    else:
+        a = (z0 - pz) / dz
+        b = (z1 - pz) / dz
+        t0 = ti.max(t0, ti.min(a, b))
+        t1 = ti.min(t1, ti.max(a, b))
+    out = INF
+    if not miss and t0 <= t1 and t1 >= 0.0:
+        out = ti.max(t0, 0.0)
+    return out
+
+
 @ti.kernel
 def render_columns(
     scene_idx: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -112,6 +278,8 @@ def render_columns(
     cell_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
     cell_items: ti.types.ndarray(dtype=ti.i32, ndim=1),
     mats: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    levels: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    opens: ti.types.ndarray(dtype=ti.f32, ndim=2),
     rgb: ti.types.ndarray(dtype=ti.u8, ndim=1),
     depth: ti.types.ndarray(dtype=ti.f32, ndim=1),
     sem: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -143,8 +311,10 @@ def render_columns(
         dx = xc * ch - sh
         dz = -xc * sh - ch
         ceil_h = fmeta[s, 3]
+        n_levels = imeta[s, 12]
+        top_mark = CEIL_MARK - 2 * (n_levels - 1)  # the top floor's ceiling
 
-        # --- seed the z-buffer with the floor and ceiling planes --------------------------
+        # --- seed the z-buffer with the ground floor and the top ceiling ------------------
         for i in range(H):
             yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
             d = INF
@@ -153,15 +323,29 @@ def render_columns(
                 d = cy / -yc
             elif yc > 0.0:
                 d = (ceil_h - cy) / yc
-                mark = CEIL_MARK
+                mark = top_mark
             zbuf[qb + i] = d
             zsem[qb + i] = mark
 
-        # --- walk the grid front to back --------------------------------------------------
+        # --- the camera's storey, and how far the column runs before it passes over an opening
+        cam_level = -1
+        loff = imeta[s, 11]
+        for lv in range(n_levels):
+            if levels[loff + lv, 0] <= cy and cy <= levels[loff + lv, 1]:
+                cam_level = lv
+        f_open = INF
+        ooff = imeta[s, 13]
+        for o in range(imeta[s, 14]):
+            e = _rect_entry(px, pz, dx, dz, opens[ooff + o, 0], opens[ooff + o, 1], opens[ooff + o, 2], opens[ooff + o, 3])
+            f_open = ti.min(f_open, e)
+
+        # --- the global boxes (slabs), then the grid front to back ------------------------
         gx0 = fmeta[s, 0]
         gz0 = fmeta[s, 1]
         cell = fmeta[s, 2]
         poff = imeta[s, 0]
+        for g in range(imeta[s, 10]):
+            _draw_box(prims, psem, poff + imeta[s, 9] + g, px, pz, cy, dx, dz, -INF, INF, ceil_h, tan_v, H, qb, zbuf, zsem, zcol, with_rgb)
         coff = imeta[s, 1]
         ioff = imeta[s, 2]
         ncx = imeta[s, 4]
@@ -190,98 +374,12 @@ def render_columns(
             hit_full = False
             for k in range(cell_start[c], cell_start[c + 1]):
                 p = poff + cell_items[ioff + k]
-                co = prims[p, 4]
-                si = prims[p, 5]
-                ox = px - prims[p, 0]
-                oz = pz - prims[p, 1]
-                # Into the box frame (inverse yaw rotation).
-                lox = co * ox - si * oz
-                loz = si * ox + co * oz
-                ldx = co * dx - si * dz
-                ldz = si * dx + co * dz
-                hx = prims[p, 2]
-                hz = prims[p, 3]
-                tx0 = -INF
-                tx1 = INF
-                tz0 = -INF
-                tz1 = INF
-                miss = False
-                if ti.abs(ldx) < 1e-12:
-                    if ti.abs(lox) > hx:
-                        miss = True
-                else:
-                    a = (-hx - lox) / ldx
-                    b = (hx - lox) / ldx
-                    tx0 = ti.min(a, b)
-                    tx1 = ti.max(a, b)
-                if ti.abs(ldz) < 1e-12:
-                    if ti.abs(loz) > hz:
-                        miss = True
-                else:
-                    a = (-hz - loz) / ldz
-                    b = (hz - loz) / ldz
-                    tz0 = ti.min(a, b)
-                    tz1 = ti.max(a, b)
-                f_in = ti.max(tx0, tz0)
-                f_out = ti.min(tx1, tz1)
-                if miss or f_in >= f_out or f_out <= NEAR:
-                    continue
-                f_first = ti.max(f_in, NEAR)
                 # Handle the box only in the cell where the column enters it.
-                if f_first < f_enter - 1e-4 or f_first >= f_exit + 1e-4:
-                    continue
-                y0 = ti.max(prims[p, 6], 0.0)
-                y1 = ti.min(prims[p, 7], ceil_h)
-                sid = psem[p]
-                br = prims[p, 8]
-                bg = prims[p, 9]
-                bb = prims[p, 10]
-                # Side face.
-                if f_in > NEAR:
-                    lnx = 0.0
-                    lnz = 0.0
-                    if tx0 > tz0:
-                        lnx = -1.0 if ldx > 0 else 1.0
-                    else:
-                        lnz = -1.0 if ldz > 0 else 1.0
-                    wnx = co * lnx + si * lnz
-                    wnz = -si * lnx + co * lnz
-                    col = shade(br, bg, bb, wnx, 0.0, wnz, f_in)
-                    packed = _pack(col)
-                    lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_in, tan_v, H)), ti.i32), 0)
-                    hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_in, tan_v, H)), ti.i32), H - 1)
-                    for i in range(lo, hi + 1):
-                        if f_in < zbuf[qb + i]:
-                            zbuf[qb + i] = f_in
-                            zsem[qb + i] = sid
-                            if ti.static(with_rgb):
-                                zcol[qb + i] = packed
-                    if prims[p, 11] > 0.5:
-                        hit_full = True
-                # Top face, seen from above.
-                if y1 < cy:
-                    lo = ti.max(ti.cast(ti.ceil(_row_of((y1 - cy) / f_out, tan_v, H)), ti.i32), 0)
-                    hi = ti.min(ti.cast(ti.floor(_row_of((y1 - cy) / f_first, tan_v, H)), ti.i32), H - 1)
-                    for i in range(lo, hi + 1):
-                        yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
-                        f = (y1 - cy) / yc
-                        if f < zbuf[qb + i]:
-                            zbuf[qb + i] = f
-                            zsem[qb + i] = sid
-                            if ti.static(with_rgb):
-                                zcol[qb + i] = _pack(shade(br, bg, bb, 0.0, 1.0, 0.0, f))
-                # Bottom face, seen from below.
-                if y0 > cy:
-                    lo = ti.max(ti.cast(ti.ceil(_row_of((y0 - cy) / f_first, tan_v, H)), ti.i32), 0)
-                    hi = ti.min(ti.cast(ti.floor(_row_of((y0 - cy) / f_out, tan_v, H)), ti.i32), H - 1)
-                    for i in range(lo, hi + 1):
-                        yc = (1.0 - (2.0 * i + 1.0) / H) * tan_v
-                        f = (y0 - cy) / yc
-                        if f < zbuf[qb + i]:
-                            zbuf[qb + i] = f
-                            zsem[qb + i] = sid
-                            if ti.static(with_rgb):
-                                zcol[qb + i] = _pack(shade(br, bg, bb, 0.0, -1.0, 0.0, f))
+                drawn, f_in = _draw_box(
+                    prims, psem, p, px, pz, cy, dx, dz, f_enter, f_exit, ceil_h, tan_v, H, qb, zbuf, zsem, zcol, with_rgb
+                )
+                if drawn and f_in > NEAR and ti.cast(prims[p, 11], ti.i32) == cam_level + 1 and f_in < f_open:
+                    hit_full = True
             if hit_full:
                 done = True
             else:

@@ -16,6 +16,7 @@ import numpy as np
 from tinav.errors import InputError
 from tinav.runtime import init_taichi
 from tinav.scene import Scene
+from tinav.scene.levels import RAILING_COLOR, SLAB_COLOR, STEP_COLOR, Level
 
 GRID_CELL = 0.5  # metres per cell of the kernel's 2D acceleration grid
 
@@ -31,20 +32,43 @@ class PackedScene:
     cell_start: np.ndarray
     cell_items: np.ndarray
     mats: np.ndarray
+    levels: np.ndarray
+    opens: np.ndarray
 
 
 def pack_scene(scene: Scene) -> PackedScene:
-    """Flatten a scene: primitives, a CSR grid of primitive lists, room materials and rectangles."""
+    """Flatten a scene: primitives, a CSR grid of primitive lists, room materials and rectangles.
+
+    A building adds its stairs and railings to the grid's primitives, its slabs as global primitives
+    after them (their top faces shaded as the floor above, their bottom faces as the ceiling below),
+    its storeys' heights and its stairwell openings.
+    """
+    levels = scene.levels or [Level(0, 0.0, scene.ceiling_height)]
     rows = []
     sems = []
     for box, r in zip(scene.walls, scene.wall_rooms, strict=True):
-        rows.append(_prim_row(box, scene.rooms[r].wall, box.y0 <= 0.0 and box.y1 >= scene.ceiling_height))
+        lv = levels[scene.rooms[r].level]
+        rows.append(_prim_row(box, scene.rooms[r].wall, lv.index + 1 if box.y0 <= lv.y and box.y1 >= lv.top else 0))
         sems.append(0)
     for obj in scene.objects:
         for part in obj.parts:
-            rows.append(_prim_row(part, obj.color, False))
+            rows.append(_prim_row(part, obj.color, 0))
             sems.append(obj.instance_id)
-    prims = np.asarray(rows, dtype=np.float32).reshape(-1, 12)
+    for st in scene.stairs:
+        for box in st.steps:
+            rows.append(_prim_row(box, STEP_COLOR, 0))
+            sems.append(0)
+        for box in st.railings:
+            rows.append(_prim_row(box, RAILING_COLOR, 0))
+            sems.append(0)
+    n_grid = len(rows)
+    all_boxes = list(scene.walls) + [p for o in scene.objects for p in o.parts]
+    all_boxes += [b for st in scene.stairs for b in (*st.steps, *st.railings)]
+    for box, level in scene.slabs():
+        # Its top is floor `level`'s floor, its underside the ceiling of the floor below.
+        rows.append(_prim_row(box, SLAB_COLOR, 0, top_mark=-1 - 2 * level, bottom_mark=-2 - 2 * (level - 1)))
+        sems.append(0)
+    prims = np.asarray(rows, dtype=np.float32).reshape(-1, 14)
     psem = np.asarray(sems, dtype=np.int32)
 
     # Uniform grid over the house plus a margin; each primitive is listed in every cell its
@@ -54,7 +78,6 @@ def pack_scene(scene: Scene) -> PackedScene:
     ncx = int(math.ceil((scene.width + 2 * margin) / GRID_CELL))
     ncz = int(math.ceil((scene.depth + 2 * margin) / GRID_CELL))
     lists: list[list[int]] = [[] for _ in range(ncx * ncz)]
-    all_boxes = list(scene.walls) + [p for o in scene.objects for p in o.parts]
     for k, box in enumerate(all_boxes):
         x0, z0, x1, z1 = box.aabb()
         j0, j1 = int(math.floor((x0 - gx0) / GRID_CELL)), int(math.floor((x1 - gx0) / GRID_CELL))
@@ -66,15 +89,20 @@ def pack_scene(scene: Scene) -> PackedScene:
     cell_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
     cell_items = np.array([k for v in lists for k in v], dtype=np.int32)
 
-    mats = np.array([[*r.floor, *r.floor_alt, r.tile, *r.ceiling, *r.rect] for r in scene.rooms], dtype=np.float32)
+    mats = np.array([[*r.floor, *r.floor_alt, r.tile, *r.ceiling, *r.rect, r.level] for r in scene.rooms], dtype=np.float32)
+    lv = np.array([[v.y, v.top] for v in levels], dtype=np.float32)
+    opens = np.array([st.opening for st in scene.stairs], dtype=np.float32).reshape(-1, 4)
 
-    fmeta = np.array([gx0, gz0, GRID_CELL, scene.ceiling_height, scene.width, scene.depth, 0.0, 0.0], dtype=np.float32)
-    imeta = np.array([0, 0, 0, len(scene.rooms), ncx, ncz, 0, 0, 0], dtype=np.int32)
-    return PackedScene(fmeta, imeta, prims, psem, cell_start, cell_items.reshape(-1), mats)
+    fmeta = np.array([gx0, gz0, GRID_CELL, scene.height, scene.width, scene.depth, 0.0, 0.0], dtype=np.float32)
+    n_global = len(prims) - n_grid
+    imeta = np.array([0, 0, 0, len(scene.rooms), ncx, ncz, 0, 0, 0, n_grid, n_global, 0, len(lv), 0, len(opens)], dtype=np.int32)
+    return PackedScene(fmeta, imeta, prims, psem, cell_start, cell_items.reshape(-1), mats, lv, opens)
 
 
-def _prim_row(box, color, full: bool) -> list[float]:
-    return [box.cx, box.cz, box.hx, box.hz, math.cos(box.yaw), math.sin(box.yaw), box.y0, box.y1, *color, 1.0 if full else 0.0]
+def _prim_row(box, color, storey: int, top_mark: int = 0, bottom_mark: int = 0) -> list[float]:
+    """A primitive's row; ``storey`` is ``k + 1`` for a wall spanning storey ``k`` from floor to ceiling, else 0."""
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    return [box.cx, box.cz, box.hx, box.hz, c, s, box.y0, box.y1, *color, float(storey), float(top_mark), float(bottom_mark)]
 
 
 def _reuse(array: np.ndarray | None, shape: tuple[int, ...], dtype) -> np.ndarray:
@@ -144,7 +172,7 @@ class Renderer:
             slot = len(self._scenes)
             self._slots[id(scene)] = slot
             self._scenes.append(scene)
-            self._ceilings = np.append(self._ceilings, scene.ceiling_height)
+            self._ceilings = np.append(self._ceilings, scene.height)
             self._packed.append(pack_scene(scene))
             self._arrays = None
         return slot
@@ -152,15 +180,15 @@ class Renderer:
     def _concatenated(self) -> tuple[np.ndarray, ...]:
         if self._arrays is None:
             fmeta, imeta = [], []
-            offs = np.zeros(4, dtype=np.int64)  # prims, cells, items, mats
+            offs = np.zeros(6, dtype=np.int64)  # prims, cells, items, mats, levels, openings
             for p in self._packed:
                 im = p.imeta.copy()
-                im[0], im[1], im[2], im[8] = offs[0], offs[1], offs[2], offs[3]
+                im[0], im[1], im[2], im[8], im[11], im[13] = offs
                 fmeta.append(p.fmeta)
                 imeta.append(im)
                 # CSR starts are local to each scene; the kernel adds the cell offset to index
                 # cell_start, so each scene keeps ncells + 1 entries.
-                offs += [len(p.prims), len(p.cell_start), len(p.cell_items), len(p.mats)]
+                offs += [len(p.prims), len(p.cell_start), len(p.cell_items), len(p.mats), len(p.levels), len(p.opens)]
             self._arrays = (
                 np.ascontiguousarray(np.stack(fmeta)),
                 np.ascontiguousarray(np.stack(imeta)),
@@ -169,6 +197,9 @@ class Renderer:
                 np.ascontiguousarray(np.concatenate([p.cell_start for p in self._packed])),
                 np.ascontiguousarray(np.concatenate([p.cell_items for p in self._packed]).astype(np.int32)),
                 np.ascontiguousarray(np.concatenate([p.mats for p in self._packed])),
+                np.ascontiguousarray(np.concatenate([p.levels for p in self._packed])),
+                # one spare row, so that the array is never empty (a house of one floor has no openings)
+                np.ascontiguousarray(np.concatenate([*(p.opens for p in self._packed), np.zeros((1, 4), np.float32)])),
             )
         return self._arrays
 
@@ -199,7 +230,7 @@ class Renderer:
             idx = np.array([self._slot(s) for s in scenes], dtype=np.int32)
         if not np.all(np.isfinite(pos)) or not np.all(np.isfinite(head)):
             raise InputError("render: positions and headings must be finite")
-        # Depth is only defined between the floor (y = 0) and the ceiling: outside, the planes face away.
+        # Depth is only defined between the floor (y = 0) and the (top) ceiling: outside, the planes face away.
         camera = pos[:, 1] + self.sensor_height
         ceiling = self._ceilings[idx]
         bad = np.flatnonzero(~((camera > 0.0) & (camera < ceiling)))
@@ -230,7 +261,9 @@ class Renderer:
             "depth": np.empty((n, h, w), np.float32),
             "semantic": np.empty((n, h, w), np.int32),
         }
-        fmeta, imeta, prims, psem, _, _, mats = self._concatenated()
+        if any(self._scenes[i].multifloor for i in set(idx.tolist())):
+            raise InputError("render_naive: the naive kernel renders houses of one floor only")
+        fmeta, imeta, prims, psem, _, _, mats, _, _ = self._concatenated()
         counts = np.array([len(p.prims) for p in self._packed], dtype=np.int32)
         naive.render_pixels(
             idx, pose, fmeta, imeta, prims, psem, counts, mats, out["rgb"], out["depth"], out["semantic"],

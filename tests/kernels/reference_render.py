@@ -26,6 +26,11 @@ import math
 import numpy as np
 
 NEAR = 1e-3
+# The spec's colours of a building's stairs, railings and slab edges, and the slab thickness.
+STEP_COLOR = (168, 140, 110)
+RAILING_COLOR = (90, 80, 72)
+SLAB_COLOR = (200, 196, 188)
+SLAB = 0.2
 LIGHT = np.array([0.3, 0.8, 0.5]) / np.linalg.norm([0.3, 0.8, 0.5])
 AMBIENT = 0.6
 DIFFUSE = 0.4
@@ -61,10 +66,37 @@ def _shade(base: np.ndarray, normal: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def scene_boxes(scene) -> list[tuple]:
-    """Return ``(box, colour, semantic id)`` for every wall and every object part."""
-    out = [(b, scene.rooms[r].wall, 0) for b, r in zip(scene.walls, scene.wall_rooms)]
+    """Return ``(box, colour, semantic id, slab level)`` for every wall, object part, step, railing and slab.
+
+    The slab level is -1 but for the slab under floor ``k`` of a building, where it is ``k``: its top face is
+    floor ``k``'s floor, its underside the ceiling of floor ``k - 1``, both coloured by the room there.
+    """
+    out = [(b, scene.rooms[r].wall, 0, -1) for b, r in zip(scene.walls, scene.wall_rooms)]
     for obj in scene.objects:
-        out.extend((p, obj.color, obj.instance_id) for p in obj.parts)
+        out.extend((p, obj.color, obj.instance_id, -1) for p in obj.parts)
+    for st in scene.stairs:
+        out.extend((b, STEP_COLOR, 0, -1) for b in st.steps)
+        out.extend((b, RAILING_COLOR, 0, -1) for b in st.railings)
+    for k in range(1, len(scene.levels)):
+        y = scene.levels[k].y
+        holes = [st.opening for st in scene.stairs if st.upper == k]
+        out.extend((b, SLAB_COLOR, 0, k) for b in _slab_pieces(scene.width, scene.depth, y, holes))
+    return out
+
+
+def _slab_pieces(width: float, depth: float, y: float, holes: list) -> list:
+    """The slab under a floor at height ``y``: the footprint less the openings, as boxes (one per grid cell the
+    openings' edges cut; the kernel merges them, which changes no pixel)."""
+    from tinav.scene import Box
+
+    xs = sorted({0.0, width, *(h[0] for h in holes), *(h[2] for h in holes)})
+    zs = sorted({0.0, depth, *(h[1] for h in holes), *(h[3] for h in holes)})
+    out = []
+    for xa, xb in zip(xs[:-1], xs[1:]):
+        for za, zb in zip(zs[:-1], zs[1:]):
+            cx, cz = (xa + xb) / 2, (za + zb) / 2
+            if not any(h[0] <= cx <= h[2] and h[1] <= cz <= h[3] for h in holes):
+                out.append(Box(cx, cz, (xb - xa) / 2, (zb - za) / 2, 0.0, y - SLAB, y))
     return out
 
 
@@ -82,11 +114,11 @@ def _slab(o: np.ndarray | float, d: np.ndarray, lo: float, hi: float):
 
 
 def _box_hits(scene, cam: np.ndarray, d: np.ndarray, ceil_h: float):
-    """Yield ``(box, colour, id, t_in, hit, normal)`` per box: the entry z-depth ``t_in`` (H, W),
+    """Yield ``(box, colour, id, slab level, t_in, hit, normal)`` per box: the entry z-depth ``t_in`` (H, W),
     whether the ray enters the box beyond the near plane, and the world normal of the face
     entered (H, W, 3)."""
     dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
-    for box, color, sid in scene_boxes(scene):
+    for box, color, sid, slab in scene_boxes(scene):
         y0 = max(box.y0, 0.0)
         y1 = min(box.y1, ceil_h)
         if y1 < y0:
@@ -111,7 +143,7 @@ def _box_hits(scene, cam: np.ndarray, d: np.ndarray, ceil_h: float):
         lnz = np.where(axis == 2, -np.sign(ldz), 0.0)
         # Box frame -> world: local x axis is (c, 0, -s), local z axis is (s, 0, c).
         n = np.stack([c * lnx + s * lnz, lny, -s * lnx + c * lnz], axis=-1)
-        yield box, color, sid, t_in, hit, n
+        yield box, color, sid, slab, t_in, hit, n
 
 
 def render_reference(
@@ -143,13 +175,15 @@ def render_reference(
     d = camera_rays(width, height, hfov, heading)
     dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
     shape = (height, width)
-    ceil_h = float(scene.ceiling_height)
+    levels = [(lv.y, lv.top) for lv in scene.levels] or [(0.0, float(scene.ceiling_height))]
+    ceil_h = levels[-1][1]
 
     best = np.full(shape, np.inf)
     sem = np.zeros(shape, dtype=np.int64)
     kind = np.full(shape, KIND_NONE, dtype=np.int64)
     normal = np.zeros(shape + (3,))
     base = np.zeros(shape + (3,))
+    plane_level = np.zeros(shape, dtype=np.int64)  # the floor whose floor or ceiling a plane pixel shows
 
     # Floor and ceiling planes.
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -160,10 +194,11 @@ def render_reference(
         best[hit] = t_plane[hit]
         kind[hit] = k
         normal[hit] = (0.0, ny, 0.0)
+        plane_level[hit] = 0 if k == KIND_FLOOR else len(levels) - 1
 
     # Boxes, nearest hit wins (strictly nearer: on exact ties the earlier box stays).
     entries = []  # (id, entry depth or inf) per box, for the tie pass below
-    for _, color, sid, t_in, hit, n in _box_hits(scene, cam, d, ceil_h):
+    for _, color, sid, slab, t_in, hit, n in _box_hits(scene, cam, d, ceil_h):
         entries.append((sid, np.where(hit, t_in, np.inf)))
         hit = hit & (t_in < best)
         best[hit] = t_in[hit]
@@ -171,6 +206,10 @@ def render_reference(
         kind[hit] = KIND_BOX
         normal[hit] = n[hit]
         base[hit] = color
+        if slab >= 0:  # a slab's top is a floor, its underside a ceiling
+            top, under = hit & (n[..., 1] > 0.5), hit & (n[..., 1] < -0.5)
+            kind[top], plane_level[top] = KIND_FLOOR, slab
+            kind[under], plane_level[under] = KIND_CEILING, slab - 1
 
     # Coplanar faces of different ids (e.g. a door's head jamb under a wall lintel) tie: the
     # spec does not say which wins, so record the other id there.
@@ -190,7 +229,10 @@ def render_reference(
     # points outside the house take the nearest room.
     ddx = np.maximum(np.maximum(rects[:, 0, None, None] - hx, hx - rects[:, 2, None, None]), 0.0)
     ddz = np.maximum(np.maximum(rects[:, 1, None, None] - hz, hz - rects[:, 3, None, None]), 0.0)
-    room = np.argmin(np.hypot(ddx, ddz), axis=0)
+    dist = np.hypot(ddx, ddz)
+    room_levels = np.array([getattr(r, "level", 0) for r in scene.rooms])
+    dist = np.where(room_levels[:, None, None] == plane_level[None], dist, np.inf)  # rooms of the floor shown
+    room = np.argmin(dist, axis=0)
     floor = np.array([r.floor for r in scene.rooms], dtype=np.float64)
     floor_alt = np.array([r.floor_alt for r in scene.rooms], dtype=np.float64)
     tile = np.array([r.tile for r in scene.rooms], dtype=np.float64)

@@ -1,7 +1,9 @@
-"""Procedural houses: :func:`generate_scene` and the :class:`Scene` it returns."""
+"""Procedural houses: :func:`generate_scene` and the :class:`Scene` it returns; buildings of several floors: :func:`generate_building`."""
 
+from tinav.scene.building import check_building, generate_building
 from tinav.scene.categories import CATEGORY_NAMES, NUM_CATEGORIES, ROOM_TYPES
 from tinav.scene.generate import SceneInvariantError, SceneOptions, check_invariants, generate_scene
+from tinav.scene.levels import Level, Staircase
 from tinav.scene.scene import AGENT_HEIGHT, AGENT_RADIUS, Box, Doorway, NavGrid, Room, Scene, SceneFormatError, SceneObject
 
 __all__ = [
@@ -12,6 +14,7 @@ __all__ = [
     "ROOM_TYPES",
     "Box",
     "Doorway",
+    "Level",
     "NavGrid",
     "Room",
     "Scene",
@@ -19,6 +22,9 @@ __all__ = [
     "SceneInvariantError",
     "SceneObject",
     "SceneOptions",
+    "Staircase",
+    "check_building",
     "check_invariants",
+    "generate_building",
     "generate_scene",
 ]

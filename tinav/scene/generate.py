@@ -91,7 +91,7 @@ def generate_scene(seed: int, **options) -> Scene:
     unknown = set(options) - known
     if unknown:
         raise TypeError(f"generate_scene: unknown option(s) {sorted(unknown)}; known: {sorted(known)}")
-    scene = _HouseBuilder(int(seed), SceneOptions(**options)).build()
+    scene = HouseBuilder(int(seed), SceneOptions(**options)).build()
     check_invariants(scene)
     return scene
 
@@ -99,7 +99,9 @@ def generate_scene(seed: int, **options) -> Scene:
 # =============================================================================================
 # The builder
 # =============================================================================================
-class _HouseBuilder:
+class HouseBuilder:
+    """Builds the house of a seed, step by step (below); :mod:`tinav.scene.building` draws each floor with a subclass."""
+
     def __init__(self, seed: int, opts: SceneOptions):
         self.seed = seed
         self.opts = opts

@@ -20,80 +20,16 @@ from typing import Any
 import numpy as np
 
 from tinav.errors import InputError
+from tinav.scene.box import AGENT_HEIGHT, AGENT_RADIUS, STEP_HEIGHT, Box
 from tinav.scene.categories import CATEGORY_INDEX
+from tinav.scene.levels import RAILING_COLOR, SLAB_COLOR, STEP_COLOR, Level, Staircase, slab_boxes
 
 SCENE_FORMAT = "tinav-scene"
 SCENE_VERSION = 1
 
-# The agent body used for navigability: Habitat's default cylinder.
-AGENT_RADIUS = 0.1
-AGENT_HEIGHT = 1.5
-# Anything lower than this can be stepped over (rugs, mats): it is no obstacle.
-STEP_HEIGHT = 0.1
-
 
 class SceneFormatError(InputError):
     """A scene file is malformed or of another version. The message names file and field."""
-
-
-@dataclass(frozen=True)
-class Box:
-    """A box with a vertical extent whose footprint may be rotated about ``+y``.
-
-    Attributes:
-        cx: footprint centre x.
-        cz: footprint centre z.
-        hx: half size along the box's local x axis.
-        hz: half size along the box's local z axis.
-        yaw: rotation about +y in radians.
-        y0: bottom height.
-        y1: top height.
-    """
-
-    cx: float
-    cz: float
-    hx: float
-    hz: float
-    yaw: float
-    y0: float
-    y1: float
-
-    def to_list(self) -> list[float]:
-        """Return ``[cx, cz, hx, hz, yaw, y0, y1]``."""
-        return [self.cx, self.cz, self.hx, self.hz, self.yaw, self.y0, self.y1]
-
-    def corners(self) -> np.ndarray:
-        """Return the footprint corners as a ``(4, 2)`` array of ``(x, z)``, counter-clockwise."""
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        local = np.array([[-self.hx, -self.hz], [self.hx, -self.hz], [self.hx, self.hz], [-self.hx, self.hz]])
-        x = self.cx + c * local[:, 0] + s * local[:, 1]
-        z = self.cz - s * local[:, 0] + c * local[:, 1]
-        return np.stack([x, z], axis=1)
-
-    def aabb(self) -> tuple[float, float, float, float]:
-        """Return the footprint's axis-aligned bounds ``(xmin, zmin, xmax, zmax)``."""
-        p = self.corners()
-        return float(p[:, 0].min()), float(p[:, 1].min()), float(p[:, 0].max()), float(p[:, 1].max())
-
-    def contains(self, x: np.ndarray, z: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """Return whether points ``(x, z)`` lie in the footprint grown by ``margin``."""
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        dx, dz = np.asarray(x) - self.cx, np.asarray(z) - self.cz
-        lx = c * dx - s * dz
-        lz = s * dx + c * dz
-        return (np.abs(lx) <= self.hx + margin) & (np.abs(lz) <= self.hz + margin)
-
-    def distance(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
-        """Return the 2D distance from points to the footprint (0 inside)."""
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        dx, dz = np.asarray(x, dtype=float) - self.cx, np.asarray(z, dtype=float) - self.cz
-        lx = np.abs(c * dx - s * dz) - self.hx
-        lz = np.abs(s * dx + c * dz) - self.hz
-        return np.hypot(np.maximum(lx, 0.0), np.maximum(lz, 0.0))
-
-    def is_obstacle(self, step: float = STEP_HEIGHT, height: float = AGENT_HEIGHT) -> bool:
-        """Return whether the box meets the agent body's height range ``(step, height)``."""
-        return self.y1 > step and self.y0 < height
 
 
 @dataclass(frozen=True)
@@ -109,6 +45,7 @@ class Room:
         tile: tile period in metres.
         wall: wall colour.
         ceiling: ceiling colour.
+        level: the floor it is on (0 in a house of one floor).
     """
 
     index: int
@@ -119,6 +56,7 @@ class Room:
     tile: float
     wall: tuple[int, int, int]
     ceiling: tuple[int, int, int]
+    level: int = 0
 
     @property
     def center(self) -> tuple[float, float]:
@@ -203,6 +141,10 @@ class Scene:
         walls: wall boxes (full height, or lintels above doorways), each facing one room.
         wall_rooms: for each wall box, the room whose colour it shows.
         objects: the furniture; ``objects[k].instance_id == k + 1``.
+        levels: the floors of a building (:func:`tinav.scene.generate_building`); empty in a house of one floor,
+            whose floor is ``y = 0`` and whose ceiling is ``ceiling_height``. In a building, ``ceiling_height`` is
+            every floor's clear height, and rooms, walls and objects of floor ``k`` stand on ``levels[k].y``.
+        stairs: the staircases between the floors.
     """
 
     seed: int
@@ -214,6 +156,8 @@ class Scene:
     walls: list[Box]
     wall_rooms: list[int]
     objects: list[SceneObject]
+    levels: list[Level] = field(default_factory=list)
+    stairs: list[Staircase] = field(default_factory=list)
     _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     # -----------------------------------------------------------------------------------------
@@ -235,6 +179,31 @@ class Scene:
     # -----------------------------------------------------------------------------------------
     # Queries
     # -----------------------------------------------------------------------------------------
+    @property
+    def multifloor(self) -> bool:
+        """Whether the scene is a building of more than one floor."""
+        return len(self.levels) > 1
+
+    @property
+    def height(self) -> float:
+        """The height of the top ceiling."""
+        return self.levels[-1].top if self.levels else self.ceiling_height
+
+    def level_of(self, y: float) -> int:
+        """The floor whose storey holds height ``y`` (its surface up to its ceiling), or -1 inside a slab."""
+        if not self.levels:
+            return 0
+        for lv in self.levels:
+            if lv.contains(y):
+                return lv.index
+        return -1
+
+    def slabs(self) -> list[tuple[Box, int]]:
+        """The slabs between floors, as ``(box, level above)`` (none in a house of one floor; cached)."""
+        if "slabs" not in self._cache:
+            self._cache["slabs"] = slab_boxes(self.width, self.depth, self.levels, self.stairs)
+        return self._cache["slabs"]
+
     def room_at(self, x: float, z: float) -> int:
         """Return the index of the room containing ``(x, z)``, or -1 outside the house."""
         for room in self.rooms:
@@ -286,6 +255,7 @@ class Scene:
                     "tile": r.tile,
                     "wall": list(r.wall),
                     "ceiling": list(r.ceiling),
+                    **({"level": r.level} if self.levels else {}),
                 }
                 for r in self.rooms
             ],
@@ -305,6 +275,8 @@ class Scene:
                 }
                 for o in self.objects
             ],
+            # A building's floors and stairs; a house of one floor writes neither, so its file is as before.
+            **({"levels": [[lv.y, lv.ceiling] for lv in self.levels], "stairs": [s.to_dict() for s in self.stairs]} if self.levels else {}),
         }
 
     def save(self, path: str | os.PathLike) -> None:
@@ -356,6 +328,7 @@ class Scene:
         width = v.number(data, "width", positive=True)
         depth = v.number(data, "depth", positive=True)
         ceiling = v.number(data, "ceiling_height", positive=True)
+        levels = v.levels(data, ceiling) if "levels" in data else []
         rooms = []
         for i, r in enumerate(v.list_of(data, "rooms")):
             name = f"rooms[{i}]"
@@ -371,6 +344,7 @@ class Scene:
                     v.number(r, "tile", name, positive=True),
                     v.color(r, "wall", name),
                     v.color(r, "ceiling", name),
+                    v.level(r, name, len(levels)) if levels else 0,
                 )
             )
         v.require(len(rooms) > 0, "rooms", "a scene needs at least one room")
@@ -421,7 +395,10 @@ class Scene:
                     v.string(o, "color_name", name),
                 )
             )
-        return cls(seed, width, depth, ceiling, rooms, doorways, walls, wall_rooms, objects)
+        stairs = []
+        for i, st in enumerate(v.list_of(data, "stairs") if levels else []):
+            stairs.append(v.staircase(st, f"stairs[{i}]", len(levels), len(rooms)))
+        return cls(seed, width, depth, ceiling, rooms, doorways, walls, wall_rooms, objects, levels, stairs)
 
     def export_mesh(self, path: str | os.PathLike) -> None:
         """Write a triangle mesh of the house (``.glb``, ``.obj`` or ``.ply``) in metres.
@@ -448,12 +425,21 @@ class Scene:
 
         for room in self.rooms:
             x0, z0, x1, z1 = room.rect
-            add(Box((x0 + x1) / 2, (z0 + z1) / 2, (x1 - x0) / 2, (z1 - z0) / 2, 0.0, -0.02, 0.0), room.floor)
+            y = self.levels[room.level].y if self.levels else 0.0
+            if y == 0.0:  # the ground floor; the floors above are the slabs' tops
+                add(Box((x0 + x1) / 2, (z0 + z1) / 2, (x1 - x0) / 2, (z1 - z0) / 2, 0.0, -0.02, 0.0), room.floor)
         for box, r in zip(self.walls, self.wall_rooms, strict=True):
             add(box, self.rooms[r].wall)
         for obj in self.objects:
             for part in obj.parts:
                 add(part, obj.color)
+        for st in self.stairs:
+            for box in st.steps:
+                add(box, STEP_COLOR)
+            for box in st.railings:
+                add(box, RAILING_COLOR)
+        for box, _ in self.slabs():
+            add(box, SLAB_COLOR)
         mesh = trimesh.util.concatenate(meshes)
         suffix = path.suffix.lower()
         if suffix not in (".glb", ".obj", ".ply"):
@@ -523,6 +509,46 @@ class _Validator:
         self.require(ok, self._name(parent, key), f"expected 3 integers in 0..255, got {x!r}")
         return (x[0], x[1], x[2])
 
+    def levels(self, data: dict, ceiling: float) -> list[Level]:
+        rows = self.list_of(data, "levels")
+        out = []
+        for i, row in enumerate(rows):
+            ok = isinstance(row, list) and len(row) == 2 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in row)
+            self.require(ok and all(math.isfinite(v) for v in row), f"levels[{i}]", "expected [y, ceiling], two finite numbers")
+            self.require(row[1] > 0 and (i == 0 or row[0] > out[-1].top), f"levels[{i}]", "floors must stack, each above the last ceiling")
+            out.append(Level(i, float(row[0]), float(row[1])))
+        self.require(len(out) >= 2, "levels", "a building has at least two floors (a house of one floor has no 'levels')")
+        self.require(out[0].y == 0.0, "levels[0]", "the ground floor lies at y = 0")
+        return out
+
+    def level(self, d: dict, parent: str, n_levels: int) -> int:
+        x = self.integer(d, "level", parent)
+        self.require(0 <= x < n_levels, f"{parent}.level", f"floor {x} out of range 0..{n_levels - 1}")
+        return x
+
+    def staircase(self, st: Any, name: str, n_levels: int, n_rooms: int) -> Staircase:
+        self.require(isinstance(st, dict), name, "expected an object")
+        lower = self.integer(st, "lower", name)
+        upper = self.integer(st, "upper", name)
+        self.require(0 <= lower < n_levels - 1 and upper == lower + 1, f"{name}.upper", "a staircase joins floor k to floor k + 1")
+        kind = self.string(st, "kind", name)
+        self.require(kind in ("straight", "L"), f"{name}.kind", f"expected 'straight' or 'L', got {kind!r}")
+        steps = tuple(self.box(b, f"{name}.steps[{k}]") for k, b in enumerate(self.list_of(st, "steps", name)))
+        self.require(len(steps) >= 2, f"{name}.steps", "a staircase has at least two steps")
+        landing = self.integer(st, "landing", name)
+        self.require(0 <= landing < len(steps), f"{name}.landing", "step index out of range")
+        railings = tuple(self.box(b, f"{name}.railings[{k}]") for k, b in enumerate(self.list_of(st, "railings", name)))
+        path = self.list_of(st, "path", name)
+        for k, p in enumerate(path):
+            ok = isinstance(p, list) and len(p) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
+            self.require(ok and all(math.isfinite(v) for v in p), f"{name}.path[{k}]", "expected [x, y, z]")
+        self.require(len(path) >= 2, f"{name}.path", "a path has at least two points")
+        room = self.integer(st, "room", name)
+        self.require(0 <= room < n_rooms, f"{name}.room", "room index out of range")
+        opening = tuple(self.numbers(st, "opening", 4, name))
+        self.require(opening[2] > opening[0] and opening[3] > opening[1], f"{name}.opening", "expected x0 < x1 and z0 < z1")
+        return Staircase(lower, upper, kind, steps, landing, railings, opening, tuple(tuple(float(v) for v in p) for p in path), room)
+
     def box(self, x: Any, name: str) -> Box:
         ok = isinstance(x, list) and len(x) == 7 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x)
         self.require(ok, name, "expected 7 numbers [cx, cz, hx, hz, yaw, y0, y1]")
@@ -554,8 +580,8 @@ class NavGrid:
     radius: float
 
     @classmethod
-    def build(cls, scene: Scene, radius: float, resolution: float) -> NavGrid:
-        """Rasterise the scene's obstacles and keep cells with enough clearance."""
+    def build(cls, scene: Scene, radius: float, resolution: float, obstacles: list[Box] | None = None) -> NavGrid:
+        """Rasterise the scene's obstacles (or ``obstacles``: one floor's of a building) and keep cells with enough clearance."""
         from scipy import ndimage
 
         margin = 0.5
@@ -578,7 +604,7 @@ class NavGrid:
         half_diag = resolution * math.sqrt(0.5)
         gx, gz = np.meshgrid(xs, zs)
         exact = np.minimum(np.minimum(gx, scene.width - gx), np.minimum(gz, scene.depth - gz))  # to the house's edge
-        for box in scene.obstacles():
+        for box in scene.obstacles() if obstacles is None else obstacles:
             x0, z0, x1, z1 = box.aabb()
             j0, j1 = max(int((x0 - near - ox) / resolution) - 1, 0), min(int((x1 + near - ox) / resolution) + 2, cols)
             i0, i1 = max(int((z0 - near - oz) / resolution) - 1, 0), min(int((z1 + near - oz) / resolution) + 2, rows)
