@@ -8,9 +8,12 @@ For each query ``q`` (an agent disc of radius ``r`` at ``p`` moving by ``m``):
   for every ``s <= t`` (1 when the whole move is free). A disc already touching a box may
   move away from it or along it.
 
-Obstacles (``boxes[k] = cx, cz, hx, hz, cos(yaw), sin(yaw)``) of all scenes are concatenated;
-``ranges[s] = (first, count)`` selects scene ``s``'s boxes. Every query tests every box of its
-scene: a house has ~200 obstacles, so a grid would not pay for itself here.
+Obstacles (``boxes[k] = cx, cz, hx, hz, cos(yaw), sin(yaw), y0, y1``) of all scenes are
+concatenated; ``ranges[s] = (first, count)`` selects scene ``s``'s boxes. A query's
+``band[q] = (lo, hi)`` is the height range of the agent's body that collides (in a building, from
+the climb limit above its feet to its height); a box counts when ``y1 > lo`` and ``y0 < hi``. A
+house of one floor registers its obstacles with an unbounded height, so each counts. Every query
+tests every box of its scene: a house has ~200 obstacles, so a grid would not pay for itself here.
 """
 
 import taichi as ti
@@ -75,6 +78,7 @@ def sweep_circles(
     radius: ti.f32,
     boxes: ti.types.ndarray(dtype=ti.f32, ndim=2),
     ranges: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    band: ti.types.ndarray(dtype=ti.f32, ndim=2),
     clearance: ti.types.ndarray(dtype=ti.f32, ndim=1),
     toi: ti.types.ndarray(dtype=ti.f32, ndim=1),
 ):
@@ -87,34 +91,36 @@ def sweep_circles(
         best_clear = BIG
         best_t = 1.0
         for k in range(ranges[s, 0], ranges[s, 0] + ranges[s, 1]):
-            co = boxes[k, 4]
-            si = boxes[k, 5]
-            hx = boxes[k, 2]
-            hz = boxes[k, 3]
-            ox = px - boxes[k, 0]
-            oz = pz - boxes[k, 1]
-            lx = co * ox - si * oz
-            lz = si * ox + co * oz
-            ldx = co * mx - si * mz
-            ldz = si * mx + co * mz
-            dist = _box_distance(lx, lz, hx, hz)
-            best_clear = ti.min(best_clear, dist)
-            t = BIG
-            if dist < radius + 1e-4:
-                # Touching or overlapping already: only a move that brings it closer is blocked.
-                e = 1e-4
-                ahead = _box_distance(lx + ldx * e, lz + ldz * e, hx, hz)
-                if ahead < dist:
-                    t = 0.0
-            else:
-                # Entry into the box grown by the radius (a rounded rectangle).
-                t = ti.min(t, _rect_entry(lx, lz, ldx, ldz, hx + radius, hz))
-                t = ti.min(t, _rect_entry(lx, lz, ldx, ldz, hx, hz + radius))
-                for cxs in ti.static((-1.0, 1.0)):
-                    for czs in ti.static((-1.0, 1.0)):
-                        t = ti.min(t, _circle_entry(lx, lz, ldx, ldz, cxs * hx, czs * hz, radius))
-                if t < 0.0:
-                    t = BIG  # entries behind the start (exits) do not block
-            best_t = ti.min(best_t, ti.max(t, 0.0))
+            # Only the boxes that meet the body's heights (a house of one floor: every box).
+            if boxes[k, 7] > band[q, 0] and boxes[k, 6] < band[q, 1]:
+                co = boxes[k, 4]
+                si = boxes[k, 5]
+                hx = boxes[k, 2]
+                hz = boxes[k, 3]
+                ox = px - boxes[k, 0]
+                oz = pz - boxes[k, 1]
+                lx = co * ox - si * oz
+                lz = si * ox + co * oz
+                ldx = co * mx - si * mz
+                ldz = si * mx + co * mz
+                dist = _box_distance(lx, lz, hx, hz)
+                best_clear = ti.min(best_clear, dist)
+                t = BIG
+                if dist < radius + 1e-4:
+                    # Touching or overlapping already: only a move that brings it closer is blocked.
+                    e = 1e-4
+                    ahead = _box_distance(lx + ldx * e, lz + ldz * e, hx, hz)
+                    if ahead < dist:
+                        t = 0.0
+                else:
+                    # Entry into the box grown by the radius (a rounded rectangle).
+                    t = ti.min(t, _rect_entry(lx, lz, ldx, ldz, hx + radius, hz))
+                    t = ti.min(t, _rect_entry(lx, lz, ldx, ldz, hx, hz + radius))
+                    for cxs in ti.static((-1.0, 1.0)):
+                        for czs in ti.static((-1.0, 1.0)):
+                            t = ti.min(t, _circle_entry(lx, lz, ldx, ldz, cxs * hx, czs * hz, radius))
+                    if t < 0.0:
+                        t = BIG  # entries behind the start (exits) do not block
+                best_t = ti.min(best_t, ti.max(t, 0.0))
         clearance[q] = best_clear
         toi[q] = best_t

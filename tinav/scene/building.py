@@ -461,3 +461,35 @@ def _on_arrival(edge: str, px: float, pz: float, s: Staircase, arrival) -> bool:
     if edge in ("north", "south"):
         return x0 - 1e-6 <= px <= x1 + 1e-6 and min(abs(pz - z0), abs(pz - z1)) < 1e-6
     return z0 - 1e-6 <= pz <= z1 + 1e-6 and min(abs(px - x0), abs(px - x1)) < 1e-6
+
+
+# =============================================================================================
+# The walkable surface
+# =============================================================================================
+def _supports(scene: Scene) -> np.ndarray:
+    """``(M, 5)`` rows ``x0, z0, x1, z1, top`` of what an agent can stand on: the ground, the slabs' tops and the treads."""
+    if "supports" not in scene._cache:
+        rows = [(0.0, 0.0, scene.width, scene.depth, 0.0)]
+        rows += [(*b.aabb(), b.y1) for b, _ in scene.slabs()]
+        rows += [(*b.aabb(), b.y1) for st in scene.stairs for b in st.steps]
+        scene._cache["supports"] = np.array(rows, dtype=np.float64)
+    return scene._cache["supports"]
+
+
+def surface_height(scene: Scene, x, z, y) -> np.ndarray:
+    """The height an agent whose feet are at ``y`` stands at over ``(x, z)``.
+
+    It is the highest surface under the point that is at most :data:`MAX_CLIMB` above ``y`` (the ground, a slab's top,
+    a tread); ``-inf`` where there is none (outside the house). A house of one floor: 0 everywhere.
+
+    A drop of more than the climb limit (the surface returned far below ``y``) is a fall, which the mover refuses.
+    """
+    x, z, y = (np.asarray(v, dtype=np.float64).reshape(-1) for v in (x, z, y))
+    if not scene.multifloor:
+        return np.zeros(len(x))
+    s = _supports(scene)
+    eps = 1e-9
+    inside = (s[None, :, 0] - eps <= x[:, None]) & (x[:, None] <= s[None, :, 2] + eps)
+    inside &= (s[None, :, 1] - eps <= z[:, None]) & (z[:, None] <= s[None, :, 3] + eps)
+    ok = inside & (s[None, :, 4] <= y[:, None] + MAX_CLIMB + 1e-6)
+    return np.where(ok, s[None, :, 4], -np.inf).max(axis=1)
