@@ -19,7 +19,7 @@ from tinav.actions import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
 from tinav.data import Episode, SceneStore, check_episodes, read_split, split_path
 from tinav.errors import InputError
 from tinav.metrics import EpisodeMetrics
-from tinav.nav import distance_each, distance_field
+from tinav.nav import building_field, distance_each, distance_field
 from tinav.render import Renderer
 from tinav.scene import AGENT_RADIUS
 from tinav.sim import Mover
@@ -206,14 +206,15 @@ class BatchCore:
         if not (0.0 <= start[0] <= scene.width and 0.0 <= start[2] <= scene.depth):
             raise InputError(f"{where}: field 'start_position' {start.tolist()} is outside the house")
         slot = self.mover.collider.slot(scene)
-        if not self.mover.collider.is_free(np.array([slot]), start[None, [0, 2]])[0]:
+        feet = start[None, 1] if scene.multifloor else None  # a building's obstacles depend on the floor
+        if not self.mover.collider.is_free(np.array([slot]), start[None, [0, 2]], heights=feet)[0]:
             raise InputError(f"{where}: field 'start_position' {start.tolist()} is inside geometry")
         field = None
         if episode.goal_position is not None:
             goal = np.asarray(episode.goal_position, dtype=np.float64)
             if not (0.0 <= goal[0] <= scene.width and 0.0 <= goal[2] <= scene.depth):
                 raise InputError(f"{where}: field 'goals[0].position' {goal.tolist()} is outside the house")
-            field = distance_field(scene, goal, self.cfg.agent_radius)
+            field = building_field(scene, goal) if scene.multifloor else distance_field(scene, goal, self.cfg.agent_radius)
         # Checked: only now does the row switch to the new episode.
         self.episode[row] = episode
         self.scene[row] = scene
@@ -257,8 +258,12 @@ class BatchCore:
         The distance queries of the rows in one house go in one batch (the same floats as one by one).
         """
         goal_rows = [int(r) for r in rows if self.metrics[r] is not None]
-        d = distance_each([self.fields[r] for r in goal_rows], self.position[goal_rows]) if goal_rows else []
-        known = dict(zip(goal_rows, d, strict=True))
+        flat = [r for r in goal_rows if not self.scene[r].multifloor]
+        d = distance_each([self.fields[r] for r in flat], self.position[flat]) if flat else []
+        known = dict(zip(flat, d, strict=True))
+        for r in goal_rows:
+            if self.scene[r].multifloor:  # a building's field reads the floor from the height
+                known[r] = float(self.fields[r].distance(self.position[r]))
         for r in rows:
             self.record_steps(int(r), self.position[r][None], known.get(int(r)))
 

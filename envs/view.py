@@ -70,7 +70,9 @@ class Privileged:
             ``(M,)`` the fraction in ``[0, 1]`` of each move before the first contact (1: none).
         """
         slots = np.array([self._collider.slot(self.scene[r]) for r in rows], dtype=np.int32)
-        _, toi = self._collider.query(slots, starts, moves)
+        # In a building what the disc meets depends on the floor: each row's feet (a house's obstacles are unbounded).
+        feet = np.array([self.position[r][1] for r in rows]) if any(self.scene[r].multifloor for r in rows) else None
+        _, toi = self._collider.query(slots, starts, moves, heights=feet)
         return toi
 
 

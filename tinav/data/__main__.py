@@ -34,7 +34,8 @@ class Generate:
     out: Path
     """Output folder (the R2R_VLNCE_v1-3 layout)."""
     preset: str = "small"
-    """tiny (tests, seconds), small (make demo, minutes) or r2r (R2R-CE sized)."""
+    """tiny (tests, seconds), small (make demo, minutes), r2r (R2R-CE sized, benchmark v2), r2r-mf (buildings of 2-3
+    floors joined by stairs) or tiny-mf."""
     seed: Annotated[int, cli.at_least(0)] = 0
     """Dataset seed (>= 0): the same seed gives the same dataset."""
     workers: Annotated[int | None, cli.at_least(1)] = None

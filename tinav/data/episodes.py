@@ -419,6 +419,9 @@ def check_episodes(episodes: list[Episode], scenes: SceneStore, source: str, rad
         by_scene.setdefault(e.scene_id, []).append(e)
     for scene_id, group in by_scene.items():
         scene = scenes.get(scene_id)
+        if scene.multifloor:
+            _check_building_episodes(group, scene, source)
+            continue
         for e in group:
             for name, p in (("start_position", e.start_position), ("goals[0].position", e.goal_position)):
                 if p is None:
@@ -445,6 +448,31 @@ def check_episodes(episodes: list[Episode], scenes: SceneStore, source: str, rad
                     f"{source}: episode {e.episode_id} ({scene_id}): field 'goals[0].position' {e.goal_position.tolist()} "
                     "cannot be reached from the start (inside geometry, or in another part of the house)"
                 )
+
+
+def _check_building_episodes(group: list[Episode], scene, source: str) -> None:
+    """:func:`check_episodes` in a building: start and goal on one of its floors, free there, and the goal reachable."""
+    from tinav.nav.floors import building_field, locate
+    from tinav.scene.building import level_grid
+
+    for e in group:
+        for name, p in (("start_position", e.start_position), ("goals[0].position", e.goal_position)):
+            if p is None:
+                continue
+            where = f"{source}: episode {e.episode_id} ({scene.scene_id}): field {name!r} {[round(float(v), 3) for v in p]}"
+            if not (0.0 <= p[0] <= scene.width and 0.0 <= p[2] <= scene.depth):
+                raise DatasetFormatError(f"{where} is outside the building ({scene.width:g} x {scene.depth:g} m)")
+            kind, level = locate(scene, p)
+            if kind != "floor":
+                floors = ", ".join(f"{lv.y:g}" for lv in scene.levels)
+                raise DatasetFormatError(f"{where} is not on a floor (y must be within 1 mm of one of {floors})")
+            if not level_grid(scene, level).is_free(p[0], p[2]):
+                raise DatasetFormatError(f"{where} is not on free floor")
+        if e.goal_position is not None and not np.isfinite(building_field(scene, e.goal_position).distance(e.start_position)):
+            raise DatasetFormatError(
+                f"{source}: episode {e.episode_id} ({scene.scene_id}): field 'goals[0].position' {e.goal_position.tolist()} "
+                "cannot be reached from the start"
+            )
 
 
 class SceneStore:

@@ -30,10 +30,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from tinav.data.episodes import DATASET_MARKER, DATASET_VERSION, Episode, Vocabulary, heading_to_quaternion, save_split
-from tinav.data.trajectories import BUILDING_OPTIONS, HOUSE_OPTIONS, Trajectory, house_parts
+from tinav.data.floors import building_parts
+from tinav.data.trajectories import BUILDING_OPTIONS, HOUSE_OPTIONS, MULTIFLOOR_OPTIONS, Trajectory, house_parts, make_house
 from tinav.errors import InputError
 from tinav.io import atomic_write
-from tinav.scene import generate_scene
 
 SPLITS = ("train", "val_seen", "val_unseen", "val_select", "test")
 
@@ -61,6 +61,12 @@ PRESETS: dict[str, Preset] = {
     # Test data that reaches every branch of the instruction grammar (twins and their ordinals, left, right, slight
     # and around turns) in about 20 s: benchmark v2's buildings, few paths.
     "grammar": Preset(1, 2, 1, {"train": 4, "val_seen": 2, "val_unseen": 8, "val_select": 2, "test": 2}, 1, dict(BUILDING_OPTIONS)),
+    # Buildings of two or three floors joined by stairs (the multi-floor issue): about 14 % of the paths change floor,
+    # as on real R2R-CE val_unseen. val_unseen as big as r2r's; train smaller (training on it is optional).
+    "r2r-mf": Preset(
+        40, 11, 10, {"train": 1500, "val_seen": 100, "val_unseen": 613, "val_select": 170, "test": 300}, 8, dict(MULTIFLOOR_OPTIONS)
+    ),
+    "tiny-mf": Preset(2, 1, 1, {"train": 4, "val_seen": 2, "val_unseen": 4, "val_select": 2, "test": 2}, 1, dict(MULTIFLOOR_OPTIONS)),
 }
 
 
@@ -153,6 +159,7 @@ def _generate_into(out: Path, preset: str | Preset, seed: int, workers: int | No
     jobs = [(h, tuple((c, sd) for _, c, sd in parts), opts, path) for h, parts, opts, path in tasks.values()]
     splits_of = [[sp for sp, _, _ in parts] for _, parts, _, _ in tasks.values()]
     workers = workers or min(mp.cpu_count(), len(jobs))
+    parts_of = building_parts if p.house.get("multifloor") else house_parts
     done: list[list[list[Trajectory]]] = [[] for _ in jobs]
     bar = tqdm(total=len(jobs), desc="houses", unit="house", disable=not progress)
     if workers > 1:
@@ -161,12 +168,12 @@ def _generate_into(out: Path, preset: str | Preset, seed: int, workers: int | No
         # each part is seeded on its own, so the order changes no output.
         order = sorted(range(len(jobs)), key=lambda k: -sum(c for c, _ in jobs[k][1]))
         with mp.get_context("spawn").Pool(workers) as pool:
-            for k, parts in zip(order, pool.imap(house_parts, [jobs[k] for k in order])):
+            for k, parts in zip(order, pool.imap(parts_of, [jobs[k] for k in order])):
                 done[k] = parts
                 bar.update()
     else:
         for k, job in enumerate(jobs):
-            done[k] = house_parts(job)
+            done[k] = parts_of(job)
             bar.update()
     bar.close()
     results: dict[str, list[Trajectory]] = {s: [] for s in SPLITS}
@@ -179,7 +186,7 @@ def _generate_into(out: Path, preset: str | Preset, seed: int, workers: int | No
     for h in sorted({h for hs in houses.values() for h in hs}):
         path = scenes_dir / f"house_{h:06d}.scene.json.gz"
         if not path.exists():
-            generate_scene(h, **p.house).save(path)
+            make_house(h, p.house).save(path)
     summary = {}
     for split in SPLITS:
         episodes = []

@@ -45,6 +45,7 @@ __all__ = [
     "OBJECT_WORDS_OK",
     "SIDES",
     "SIZES",
+    "STAIR_WORDS",
     "TURN_DIRECTIONS",
     "Event",
     "Landmark",
@@ -57,7 +58,7 @@ __all__ = [
     "word_count",
 ]
 
-EVENT_KINDS: tuple[str, ...] = ("exit", "enter", "turn", "pass", "door", "stop")
+EVENT_KINDS: tuple[str, ...] = ("exit", "enter", "turn", "pass", "door", "stop", "stairs")
 TURN_DIRECTIONS: tuple[str, ...] = ("left", "right", "slight left", "slight right", "around")
 SIDES: tuple[str, ...] = ("left", "right", "ahead")
 SIZES: tuple[str, ...] = ("large", "small")
@@ -107,6 +108,17 @@ NON_OBJECT_WORDS: frozenset[str] = frozenset(
     """.split()
 )
 
+# The words of a "stairs" event (a building's stairs are structure, not objects): allowed in an instruction only when
+# its route takes the stairs, so a house of one floor's instructions keep the rule above.
+STAIR_WORDS: frozenset[str] = frozenset(
+    """
+    stairs staircase steps landing floor upstairs downstairs flight climb climbing descend descending second third top
+    ground bottom upper below level
+    """.split()
+)
+# What a floor is called, by its index (the ground floor is 0) and whether it is the top one.
+_FLOOR_NAMES = {0: ("ground floor", "bottom floor", "first floor"), 1: ("second floor",), 2: ("third floor",)}
+
 _VOWELS = "aeiou"
 
 # ---------------------------------------------------------------------------------------------
@@ -140,9 +152,12 @@ class Event:
     Attributes:
         kind: one of :data:`EVENT_KINDS`.
         room: room type for "exit" / "enter" / "stop".
-        direction: for "turn": one of :data:`TURN_DIRECTIONS`.
+        direction: for "turn": one of :data:`TURN_DIRECTIONS`; for "stairs": "up" or "down".
         landmark: the passed object ("pass"), the door ("door"), or the stop object ("stop", may be None).
         through: "door" events may carry the door here instead of in ``landmark``.
+        floor: for "stairs": the floor they lead to (0 is the ground floor).
+        top: for "stairs": whether that floor is the building's top one.
+        landing: for "stairs": the turn on the landing ("left" or "right"), None for a straight flight.
     """
 
     kind: str
@@ -150,6 +165,9 @@ class Event:
     direction: str | None = None
     landmark: Landmark | None = None
     through: Landmark | None = None
+    floor: int | None = None
+    top: bool = False
+    landing: str | None = None
 
 
 @dataclass(frozen=True)
@@ -573,6 +591,35 @@ def _pass_pair_unit(g: _G, a: Landmark, b: Landmark) -> _Unit:
     return _Unit("pass", verb, _join(adv, form), (f"after passing {oa} and {ob}", f"once you are past {oa} and {ob}"))
 
 
+def _floor_name(g: _G, floor: int, top: bool, direction: str) -> str:
+    names = list(_FLOOR_NAMES.get(floor, ("next floor",)))
+    if top and floor > 0:
+        names.append("top floor")
+    if direction == "up":
+        names.append("next floor")
+    elif floor == 0:
+        names.append("floor below")
+    return g.pick(names)
+
+
+def _stairs_unit(g: _G, ev: Event) -> _Unit:
+    """Taking the stairs: "go up the stairs to the second floor", "walk down the stairs, turning left at the landing"."""
+    if ev.direction == "up":
+        forms = [("go", "up the stairs"), ("walk", "up the stairs"), ("head", "up the stairs"), ("climb", "the stairs"),
+                 ("take", "the stairs up"), ("go", "upstairs"), ("walk", "upstairs"), ("climb", "up the steps")]  # fmt: skip
+        leads = ("at the top of the stairs", "once you are upstairs", "when you reach the top of the stairs")
+    else:
+        forms = [("go", "down the stairs"), ("walk", "down the stairs"), ("head", "down the stairs"), ("descend", "the stairs"),
+                 ("take", "the stairs down"), ("go", "downstairs"), ("head", "downstairs"), ("walk", "down the steps")]  # fmt: skip
+        leads = ("at the bottom of the stairs", "once you are downstairs", "when you reach the bottom of the stairs")
+    verb, rest = g.pick(forms)
+    if ev.floor is not None and g.chance(0.6):
+        rest = _join(rest, "to the", _floor_name(g, ev.floor, ev.top, ev.direction))
+    if ev.landing and g.chance(0.6):
+        rest = _join(rest + ",", g.pick((f"turning {ev.landing} at the landing", f"turning {ev.landing} on the landing")))
+    return _Unit("stairs", verb, rest, leads)
+
+
 def _filler_unit(g: _G, room: str | None) -> _Unit:
     """A plain motion ("walk straight", "go down the hallway")."""
     if room and g.chance(0.45):
@@ -699,6 +746,8 @@ def _validate(route: Route) -> None:
             raise ValueError(f"unknown turn direction {ev.direction!r}")
         if ev.kind == "pass" and ev.landmark is None:
             raise ValueError("a 'pass' event needs a landmark")
+        if ev.kind == "stairs" and (ev.direction not in ("up", "down") or ev.landing not in (None, "left", "right")):
+            raise ValueError(f"a 'stairs' event goes 'up' or 'down' and turns left, right or not at the landing, got {ev}")
     if route.initial_turn is not None and route.initial_turn not in TURN_DIRECTIONS:
         raise ValueError(f"unknown initial turn {route.initial_turn!r}")
     if any(ev.kind == "stop" for ev in route.events[:-1]):
@@ -763,6 +812,9 @@ def _plan(route: Route, g: _G, v: float) -> tuple[list[_Unit], tuple[int, ...]]:
             last_turn = ev.direction
             if nxt is not None and nxt.kind in ("turn", "stop", "enter") and g.chance(p_fill):
                 units.append(_filler_unit(g, room if nxt.kind != "enter" else None))
+        elif ev.kind == "stairs":
+            units.append(_stairs_unit(g, ev))
+            room = None
         elif ev.kind == "pass":
             if nxt is not None and nxt.kind == "pass" and g.chance(0.3):
                 units.append(_pass_pair_unit(g, ev.landmark, nxt.landmark))
@@ -1036,10 +1088,12 @@ def object_words_ok(text: str, route: Route) -> bool:
 
     Route phrases are the categories of the route's landmarks, its room types, and their colour
     and size adjectives; all other words must be in :data:`NON_OBJECT_WORDS` (whose only object
-    noun is the scene category "door") and none may be in :data:`FORBIDDEN_OBJECT_WORDS`.
+    noun is the scene category "door") and none may be in :data:`FORBIDDEN_OBJECT_WORDS`; a route that takes the
+    stairs may also use :data:`STAIR_WORDS`.
     """
     lms = route_landmarks(route)
     rooms = {r for r in [route.start_room, *(ev.room for ev in route.events)] if r}
+    stairs = any(ev.kind == "stairs" for ev in route.events)
     phrases = sorted({lm.category for lm in lms} | rooms)
     adjectives = {w for lm in lms for w in (lm.color, lm.size) if w}
     toks = [t for t in _tokens(text) if re.match(r"[a-z]", t)]
@@ -1053,6 +1107,9 @@ def object_words_ok(text: str, route: Route) -> bool:
                 break
         else:
             w = toks[i]
+            if stairs and w in STAIR_WORDS:
+                i += 1
+                continue
             if w in FORBIDDEN_OBJECT_WORDS or (w not in NON_OBJECT_WORDS and w not in adjectives):
                 return False
             i += 1

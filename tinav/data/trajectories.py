@@ -1,7 +1,7 @@
 """One house's trajectories for the dataset (``tinav.data.generate``): path, expert, what is visible, instructions.
 
 Runs in a worker process per house (:func:`house_parts`); the steps are the dataset's, in
-``tinav.data.generate``'s docstring. :class:`_TrajectoryMaker` holds one house's renderer, mover and
+``tinav.data.generate``'s docstring. :class:`TrajectoryMaker` holds one house's renderer, mover and
 goal sampler, and makes one trajectory per call, or None where a draw fails a check.
 """
 
@@ -20,7 +20,7 @@ from tinav.data.sample import ORDINALS, ROOMS_CROSSED, GoalSampler, blind_share,
 from tinav.nav import DistanceField, ShortestPathFollower, distance_field, segments_free
 from tinav.render import Renderer
 from tinav.runtime import init_taichi
-from tinav.scene import Scene, generate_scene
+from tinav.scene import Scene, generate_building, generate_scene
 from tinav.scene.categories import DOOR_CATEGORY
 from tinav.scene.generate import BUILDING_ROOMS
 from tinav.sim import Mover
@@ -33,6 +33,8 @@ HOUSE_OPTIONS = {"min_rooms": 6, "max_rooms": 9, "room_area": (12.0, 20.0)}
 # Benchmark v2 houses (the r2r preset): buildings of 16-30 rooms along 2-3 corridors, so that a
 # 3 m success radius covers a small share of the floor and the goal is not guessable.
 BUILDING_OPTIONS = {"min_rooms": 16, "max_rooms": 30, "room_area": (18.0, 26.0)}
+# Multi-floor buildings (the r2r-mf preset): 2-3 floors of 8-14 rooms of 18-26 m² each (tinav.scene.generate_building).
+MULTIFLOOR_OPTIONS = {"multifloor": True, "min_rooms": 8, "max_rooms": 14, "room_area": (18.0, 26.0)}
 STOP_RANGE = 2.0  # metres from the goal
 MAX_PASSES = 1  # landmarks passed on the way, at most, per route
 NODE_SPACING = (2.5, 4.0)  # metres between reference-path nodes
@@ -88,22 +90,23 @@ def house_trajectories(task: tuple) -> list[Trajectory]:
     return house_parts((house_seed, ((count, seed),), options, scene_path))[0]
 
 
-def house_parts(task: tuple) -> list[list[Trajectory]]:
+def house_parts(task: tuple, make=None) -> list[list[Trajectory]]:
     """:func:`house_trajectories` for several ``(count, seed)`` parts in one house, built once.
 
     ``task`` is ``(house_seed, parts, house_options, scene_path)``. Each part gets what
     :func:`house_trajectories` gives it alone: its own generator and trajectory maker, so that
     sharing the house (a train house and its val_seen episodes) changes no output.
     """
+    make = make or TrajectoryMaker  # a building's: tinav.data.floors.building_parts
     house_seed, parts, options, scene_path = task
     init_taichi(1)  # one thread per worker process: the pool uses the cores
-    scene = generate_scene(house_seed, **options)
+    scene = make_house(house_seed, options)
     if scene_path is not None and not Path(scene_path).exists():
         scene.save(scene_path)
     results = []
     for count, seed in parts:
         rng = np.random.default_rng(np.random.SeedSequence([seed, house_seed, count]))
-        maker = _TrajectoryMaker(scene)
+        maker = make(scene)
         out: list[Trajectory] = []
         attempts = 0
         while len(out) < count and attempts < 60 * count:
@@ -115,6 +118,13 @@ def house_parts(task: tuple) -> list[list[Trajectory]]:
     return results
 
 
+def make_house(seed: int, options: dict) -> Scene:
+    """The house of a preset's options: a building of several floors when they say ``multifloor``, else a house."""
+    if options.get("multifloor"):
+        return generate_building(seed, **{k: v for k, v in options.items() if k != "multifloor"})
+    return generate_scene(seed, **options)
+
+
 def generated_starts(scene: Scene, rng: np.random.Generator, count: int, tries: int = 200) -> list[np.ndarray]:
     """Up to ``count`` distinct starts in ``scene``, picked as the generator picks them (see ``MAX_START_SHARE``).
 
@@ -122,7 +132,7 @@ def generated_starts(scene: Scene, rng: np.random.Generator, count: int, tries: 
     is a fresh pick, never one reused for a second trajectory. Gives up after ``tries`` picks a start.
     """
     init_taichi(1)  # the picker's trajectory maker holds a renderer
-    maker = _TrajectoryMaker(scene)
+    maker = TrajectoryMaker(scene)
     starts: list[np.ndarray] = []
     for _ in range(tries * count):
         if len(starts) == count:
@@ -134,7 +144,9 @@ def generated_starts(scene: Scene, rng: np.random.Generator, count: int, tries: 
     return starts
 
 
-class _TrajectoryMaker:
+class TrajectoryMaker:
+    """One house's trajectory maker: :meth:`make` draws one trajectory, or None where a draw fails a check."""
+
     def __init__(self, scene: Scene):
         self.scene = scene
         # Node-to-node lines are tested with a thinner disc than the agent's: the shortest route
@@ -391,12 +403,12 @@ class _TrajectoryMaker:
             seen = self._visible(views, heads)
             # Turn at the start node of this segment; small bends add up until they are a turn.
             if s == 0:
-                initial = _turn_name(wrap_angle(seg_heading[0] - heading))
+                initial = turn_name(wrap_angle(seg_heading[0] - heading))
                 if initial is not None and initial.startswith("slight"):
                     initial = None  # people rarely say "turn slightly" before setting off
                 facing = seg_heading[0]
             else:
-                turn = _turn_name(wrap_angle(seg_heading[s] - facing))
+                turn = turn_name(wrap_angle(seg_heading[s] - facing))
                 if turn is not None:
                     events.append(Event("turn", direction=turn))
                     facing = seg_heading[s]
@@ -409,7 +421,7 @@ class _TrajectoryMaker:
                 o = self.objects[i]
                 if c < MIN_PIXELS or i in used or o.category == DOOR_CATEGORY or (stop_obj is not None and i == stop_obj.instance_id):
                     continue
-                dist = _segment_distance(o.box.cx, o.box.cz, a, b)
+                dist = segment_distance(o.box.cx, o.box.cz, a, b)
                 if dist <= LANDMARK_RANGE:
                     cand.append((c / (1.0 + dist), o))
             cand.sort(key=lambda t: -t[0])
@@ -489,7 +501,7 @@ def goal_room_phrase(kind: str, twins_passed: int) -> str | None:
     return f"{ORDINALS[order]} {kind}" if twins_passed and order in ORDINALS else None
 
 
-def _turn_name(delta: float) -> str | None:
+def turn_name(delta: float) -> str | None:
     """Name a heading change (positive = left): none below 40°, slight below 65°, around above 135°."""
     mag = abs(math.degrees(delta))
     if mag < 40:
@@ -502,7 +514,7 @@ def _turn_name(delta: float) -> str | None:
     return side
 
 
-def _segment_distance(x: float, z: float, a: np.ndarray, b: np.ndarray) -> float:
+def segment_distance(x: float, z: float, a: np.ndarray, b: np.ndarray) -> float:
     p, a2, b2 = np.array([x, z]), a[[0, 2]], b[[0, 2]]
     d = b2 - a2
     t = float(np.clip((p - a2) @ d / max(d @ d, 1e-12), 0.0, 1.0))
