@@ -22,8 +22,10 @@ from typing import Any
 import numpy as np
 
 from tinav.errors import InputError
-from tinav.nav import reachable
+from tinav.nav import building_field, reachable
+from tinav.nav.floors import locate
 from tinav.scene import AGENT_RADIUS, Scene, generate_scene
+from tinav.scene.building import level_grid
 
 PAD, UNK = "<pad>", "<unk>"
 # 2: benchmark v2 (building-scale houses, the val_select split). A split file without the
@@ -452,9 +454,6 @@ def check_episodes(episodes: list[Episode], scenes: SceneStore, source: str, rad
 
 def _check_building_episodes(group: list[Episode], scene, source: str) -> None:
     """:func:`check_episodes` in a building: start and goal on one of its floors, free there, and the goal reachable."""
-    from tinav.nav.floors import building_field, locate
-    from tinav.scene.building import level_grid
-
     for e in group:
         for name, p in (("start_position", e.start_position), ("goals[0].position", e.goal_position)):
             if p is None:

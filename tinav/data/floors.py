@@ -42,7 +42,7 @@ from tinav.sim import Mover
 
 FLOOR_CHANGE = 0.14  # share of trajectories whose goal is on another floor
 ROOMS_CROSSED_MF = (ROOMS_CROSSED[0], ROOMS_CROSSED[1] + 1)  # a floor change adds the stair hall at each end
-NODE_SPACING_MF = 3.0  # metres between reference nodes along the route (3D)
+NODE_SEGMENTS = 4.9  # a route is cut into about this many segments (R2R: 5.9 nodes a path), each 1.5-4 m long
 
 
 def building_parts(task: tuple) -> list[list[Trajectory]]:
@@ -108,21 +108,27 @@ class FloorTrajectoryMaker(TrajectoryMaker):
         if change:
             floors = [k for k in range(len(scene.levels)) if k != level]
             goal_level = int(floors[rng.integers(len(floors))])
-            to_start = building_field(scene, start)  # symmetric: from any point to the start
-            values = np.full(level_grid(scene, goal_level).free.shape, np.inf)
-            for i, (lv, p) in enumerate(to_start.portals):
-                if lv == goal_level:
-                    values = np.minimum(values, portal_field(scene, lv, p).values + to_start.portal_distance[i])
         else:
             goal_level = level
-            values = DistanceField(level_grid(scene, level), start).values
-        cells = self.cells[goal_level]
-        d = values[cells[:, 0], cells[:, 1]]
+        d = self._start_distances(start, goal_level)
         near = np.flatnonzero(np.abs(d - target) <= SHELL)
         if len(near) == 0:
             return None
-        i, j = cells[near[rng.integers(len(near))]]
+        i, j = self.cells[goal_level][near[rng.integers(len(near))]]
         return self._point(goal_level, i, j)
+
+    def _start_distances(self, start: np.ndarray, level: int) -> np.ndarray:
+        """Geodesic distances from ``start`` to floor ``level``'s cells of :attr:`cells` (the last start's are kept)."""
+        key = (start.tobytes(), level)
+        if getattr(self, "_last_start", (None,))[0] != key:
+            scene = self.scene
+            if locate(scene, start)[1] == level:
+                values = DistanceField(level_grid(scene, level), start).values
+            else:
+                values = building_field(scene, start).values(level)  # symmetric: from any point to the start
+            cells = self.cells[level]
+            self._last_start = (key, values[cells[:, 0], cells[:, 1]])
+        return self._last_start[1]
 
     def make(self, rng: np.random.Generator) -> Trajectory | None:
         scene = self.scene
@@ -171,7 +177,7 @@ class FloorTrajectoryMaker(TrajectoryMaker):
 
     # -----------------------------------------------------------------------------------------
     def _nodes_mf(self, dense: np.ndarray) -> np.ndarray:
-        """Nodes along the dense route about every :data:`NODE_SPACING_MF` metres, the ends of every flight among them."""
+        """Nodes along the dense route about :data:`NODE_SEGMENTS` segments apart (3D), the ends of every flight among them."""
         anchors = [0]
         kinds = [locate(self.scene, p)[0] for p in dense]
         for i in range(1, len(dense)):
@@ -180,8 +186,9 @@ class FloorTrajectoryMaker(TrajectoryMaker):
         anchors.append(len(dense) - 1)
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
         keep = set(anchors)
+        spacing = float(np.clip(arc[-1] / NODE_SEGMENTS, 1.5, 4.0))
         for a, b in zip(anchors[:-1], anchors[1:], strict=True):
-            count = max(int(round((arc[b] - arc[a]) / NODE_SPACING_MF)), 1)
+            count = max(int(round((arc[b] - arc[a]) / spacing)), 1)
             for t in np.linspace(arc[a], arc[b], count + 1)[1:-1]:
                 keep.add(int(np.clip(np.searchsorted(arc, t), a, b)))
         return dense[sorted(keep)]

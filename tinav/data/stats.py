@@ -7,9 +7,21 @@ from pathlib import Path
 import numpy as np
 
 from tinav.data.episodes import SceneStore, read_split, tokenize
-from tinav.data.sample import ORDINALS, SUCCESS_DISTANCE, GoalSampler, blind_share, twin_doors_passed
-from tinav.nav import distance_field
+from tinav.data.floors import FLOOR_CHANGE, FloorTrajectoryMaker
+from tinav.data.sample import (
+    GEODESIC_MEDIAN,
+    GEODESIC_RANGE,
+    GEODESIC_SIGMA,
+    ORDINALS,
+    SUCCESS_DISTANCE,
+    GoalSampler,
+    blind_share,
+    twin_doors_passed,
+)
+from tinav.nav import building_field, coverage_counts, distance_field
+from tinav.nav.floors import locate
 from tinav.render import Renderer
+from tinav.scene.building import level_grid
 
 VIEW_SIZE = 64
 MIN_PIXELS = 40
@@ -41,8 +53,41 @@ def blind_bound_at(scene, start: np.ndarray, rng: np.random.Generator, goals: in
     Returns:
         The bound for this start, in ``[0, 1]``; 0 when no goal could be drawn.
     """
+    if scene.multifloor:
+        return _blind_bound_building(scene, start, rng, goals)
     share = blind_share(scene, GoalSampler(distance_field(scene, start)), rng, goals)
     return 0.0 if share is None else share
+
+
+def _blind_bound_building(scene, start: np.ndarray, rng: np.random.Generator, goals: int) -> float:
+    """:func:`blind_bound_at` in a building.
+
+    Goals are drawn as :class:`tinav.data.floors.FloorTrajectoryMaker` draws them for this start (another floor with its
+    probability, each at a distance from v2's log-normal); then, floor by floor, the goals within the success distance
+    of each free cell are counted (:func:`tinav.nav.coverage_counts`; the stairs are longer than the success distance,
+    so a stopping point covers goals of its own floor only).
+    """
+    maker = _floor_makers.get(id(scene))
+    if maker is None or maker.scene is not scene:
+        maker = _floor_makers[id(scene)] = FloorTrajectoryMaker(scene)
+    _, level = locate(scene, start)
+    drawn: dict[int, list[np.ndarray]] = {}
+    n = 0
+    for _ in range(20 * goals):
+        if n == goals:
+            break
+        target = float(np.clip(rng.lognormal(np.log(GEODESIC_MEDIAN), GEODESIC_SIGMA), *GEODESIC_RANGE))
+        goal = maker._goal(rng, start, level, bool(rng.random() < FLOOR_CHANGE), target)
+        if goal is not None:
+            drawn.setdefault(locate(scene, goal)[1], []).append(goal)
+            n += 1
+    if n == 0:
+        return 0.0
+    best = max(int(coverage_counts(level_grid(scene, k), np.stack(g), SUCCESS_DISTANCE).max()) for k, g in drawn.items())
+    return best / n
+
+
+_floor_makers: dict = {}
 
 
 def _words(text: str) -> int:
@@ -50,6 +95,8 @@ def _words(text: str) -> int:
 
 
 def _path_length(nodes: np.ndarray) -> float:
+    if np.ptp(nodes[:, 1]) > 0:  # a path that changes floor: its length in 3D, the stairs' rise included
+        return float(np.linalg.norm(np.diff(nodes, axis=0), axis=1).sum())
     return float(np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T).sum())
 
 
@@ -129,10 +176,16 @@ def split_stats(data: Path, split: str, check_visibility: bool = True, blind_sta
         for e in with_path:
             if e.trajectory_id not in chance:
                 scene = store.get(e.scene_id)
-                d = distance_field(scene, e.goal_position).values
+                if scene.multifloor:  # every floor's cells that reach the goal, through the stairs
+                    f = building_field(scene, e.goal_position)
+                    d = np.concatenate([f.values(k).ravel() for k in range(len(scene.levels))])
+                    res = f.field.grid.resolution
+                else:
+                    d = distance_field(scene, e.goal_position).values
+                    res = scene.navigability().resolution
                 reach = np.isfinite(d)
                 chance[e.trajectory_id] = float((d[reach] < SUCCESS_DISTANCE).mean())
-                area[e.trajectory_id] = float(reach.sum() * scene.navigability().resolution ** 2)
+                area[e.trajectory_id] = float(reach.sum() * res**2)
         row["chance_success_mean"] = float(np.mean([chance[e.trajectory_id] for e in with_path]))
         row["reachable_area_mean"] = float(np.mean([area[e.trajectory_id] for e in with_path]))
         # The expert's actions (the ground truth), as R2R-CE's 54.6 per episode, 66 % FORWARD.
@@ -151,9 +204,13 @@ def split_stats(data: Path, split: str, check_visibility: bool = True, blind_sta
             # Averaged over episodes: every trajectory has the same number of episodes (3).
             row["blind_bound"] = float(np.mean(list(bounds.values())))
             row["blind_bound_starts"] = len(bounds)
+        # Multi-floor: the share of paths that change floor (start and goal more than 1 m apart in height), as R2R-CE's 14 %.
+        row["floor_change_share"] = float(np.mean([abs(e.goal_position[1] - e.start_position[1]) > 1.0 for e in with_path]))
         # Look-alike rooms: the goal room has a twin (same type) in the house; one is passed on the way.
         twin, passed, resolved = 0, 0, 0
         for e in with_path:
+            if store.get(e.scene_id).multifloor:
+                continue  # (counted in houses of one floor only: room_at is a floor's)
             scene = store.get(e.scene_id)
             goal_room = scene.room_at(e.goal_position[0], e.goal_position[2])
             kind = scene.rooms[goal_room].type
@@ -163,8 +220,9 @@ def split_stats(data: Path, split: str, check_visibility: bool = True, blind_sta
                 passed += 1
                 word = ORDINALS.get(len(on_way) + 1, "")
                 resolved += int(bool(word) and f"{word} {kind}" in e.instruction_text.lower())
-        row["share_goal_room_twin"] = twin / len(with_path)
-        row["share_twin_on_the_way"] = passed / len(with_path)
+        flat = sum(not store.get(e.scene_id).multifloor for e in with_path)
+        row["share_goal_room_twin"] = twin / flat if flat else None
+        row["share_twin_on_the_way"] = passed / flat if flat else None
         row["share_twin_on_the_way_named"] = resolved / passed if passed else 1.0
     if check_visibility and with_path:
         scenes = SceneStore(Path(data) / "scenes")

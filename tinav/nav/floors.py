@@ -19,6 +19,7 @@ comes here: :func:`tinav.nav.geodesic.distance_field` keeps its own path for it.
 
 from __future__ import annotations
 
+import math
 import threading
 import weakref
 from collections import OrderedDict
@@ -26,6 +27,7 @@ from collections import OrderedDict
 import numpy as np
 import numpy.typing as npt
 
+from tinav.actions import MOVE_FORWARD, STOP, TURN_ANGLE, TURN_LEFT, TURN_RIGHT, wrap_angle
 from tinav.nav.geodesic import DistanceField, distance_field
 from tinav.scene.building import level_grid
 from tinav.scene.scene import Scene
@@ -126,6 +128,14 @@ class BuildingField:
                 best = min(best, float(portal_field(self.scene, li, pi).distance(q)) + float(self.portal_distance[i]))
         return best
 
+    def values(self, level: int) -> np.ndarray:
+        """The field over floor ``level``'s grid cells, ``(rows, cols)`` metres, ``inf`` off the cells that reach the goal."""
+        out = self.field.values.copy() if level == self.level else np.full(level_grid(self.scene, level).free.shape, np.inf)
+        for i, (li, pi) in enumerate(self.portals):
+            if li == level and np.isfinite(self.portal_distance[i]):
+                out = np.minimum(out, portal_field(self.scene, li, pi).values + self.portal_distance[i])
+        return out
+
     def route(self, position: npt.ArrayLike) -> np.ndarray:
         """The shortest route from ``position`` to the goal as ``(K, 3)`` points: floor paths and staircase walking lines.
 
@@ -216,8 +226,6 @@ class RouteFollower:
     """
 
     def __init__(self, scene: Scene, goal_radius: float = 0.5, turn_angle: float | None = None, lookahead: float = 0.5):
-        from tinav.actions import TURN_ANGLE
-
         self.scene = scene
         self.goal_radius = float(goal_radius)
         self.turn_angle = float(TURN_ANGLE if turn_angle is None else turn_angle)
@@ -241,10 +249,6 @@ class RouteFollower:
 
     def get_next_action(self, position: npt.ArrayLike, heading: float, goal: npt.ArrayLike) -> int:
         """The next action id (0 STOP, 1 MOVE_FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT); STOP also when the goal is unreachable."""
-        import math
-
-        from tinav.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, wrap_angle
-
         pos = np.asarray(position, dtype=np.float64).reshape(3)
         g = np.asarray(goal, dtype=np.float64).reshape(3)
         key = tuple(np.round(g, 6).tolist())
