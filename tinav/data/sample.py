@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from tinav.data.episodes import Episode, heading_to_quaternion
-from tinav.nav import coverage_counts, distance_field
+from tinav.nav import building_field, coverage_counts, distance_field
 from tinav.scene import Scene
+from tinav.scene.building import level_grid
 
 
 def reference_nodes(path: np.ndarray, start: np.ndarray, spacing: float = 2.0) -> np.ndarray:
@@ -26,6 +27,15 @@ def reference_nodes(path: np.ndarray, start: np.ndarray, spacing: float = 2.0) -
     return nodes
 
 
+def floor_point(scene: Scene, rng: np.random.Generator) -> np.ndarray:
+    """A free point ``[x, y, z]`` on a random floor of a building."""
+    level = int(rng.integers(len(scene.levels)))
+    grid = level_grid(scene, level)
+    i, j = grid.free_cells[rng.integers(len(grid.free_cells))]
+    x, z = grid.cell_center(i, j)
+    return np.array([x, scene.levels[level].y, z])
+
+
 def random_episode(
     scene: Scene,
     rng: np.random.Generator,
@@ -35,14 +45,20 @@ def random_episode(
     instruction: str = "walk to the goal and stop",
     tokens: list[int] | None = None,
 ) -> Episode:
-    """Draw a reachable start/goal pair with a geodesic distance in ``[min, max]`` metres."""
+    """Draw a reachable start/goal pair with a geodesic distance in ``[min, max]`` metres (in a building: on any floors)."""
     for _ in range(200):
-        start = scene.sample_navigable(rng)
-        goal = scene.sample_navigable(rng)
-        field = distance_field(scene, goal)
+        if scene.multifloor:
+            start, goal = floor_point(scene, rng), floor_point(scene, rng)
+            field = building_field(scene, goal)
+            route = field.route(start)
+        else:
+            start = scene.sample_navigable(rng)
+            goal = scene.sample_navigable(rng)
+            field = distance_field(scene, goal)
+            route = None
         d = float(field.distance(start))
         if min_geodesic <= d <= max_geodesic:
-            nodes = reference_nodes(field.path(start), start)
+            nodes = reference_nodes(field.path(start) if route is None else route, start)
             heading = float(rng.uniform(-np.pi, np.pi))
             return Episode(
                 episode_id=episode_id,

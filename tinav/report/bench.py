@@ -26,11 +26,12 @@ from gymnasium.vector import SyncVectorEnv
 import tinav.envs
 from tinav import cli, timing
 from tinav.data import SceneStore, read_split, split_path
-from tinav.data.sample import random_episode
-from tinav.data.trajectories import BUILDING_OPTIONS
+from tinav.data.sample import floor_point, random_episode
+from tinav.data.trajectories import BUILDING_OPTIONS, MULTIFLOOR_OPTIONS, make_house
 from tinav.io import atomic_write, markdown_table, replace_section, strict_json
 from tinav.runtime import init_taichi
 from tinav.scene import generate_scene
+from tinav.scene.building import level_grid
 
 
 @dataclass
@@ -44,7 +45,8 @@ class Render:
     houses: Annotated[int, cli.at_least(1)] = 4
     """Distinct houses in each batch (rows cycle through them)."""
     house_kind: str = "v2"
-    """v2: benchmark v2's buildings (the r2r preset's houses, 16-30 rooms); v1: the default 3-9 room houses."""
+    """v2: benchmark v2's buildings (the r2r preset's houses, 16-30 rooms); v1: the default 3-9 room houses; mf: the
+    r2r-mf preset's buildings of 2-3 floors (no naive kernel: it renders one floor)."""
     repeats: Annotated[int, cli.at_least(1)] = 25
     """Timed calls per configuration; the median is reported."""
     naive_repeats: Annotated[int, cli.at_least(1)] = 3
@@ -74,7 +76,8 @@ class Env:
     houses: Annotated[int, cli.at_least(1)] = 4
     """Distinct houses the episodes are drawn from."""
     house_kind: str = "v2"
-    """v2: benchmark v2's buildings (the r2r preset's houses, 16-30 rooms); v1: the default 3-9 room houses."""
+    """v2: benchmark v2's buildings (the r2r preset's houses, 16-30 rooms); v1: the default 3-9 room houses; mf: the
+    r2r-mf preset's buildings of 2-3 floors (no naive kernel: it renders one floor)."""
     chunks: Annotated[int, cli.at_least(1)] = 5
     """Timed chunks per configuration; the median chunk rate is reported."""
     chunk_steps: Annotated[int, cli.at_least(1)] = 20
@@ -190,15 +193,34 @@ def _median_rate(fn, items: int, repeats: int) -> float:
 
 
 def _houses(kind: str, seed: int, n: int) -> list:
-    """The benchmark's houses: ``n`` of benchmark ``kind`` (v1 or v2) from ``seed`` on."""
-    if kind not in ("v1", "v2"):
-        raise SystemExit(f"--house-kind: expected v1 or v2, got {kind!r}")
+    """The benchmark's houses: ``n`` of benchmark ``kind`` (v1, v2 or mf) from ``seed`` on."""
+    if kind not in ("v1", "v2", "mf"):
+        raise SystemExit(f"--house-kind: expected v1, v2 or mf, got {kind!r}")
+    if kind == "mf":
+        return [make_house(seed + k, MULTIFLOOR_OPTIONS) for k in range(n)]
     options = BUILDING_OPTIONS if kind == "v2" else {}
     return [generate_scene(seed + k, **options) for k in range(n)]
 
 
+def _free_m2(scene) -> float:
+    if scene.multifloor:
+        grids = [level_grid(scene, k) for k in range(len(scene.levels))]
+        return float(sum(g.free.sum() * g.resolution**2 for g in grids))
+    return float(scene.navigability().free.sum()) * scene.navigability().resolution ** 2
+
+
+def _pose(scene, rng: np.random.Generator) -> np.ndarray:
+    """A random pose's position: on the free floor, or in a building on a floor or (a fifth of the time) on the stairs."""
+    if not scene.multifloor:
+        return scene.sample_navigable(rng)
+    if rng.random() < 0.2:
+        st = scene.stairs[rng.integers(len(scene.stairs))]
+        return np.array(st.path[1 + rng.integers(len(st.path) - 2)], dtype=np.float64)
+    return floor_point(scene, rng)
+
+
 def _house_info(kind: str, scenes: list) -> dict:
-    free = [float(s.navigability().free.sum()) * s.navigability().resolution ** 2 for s in scenes]
+    free = [_free_m2(s) for s in scenes]
     rooms = float(np.mean([len(s.rooms) for s in scenes]))
     return {"kind": kind, "count": len(scenes), "rooms_mean": rooms, "free_m2_mean": round(float(np.mean(free)), 1)}
 
@@ -215,11 +237,13 @@ def bench_render(cfg: Render) -> dict:
 
         def poses(n):
             batch = [scenes[k % len(scenes)] for k in range(n)]
-            pos = np.stack([s.sample_navigable(rng) for s in batch])
+            pos = np.stack([_pose(s, rng) for s in batch])
             return batch, pos, rng.uniform(-np.pi, np.pi, n)
 
         nb, npos, nhead = poses(4)
-        naive_fps = _median_rate(lambda r=renderer, b=nb, p=npos, h=nhead: r.render_naive(b, p, h), 4, cfg.naive_repeats)
+        naive_fps = None  # the naive kernel renders houses of one floor only
+        if cfg.house_kind != "mf":
+            naive_fps = _median_rate(lambda r=renderer, b=nb, p=npos, h=nhead: r.render_naive(b, p, h), 4, cfg.naive_repeats)
         for batch in cfg.batches:
             b, pos, head = poses(batch)
             out = renderer.render(b, pos, head)
@@ -231,8 +255,8 @@ def bench_render(cfg: Render) -> dict:
                     "batch": batch,
                     "sensors": "rgb+depth+semantic",
                     "fps_median": round(fps, 1),
-                    "naive_fps_median": round(naive_fps, 2),
-                    "speedup_vs_naive": round(fps / naive_fps, 1),
+                    "naive_fps_median": None if naive_fps is None else round(naive_fps, 2),
+                    "speedup_vs_naive": None if naive_fps is None else round(fps / naive_fps, 1),
                 }
             )
     return {"render": rows, "machine": _machine(cfg.threads), "houses": _house_info(cfg.house_kind, scenes)}
