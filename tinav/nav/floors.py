@@ -19,6 +19,7 @@ comes here: :func:`tinav.nav.geodesic.distance_field` keeps its own path for it.
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 import weakref
@@ -103,6 +104,7 @@ class BuildingField:
         for k in range(n + 1):  # Floyd-Warshall: a handful of nodes
             w = np.minimum(w, w[:, k : k + 1] + w[k : k + 1, :])
         self.portal_distance = w[:n, n]
+        self._level_fields: dict[int, DistanceField] = {}
 
     def distance(self, points: npt.ArrayLike) -> float | np.ndarray:
         """Geodesic distance from points ``[x, y, z]`` (``(3,)`` or ``(..., 3)``) to the goal; ``inf`` off every floor and stair."""
@@ -122,11 +124,31 @@ class BuildingField:
             return off + min(along + self.portal_distance[2 * k], cum[-1] - along + self.portal_distance[2 * k + 1])
         if where != "floor":
             return np.inf
-        best = float(self.field.distance(q)) if k == self.level else np.inf
-        for i, (li, pi) in enumerate(self.portals):
-            if li == k and np.isfinite(self.portal_distance[i]):
-                best = min(best, float(portal_field(self.scene, li, pi).distance(q)) + float(self.portal_distance[i]))
-        return best
+        return float(self.level_field(k).distance(q))
+
+    def level_field(self, level: int) -> DistanceField:
+        """The field on one floor as a :class:`DistanceField` of its own (cached).
+
+        At each cell it is the least of the goal's field (on the goal's floor) and every portal's field plus the
+        portal's distance. A point's distance is its best entry cell's value plus the way there, so the least over fields of their
+        distances is this field's distance: one query instead of one per field.
+        """
+        if level not in self._level_fields:
+            base = self.field if level == self.level else None
+            dist = self.field._dist.copy() if base is not None else None
+            for i, (li, pi) in enumerate(self.portals):
+                if li == level and np.isfinite(self.portal_distance[i]):
+                    pf = portal_field(self.scene, li, pi)
+                    base = base or pf
+                    d = pf._dist + self.portal_distance[i]
+                    dist = d if dist is None else np.minimum(dist, d)
+            if base is None:  # a floor without stairs to the goal: the goal cannot be reached from it
+                base = portal_field(self.scene, level, np.asarray(next(p for lv, p in self.portals if lv == level)))
+                dist = np.full_like(base._dist, np.inf)
+            out = copy.copy(base)
+            out._dist = dist
+            self._level_fields[level] = out
+        return self._level_fields[level]
 
     def values(self, level: int) -> np.ndarray:
         """The field over floor ``level``'s grid cells, ``(rows, cols)`` metres, ``inf`` off the cells that reach the goal."""
