@@ -20,7 +20,7 @@ from tinav.actions import STOP, wrap_angle
 from tinav.envs.base import EpisodeEnv, EpisodeVectorEnv
 from tinav.envs.core import BatchCore, VLNCEConfig
 from tinav.errors import InputError
-from tinav.nav import ShortestPathFollower
+from tinav.nav import RouteFollower, ShortestPathFollower
 
 
 def observation_space(cfg: VLNCEConfig, vocab_size: int, views: int | None = None) -> spaces.Dict:
@@ -98,9 +98,12 @@ class _LowLevel:
         follower = followers.get(episode.scene_id)
         if follower is None:
             cfg = self.cfg
-            follower = ShortestPathFollower(
-                core.scene[row], turn_angle=math.radians(cfg.turn_angle), forward_step=cfg.forward_step, radius=cfg.agent_radius
-            )
+            if core.scene[row].multifloor:  # a building: the route through the stairs
+                follower = RouteFollower(core.scene[row], turn_angle=math.radians(cfg.turn_angle))
+            else:
+                follower = ShortestPathFollower(
+                    core.scene[row], turn_angle=math.radians(cfg.turn_angle), forward_step=cfg.forward_step, radius=cfg.agent_radius
+                )
             followers[episode.scene_id] = follower
         follower.reset()
         return int(follower.get_next_action(core.position[row], float(core.heading[row]), episode.goal_position))

@@ -15,7 +15,7 @@ import numpy as np
 
 from tinav.agent.candidates import Candidates
 from tinav.envs.view import Privileged
-from tinav.nav import ShortestPathFollower
+from tinav.nav import RouteFollower, ShortestPathFollower
 
 ORACLE_STOP_DISTANCE = 1.5
 INFLECTION_WEIGHT = 3.2
@@ -109,9 +109,12 @@ class FollowerOracle:
             if ep is None or ep.goal_position is None:
                 continue
             if fresh[i] or r not in self.followers or self.followers[r].scene is not view.scene[r]:
-                self.followers[r] = ShortestPathFollower(view.scene[r], goal_radius=self.goal_radius)
+                building = view.scene[r].multifloor  # a building's oracle walks its route through the stairs
+                self.followers[r] = (RouteFollower if building else ShortestPathFollower)(view.scene[r], goal_radius=self.goal_radius)
             f = self.followers[r]
-            if self.along_path and ep.reference_path is not None and len(ep.reference_path):
+            if isinstance(f, RouteFollower):
+                out[i] = f.get_next_action(view.position[r], float(view.heading[r]), ep.goal_position)
+            elif self.along_path and ep.reference_path is not None and len(ep.reference_path):
                 out[i], _ = f.get_next_action_ahead(view.position[r], float(view.heading[r]), ep.reference_path)
             else:
                 out[i] = f.get_next_action(view.position[r], float(view.heading[r]), ep.goal_position)

@@ -220,7 +220,13 @@ class Scene:
         return boxes
 
     def navigability(self, radius: float = AGENT_RADIUS, resolution: float = 0.05) -> NavGrid:
-        """Return the grid of floor cells where an agent of ``radius`` fits (cached)."""
+        """Return the grid of floor cells where an agent of ``radius`` fits (cached); a house of one floor only.
+
+        Raises:
+            InputError: for a building, whose floors each have a grid (``tinav.scene.building.level_grid``).
+        """
+        if self.multifloor:
+            raise InputError(f"{self.scene_id} has {len(self.levels)} floors: its grids are tinav.scene.building.level_grid(scene, floor)")
         key = f"nav:{radius:.4f}:{resolution:.4f}"
         if key not in self._cache:
             self._cache[key] = NavGrid.build(self, radius, resolution)
