@@ -32,7 +32,7 @@ declare -A SPEC=(
   [graphcmaplus]="graph-cma+|0|graph-cma+||"
   [graphcmaplus_s1]="graph-cma+|1|graph-cma+||"
   [graphcmaplus_s2]="graph-cma+|2|graph-cma+||"
-  # graph-cma+ with the auxiliary grounding loss on Ô (the ERG issue's optional item; not run yet).
+  # graph-cma+ with the auxiliary grounding loss on Ô (the ERG issue's optional item), W = 1.
   [graphcmaplus_ground]="graph-cma+|0|graph-cma+ (grounding loss)|--grounding-loss 1.0|"
   # The ablations.
   [bgcma_noinstr]="bg-cma|0|bg-cma (no instruction)|--ablate-instruction|"
@@ -67,6 +67,7 @@ fixed_vs_bgcma|bg-cma|graph-cma (fixed ERG)
 fixed_vs_graphcma|graph-cma|graph-cma (fixed ERG)
 plus_vs_bgcma|bg-cma|graph-cma+
 plus_vs_fixed|graph-cma (fixed ERG)|graph-cma+
+ground_vs_plus|graph-cma+|graph-cma+ (grounding loss)
 bgcma_vs_no_instruction|bg-cma (no instruction)|bg-cma
 graphcma_vs_no_instruction|graph-cma (no instruction)|graph-cma
 nolg_vs_graphcma|graph-cma|graph-cma (no L_G)
@@ -162,7 +163,7 @@ tables() {  # the comparison's README tables, from the committed JSON
   $PY -m tinav.analysis curves "${curves[@]}" --out results/analysis_v2/curves.json --readme docs/training.md > /dev/null
   $PY -m tinav.analysis readme results/analysis_v2 --readme docs/results.md --section analysis-v2 > /dev/null
   $PY -m tinav.analysis readme results/analysis_v2 --readme docs/erg.md --section erg-v2 --files 'fixed_vs_bgcma_*' \
-    'fixed_vs_graphcma_*' 'plus_vs_*' 'attention_graph-cma_fixed*' 'attention_graph-cma+*' > /dev/null
+    'fixed_vs_graphcma_*' 'plus_vs_*' 'ground_vs_*' 'attention_graph-cma_fixed*' 'attention_graph-cma+*' > /dev/null
   echo "README.md (blind-v2), docs/results.md (results-v2-seen, analysis-v2), docs/erg.md (erg-v2) and docs/training.md (curves) rewritten"
 }
 
