@@ -29,6 +29,7 @@ from tinav.data.trajectories import (
     Trajectory,
     TrajectoryMaker,
     house_parts,
+    play_out,
     segment_distance,
     turn_name,
 )
@@ -195,23 +196,10 @@ class FloorTrajectoryMaker(TrajectoryMaker):
 
     def _expert_mf(self, start: np.ndarray, heading: float, goal: np.ndarray):
         follower = RouteFollower(self.scene)
-        pos, head = start[None].copy(), np.array([heading])
-        locations, actions = [start.copy()], []
-        for _ in range(499):
-            a = follower.get_next_action(pos[0], head[0], goal)
-            actions.append(int(a))
-            if a == 0:
-                break
-            if a == 1:
-                pos, _ = self.mover.forward([self.scene], pos, head)
-            else:
-                head = self.mover.turn(head, np.array([1.0 if a == 2 else -1.0]))
-            locations.append(pos[0].copy())
-        else:
+        played = play_out(self.mover, self.scene, start, heading, lambda p, h: follower.get_next_action(p, h, goal))
+        if played is None or building_field(self.scene, goal).distance(played[0][-1]) >= 0.5:
             return None
-        if building_field(self.scene, goal).distance(pos[0]) >= 0.5:
-            return None
-        return np.stack(locations), actions
+        return played
 
     def _visible_on(self, points: np.ndarray, headings: np.ndarray) -> Counter:
         """:meth:`_visible`, keeping only the objects on the floors of the points (not those seen through an opening)."""

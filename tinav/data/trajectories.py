@@ -333,8 +333,6 @@ class TrajectoryMaker:
         return nodes
 
     def _expert(self, start: np.ndarray, heading: float, nodes: np.ndarray, goal: np.ndarray):
-        pos, head = start[None].copy(), np.array([heading])
-        locations, actions = [start.copy()], []
         node = 0
         self.follower.reset()
         # Local fields: the follower heads for one node at a time from the one before it, and a
@@ -342,21 +340,20 @@ class TrajectoryMaker:
         # failed expert, so a too-small limit can only reject a trajectory, never corrupt one.
         seg = float(np.hypot(*np.diff(nodes[:, [0, 2]], axis=0).T).max())
         self.follower.field_limit = 1.5 * seg + 3.0
-        for _ in range(499):
-            a, node = self.follower.get_next_action_path(pos[0], head[0], nodes, node)
-            actions.append(int(a))
-            if a == 0:
-                break
-            if a == 1:
-                pos, _ = self.mover.forward([self.scene], pos, head)
-            else:
-                head = self.mover.turn(head, np.array([1.0 if a == 2 else -1.0]))
-            locations.append(pos[0].copy())
-        else:
+
+        def decide(p: np.ndarray, h: float) -> int:
+            nonlocal node
+            a, node = self.follower.get_next_action_path(p, h, nodes, node)
+            return a
+
+        played = play_out(self.mover, self.scene, start, heading, decide)
+        if played is None:
             return None
-        if math.hypot(pos[0, 0] - goal[0], pos[0, 2] - goal[2]) >= 0.5:
+        locations, actions = played
+        end = locations[-1]
+        if math.hypot(end[0] - goal[0], end[2] - goal[2]) >= 0.5:
             return None
-        return np.stack(locations), actions
+        return locations, actions
 
     # -----------------------------------------------------------------------------------------
     def _visible(self, points: np.ndarray, headings: np.ndarray) -> Counter:
@@ -489,6 +486,27 @@ _COLOURFUL = {"sofa", "couch", "armchair", "rug", "bed", "painting", "curtain", 
 
 def _volume(b) -> float:
     return 8 * b.hx * b.hz * (b.y1 - b.y0) / 2
+
+
+def play_out(mover: Mover, scene: Scene, start: np.ndarray, heading: float, decide, limit: int = 499):
+    """An expert's episode: ``decide(position, heading)`` gives each action, played in ``mover`` until it says STOP.
+
+    Returns ``(locations (K, 3), actions)``, the start first and the STOP last, or None if it did not stop within
+    ``limit`` actions.
+    """
+    pos, head = start[None].copy(), np.array([heading])
+    locations, actions = [start.copy()], []
+    for _ in range(limit):
+        a = decide(pos[0], head[0])
+        actions.append(int(a))
+        if a == 0:
+            return np.stack(locations), actions
+        if a == 1:
+            pos, _ = mover.forward([scene], pos, head)
+        else:
+            head = mover.turn(head, np.array([1.0 if a == 2 else -1.0]))
+        locations.append(pos[0].copy())
+    return None
 
 
 def goal_room_phrase(kind: str, twins_passed: int) -> str | None:
