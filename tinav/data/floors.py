@@ -1,7 +1,7 @@
 """A building's trajectories for a multi-floor dataset (the ``r2r-mf`` preset): goals on other floors, the stairs in the words.
 
 :class:`FloorTrajectoryMaker` is :class:`~tinav.data.trajectories.TrajectoryMaker` for a building of several floors. A
-trajectory's goal is on another floor with probability :data:`FLOOR_CHANGE` (real R2R-CE val_unseen: about 14 %), else
+trajectory's goal is on another floor for a share :data:`FLOOR_CHANGE` of them (real R2R-CE val_unseen: about 14 %), else
 on the start's floor, at a geodesic distance drawn as for benchmark v2 (:class:`~tinav.data.sample.GoalSampler`'s
 log-normal). Its reference route is :meth:`tinav.nav.floors.BuildingField.route` (the floors' geodesics and the stairs'
 walking lines), cut into nodes about every 3 m with the ends of every flight taken among them; its expert is
@@ -41,7 +41,7 @@ from tinav.scene.building import level_grid
 from tinav.scene.categories import DOOR_CATEGORY
 from tinav.sim import Mover
 
-FLOOR_CHANGE = 0.14  # share of trajectories whose goal is on another floor
+FLOOR_CHANGE = 0.14  # share of a building's trajectories whose goal is on another floor (a quota, see make)
 ROOMS_CROSSED_MF = (ROOMS_CROSSED[0], ROOMS_CROSSED[1] + 1)  # a floor change adds the stair hall at each end
 NODE_SEGMENTS = 4.9  # a route is cut into about this many segments (R2R: 5.9 nodes a path), each 1.5-4 m long
 
@@ -72,6 +72,8 @@ class FloorTrajectoryMaker(TrajectoryMaker):
         self.renderer = Renderer(VIEW_SIZE, VIEW_SIZE, hfov=90.0)
         self.objects = {o.instance_id: o for o in scene.objects}
         self.level_of_object = {o.instance_id: scene.rooms[o.room].level for o in scene.objects}
+        self.made = self.changes = 0  # trajectories made, and how many change floor
+        self.offset: float | None = None  # the quota's phase
         # Per floor, the free cells joined to its stairs (so that every start reaches every floor).
         self.cells = {}
         for k in range(len(scene.levels)):
@@ -133,8 +135,14 @@ class FloorTrajectoryMaker(TrajectoryMaker):
 
     def make(self, rng: np.random.Generator) -> Trajectory | None:
         scene = self.scene
+        # A floor change while the trajectories made so far have fewer than their quota: a quota, not a coin, since a
+        # floor change is more often rejected (its start must be near the stairs, its route longer). Systematic
+        # sampling: the k-th trajectory's quota is floor(FLOOR_CHANGE k + u), u drawn once, so that the expected share
+        # is FLOOR_CHANGE however few trajectories a house makes.
+        if self.offset is None:
+            self.offset = float(rng.random())
+        change = self.changes < math.floor(FLOOR_CHANGE * (self.made + 1) + self.offset)
         # The distance first (v2's log-normal), then a start and a goal at that distance.
-        change = bool(rng.random() < FLOOR_CHANGE)
         target = float(np.clip(rng.lognormal(np.log(GEODESIC_MEDIAN), GEODESIC_SIGMA), *GEODESIC_RANGE))
         picked = self._start(rng, change, target)
         if picked is None:
@@ -171,6 +179,8 @@ class FloorTrajectoryMaker(TrajectoryMaker):
             return None
         drafts.sort(key=lambda d: d[0])
         order = sorted(range(3), key=lambda k: rng.random())
+        self.made += 1
+        self.changes += int(change)
         return Trajectory(
             scene.scene_id, start, heading, goal, geo, nodes, locations, actions,
             [drafts[k][1] for k in order], [drafts[k][2] for k in order], stop_id, [scene.rooms[r].type for r in rooms],
