@@ -54,3 +54,19 @@ def test_the_goal_ring_stays_inside_the_house_and_has_its_own_colour(houses):
     assert changed[inside].sum() > 100, "the ring is drawn inside the house"
     assert not changed[~inside].any(), f"{int(changed[~inside].sum())} ring pixels outside the house"
     assert GOAL_RING != GREEN
+
+
+def test_a_building_map_shows_one_floor_and_views_write_every_floor(tmp_path):
+    """tinav.views --floors 3 writes a map per floor; each floor's map differs, and the agent's floor is the default."""
+    from tinav.report.views import Args, main
+    from tinav.scene import generate_building
+
+    paths = main(Args(out=tmp_path / "v", seed=3, views=5, size=48, images_only=True, floors=3, threads=1))
+    assert [p.name for p in paths if p.name.startswith("map")] == ["map_floor_0.png", "map_floor_1.png", "map_floor_2.png"]
+    scene = generate_building(5, floors=3, min_rooms=6, max_rooms=10, room_area=(16.0, 24.0))
+    maps = [topdown_map(scene, 20, level=k) for k in range(3)]
+    assert not np.array_equal(maps[0], maps[1]) and not np.array_equal(maps[1], maps[2])
+    up = np.array(scene.levels[2].y)
+    st = next(s for s in scene.stairs if s.upper == 2)
+    on_top = topdown_map(scene, 20, agent=(np.array([st.path[-1][0], float(up), st.path[-1][2]]), 0.0))
+    assert np.array_equal(on_top[40:], topdown_map(scene, 20, agent=(np.array(st.path[-1]), 0.0), level=2)[40:])

@@ -36,6 +36,16 @@ def floor_point(scene: Scene, rng: np.random.Generator) -> np.ndarray:
     return np.array([x, scene.levels[level].y, z])
 
 
+def random_pose(scene: Scene, rng: np.random.Generator) -> np.ndarray:
+    """A random position: on the free floor; in a building on a floor or, a fifth of the time, on a step of the stairs."""
+    if not scene.multifloor:
+        return scene.sample_navigable(rng)
+    if rng.random() < 0.2:
+        st = scene.stairs[rng.integers(len(scene.stairs))]
+        return np.array(st.path[1 + rng.integers(len(st.path) - 2)], dtype=np.float64)
+    return floor_point(scene, rng)
+
+
 def random_episode(
     scene: Scene,
     rng: np.random.Generator,

@@ -26,7 +26,7 @@ from gymnasium.vector import SyncVectorEnv
 import tinav.envs
 from tinav import cli, timing
 from tinav.data import SceneStore, read_split, split_path
-from tinav.data.sample import floor_point, random_episode
+from tinav.data.sample import random_episode, random_pose
 from tinav.data.trajectories import BUILDING_OPTIONS, MULTIFLOOR_OPTIONS, make_house
 from tinav.io import atomic_write, markdown_table, replace_section, strict_json
 from tinav.runtime import init_taichi
@@ -209,16 +209,6 @@ def _free_m2(scene) -> float:
     return float(scene.navigability().free.sum()) * scene.navigability().resolution ** 2
 
 
-def _pose(scene, rng: np.random.Generator) -> np.ndarray:
-    """A random pose's position: on the free floor, or in a building on a floor or (a fifth of the time) on the stairs."""
-    if not scene.multifloor:
-        return scene.sample_navigable(rng)
-    if rng.random() < 0.2:
-        st = scene.stairs[rng.integers(len(scene.stairs))]
-        return np.array(st.path[1 + rng.integers(len(st.path) - 2)], dtype=np.float64)
-    return floor_point(scene, rng)
-
-
 def _house_info(kind: str, scenes: list) -> dict:
     free = [_free_m2(s) for s in scenes]
     rooms = float(np.mean([len(s.rooms) for s in scenes]))
@@ -237,7 +227,7 @@ def bench_render(cfg: Render) -> dict:
 
         def poses(n):
             batch = [scenes[k % len(scenes)] for k in range(n)]
-            pos = np.stack([_pose(s, rng) for s in batch])
+            pos = np.stack([random_pose(s, rng) for s in batch])
             return batch, pos, rng.uniform(-np.pi, np.pi, n)
 
         nb, npos, nhead = poses(4)
