@@ -22,6 +22,7 @@ from tinav.actions import wrap_angle
 from tinav.data.instructions import Event, Route, generate_instructions, mentioned_landmarks
 from tinav.data.sample import GEODESIC_MEDIAN, GEODESIC_RANGE, GEODESIC_SIGMA, ROOMS_CROSSED, SHELL
 from tinav.data.trajectories import (
+    KEEP_HEADING,
     LANDMARK_RANGE,
     MIN_PIXELS,
     STOP_RANGE,
@@ -205,7 +206,7 @@ class FloorTrajectoryMaker(TrajectoryMaker):
         return dense[sorted(keep)]
 
     def _expert_mf(self, start: np.ndarray, heading: float, goal: np.ndarray):
-        follower = RouteFollower(self.scene)
+        follower = RouteFollower(self.scene, keep_heading=KEEP_HEADING)  # as the house's expert walks on
         played = play_out(self.mover, self.scene, start, heading, lambda p, h: follower.get_next_action(p, h, goal))
         if played is None or building_field(self.scene, goal).distance(played[0][-1]) >= 0.5:
             return None

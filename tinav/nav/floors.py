@@ -245,13 +245,18 @@ class RouteFollower:
         goal_radius: STOP distance in metres (geodesic, strict ``<``).
         turn_angle: the turn action's angle in radians.
         lookahead: metres ahead along the route to aim at.
+        keep_heading: walk on while the aim is within this angle (radians) of the heading; 0 (the default) turns
+            whenever the aim is more than half a turn away, which zigzags between two lattice headings.
     """
 
-    def __init__(self, scene: Scene, goal_radius: float = 0.5, turn_angle: float | None = None, lookahead: float = 0.5):
+    def __init__(
+        self, scene: Scene, goal_radius: float = 0.5, turn_angle: float | None = None, lookahead: float = 0.5, keep_heading: float = 0.0
+    ):
         self.scene = scene
         self.goal_radius = float(goal_radius)
         self.turn_angle = float(TURN_ANGLE if turn_angle is None else turn_angle)
         self.lookahead = float(lookahead)
+        self.keep_heading = float(keep_heading)
         self.reset()
 
     def reset(self) -> None:
@@ -299,7 +304,8 @@ class RouteFollower:
         target = route[min(max(j, self._k + 1), len(route) - 1)]
         want = math.atan2(-(target[0] - pos[0]), -(target[2] - pos[2]))
         diff = wrap_angle(want - float(heading))
-        action = MOVE_FORWARD if abs(diff) <= self.turn_angle / 2 + 1e-9 else (TURN_LEFT if diff > 0 else TURN_RIGHT)
+        tolerance = max(self.turn_angle / 2, self.keep_heading)
+        action = MOVE_FORWARD if abs(diff) <= tolerance + 1e-9 else (TURN_LEFT if diff > 0 else TURN_RIGHT)
         self._last = (pose, action)
         return action
 

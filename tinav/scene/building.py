@@ -134,11 +134,11 @@ class _NoFit(Exception):
 class _FloorBuilder(HouseBuilder):
     """One floor's plan: the house generator's layout west of the core strip, then the strip's rooms."""
 
-    def __init__(self, seed: int, opts: SceneOptions, level: int, footprint=None, core=None, plan_core=None):
+    def __init__(self, seed: int, opts: SceneOptions, level: int, footprint=None, stair_core=None, plan_core=None):
         super().__init__(seed, opts)
         self.level = level
         self.footprint = footprint  # (w, d) of the plan west of the core, fixed above the ground floor
-        self.core = core  # (core width, plans), fixed above the ground floor
+        self.stair_core = stair_core  # (core width, plans), fixed above the ground floor
         self.plan_core = plan_core  # the ground floor draws its core from its depth
         self.stair_rooms: list[int] = []
 
@@ -149,14 +149,14 @@ class _FloorBuilder(HouseBuilder):
             plans = self.plan_core(d)
             if plans is None:
                 raise _NoFit
-            self.core = (max(CORE_WIDTH[p.kind] for p in plans), plans)
+            self.stair_core = (max(CORE_WIDTH[p.kind] for p in plans), plans)
             self.footprint = (w, d)
         else:
             w, d = self.footprint
             n = int(np.clip(round(w * d / self.rng.uniform(*self.opts.room_area)), 3, 30))
             self.building = n >= BUILDING_ROOMS
             rects, halls = self._bsp([(0.0, 0.0, w, d)], n), []
-        cw, plans = self.core
+        cw, plans = self.stair_core
         x0, x1 = w, round(w + cw, 4)
         edges = sorted({0.0, d, *(p.z0 for p in plans), *(p.z1 for p in plans)})
         self.stair_rooms = []
@@ -185,7 +185,7 @@ class _FloorBuilder(HouseBuilder):
     def blocked_walls(self, rooms: list[Room]) -> list[tuple[str, float, float, float]]:
         """``(axis, line, start, end)`` of the core rooms' walls behind stairs or over an opening, on this floor."""
         out = []
-        _, plans = self.core
+        _, plans = self.stair_core
         x_east = self.width - WALL_HALF
         for room_index, plan in zip(self.stair_rooms, plans, strict=True):
             z_north = rooms[room_index].rect[3]
@@ -218,7 +218,7 @@ def _try_building(seed: int, n_floors: int, opts: SceneOptions, rng: np.random.G
     for k in range(1, n_floors):
         if plans[-1] is None:
             return None
-        b = _FloorBuilder(int(rng.integers(2**31)), floor_opts, k, footprint=ground.footprint, core=ground.core)
+        b = _FloorBuilder(int(rng.integers(2**31)), floor_opts, k, footprint=ground.footprint, stair_core=ground.stair_core)
         plans.append(b.build_checked())
     if plans[-1] is None:
         return None
@@ -251,7 +251,7 @@ def _stack(seed: int, plans: list[Scene], ground: _FloorBuilder, ceiling: float,
             parts = tuple(_shift(p, dy) for p in o.parts)
             objects.append(SceneObject(len(objects) + 1, o.category, o.room + r0, _shift(o.box, dy), parts, o.color, o.color_name))
     width, depth = plans[0].width, plans[0].depth
-    _, core_plans = ground.core
+    _, core_plans = ground.stair_core
     stairs = []
     for room_index, plan in zip(ground.stair_rooms, core_plans, strict=True):
         y_low = levels[plan.lower].y
