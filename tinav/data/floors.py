@@ -306,16 +306,6 @@ class FloorTrajectoryMaker(TrajectoryMaker):
             landing = turn_up if up else ("right" if turn_up == "left" else "left")
         return Event("stairs", direction="up" if up else "down", floor=level, top=level == len(scene.levels) - 1, landing=landing)
 
-    def _door_at(self, point: np.ndarray):  # doors of the point's floor only
-        _, level = locate(self.scene, point)
-        best, bd = None, 1.0
-        for o in self.scene.objects:
-            if o.category == DOOR_CATEGORY and self.level_of_object[o.instance_id] == level:
-                d = math.hypot(o.box.cx - point[0], o.box.cz - point[2])
-                if d < bd:
-                    best, bd = o, d
-        return best
-
 
 def _runs(seq: list[int]) -> list[int]:
     out: list[int] = []
